@@ -1,0 +1,370 @@
+"""Bundle adjustment of translation self-calibration over every observed point.
+
+Beyond paper 000: the stage directions are known, not only orthogonal, so the focus of
+expansion of a stage move delta is K R delta, with R the rotation from stage axes to camera
+axes. The unknowns are K (all five), optional radial-tangential distortion (k1, k2, p1, p2,
+OpenCV's convention), R, one plane per group and the points on it; the known stage moves
+(mm) fix the metric scale. Residuals are reprojection errors in every frame, minimised by
+``scipy.optimize.least_squares`` with a sparse Jacobian. The linear solution seeds it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+from scipy.optimize import least_squares
+
+from calib.errors import CalibrationError
+from calib.homography import fit_homography
+from calib.intrinsics import PARAMETER_NAMES, Intrinsics, camera_matrix
+from calib.selfcal import LinearSolution, focus_of_expansion, linear_intrinsics, sigma_from_minors
+
+DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
+_GLOBAL_INTRINSIC = len(PARAMETER_NAMES)
+
+
+class TranslationGroup(Protocol):
+    """What the refinement reads of a group (any object with these attributes).
+
+    ``base_points`` (N, 2) pixels in the group's base frame; ``moved_points`` (M, N, 2)
+    pixels of the same points after each stage move, NaN where a point was not seen;
+    ``moves_mm`` (M, 3) the stage moves from the base position, in stage axes, mm.
+    """
+
+    base_points: np.ndarray
+    moved_points: np.ndarray
+    moves_mm: np.ndarray
+
+
+@dataclass(frozen=True)
+class Observations:
+    """A group's observations as the refinement holds them; see ``TranslationGroup``."""
+
+    base_points: np.ndarray
+    moved_points: np.ndarray
+    moves_mm: np.ndarray
+
+
+@dataclass(frozen=True)
+class RefinedSolution(Intrinsics):
+    """The refined intrinsics with their 1-sigma standard deviations.
+
+    ``std`` maps each of fu, fv, skew, u0, v0 (and k1..p2 when estimated) to its standard
+    deviation from the Jacobian at the solution, scaled by the residual variance.
+    ``distortion`` is (k1, k2, p1, p2) (zeros when not estimated); ``stage_to_camera`` the
+    (3, 3) rotation; ``planes`` (G, 3) holds n / d of each group's plane (n^T X = d, base
+    camera frame); ``frame_rms_px`` per group, the RMS reprojection error of the base frame
+    then each moved frame; ``covariance`` is that of the intrinsic parameters, in the
+    order fu, fv, skew, u0, v0, then the distortion coefficients if estimated.
+    """
+
+    std: dict[str, float]
+    distortion: np.ndarray
+    stage_to_camera: np.ndarray
+    planes: np.ndarray
+    rms_px: float
+    frame_rms_px: list[np.ndarray]
+    covariance: np.ndarray
+    seed: Intrinsics
+    seed_rms_px: float
+    iterations: int
+
+
+class _Layout:
+    """Where each unknown sits in the parameter vector and which residuals it touches."""
+
+    def __init__(self, groups: Sequence[Observations], with_distortion: bool) -> None:
+        self.with_distortion = with_distortion
+        self.distortion_slice = slice(_GLOBAL_INTRINSIC, _GLOBAL_INTRINSIC + (4 if with_distortion else 0))
+        self.rotation_slice = slice(self.distortion_slice.stop, self.distortion_slice.stop + 3)
+        self.global_count = self.rotation_slice.stop
+        self.plane_start = self.global_count
+        self.point_start = self.plane_start + 3 * len(groups)
+        self.point_offsets = np.cumsum([0] + [len(g.base_points) for g in groups])
+        self.size = self.point_start + 2 * int(self.point_offsets[-1])
+        # Observation list: (group, frame, point) for every finite pixel; frame 0 is the base.
+        group_ids, frame_ids, point_ids, pixels, moves = [], [], [], [], []
+        for g, obs in enumerate(groups):
+            frames = np.concatenate([obs.base_points[None], obs.moved_points], axis=0)
+            frame_moves = np.concatenate([np.zeros((1, 3)), obs.moves_mm], axis=0)
+            for f, frame in enumerate(frames):
+                seen = np.flatnonzero(np.all(np.isfinite(frame), axis=1))
+                group_ids.append(np.full(len(seen), g))
+                frame_ids.append(np.full(len(seen), f))
+                point_ids.append(self.point_offsets[g] + seen)
+                pixels.append(frame[seen])
+                moves.append(np.repeat(frame_moves[f][None], len(seen), axis=0))
+        self.group = np.concatenate(group_ids)
+        self.frame = np.concatenate(frame_ids)
+        self.point = np.concatenate(point_ids)
+        self.pixels = np.concatenate(pixels)
+        self.moves = np.concatenate(moves)
+
+        # Each residual row depends on the global unknowns, its group's plane and its point:
+        # a fixed number of columns per row, so the CSR structure is built once.
+        rows = 2 * len(self.pixels)
+        observation = np.arange(rows) // 2
+        columns = np.concatenate(
+            [
+                np.broadcast_to(np.arange(self.global_count), (rows, self.global_count)),
+                self.plane_start + 3 * self.group[observation][:, None] + np.arange(3),
+                self.point_start + 2 * self.point[observation][:, None] + np.arange(2),
+            ],
+            axis=1,
+        )
+        self.jacobian_columns = columns.ravel()
+        self.jacobian_rowptr = np.arange(rows + 1) * columns.shape[1]
+
+
+def _unpack(x: np.ndarray, layout: _Layout):
+    K = camera_matrix(*x[:_GLOBAL_INTRINSIC])
+    distortion = x[layout.distortion_slice] if layout.with_distortion else np.zeros(4)
+    R, dR = cv2.Rodrigues(x[layout.rotation_slice])
+    planes = x[layout.plane_start : layout.point_start].reshape(-1, 3)
+    points = x[layout.point_start :].reshape(-1, 2)
+    return K, distortion, R, dR.reshape(3, 3, 3), planes, points
+
+
+def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool):
+    """Pixels of every observation, and optionally the sparse Jacobian (2 rows each)."""
+    K, distortion, R, dR, planes, points = _unpack(x, layout)
+    rays = np.column_stack([points[layout.point], np.ones(len(layout.point))])
+    plane = planes[layout.group]
+    depth = 1.0 / np.sum(rays * plane, axis=1)
+    # The camera rides the stage: a stage move delta shifts scene points by -R delta.
+    camera_points = rays * depth[:, None] - layout.moves @ R.T
+    inverse_z = 1.0 / camera_points[:, 2]
+    x_n = camera_points[:, 0] * inverse_z
+    y_n = camera_points[:, 1] * inverse_z
+    k1, k2, p1, p2 = distortion
+    r2 = x_n * x_n + y_n * y_n
+    radial = 1.0 + k1 * r2 + k2 * r2 * r2
+    x_d = x_n * radial + 2.0 * p1 * x_n * y_n + p2 * (r2 + 2.0 * x_n * x_n)
+    y_d = y_n * radial + p1 * (r2 + 2.0 * y_n * y_n) + 2.0 * p2 * x_n * y_n
+    pixels = np.column_stack([K[0, 0] * x_d + K[0, 1] * y_d + K[0, 2], K[1, 1] * y_d + K[1, 2]])
+    if not with_jacobian:
+        return pixels, None
+    count = len(layout.point)
+    slope = 2.0 * (k1 + 2.0 * k2 * r2)
+    d_distorted = np.empty((count, 2, 2))
+    d_distorted[:, 0, 0] = radial + slope * x_n * x_n + 2.0 * p1 * y_n + 6.0 * p2 * x_n
+    d_distorted[:, 0, 1] = slope * x_n * y_n + 2.0 * p1 * x_n + 2.0 * p2 * y_n
+    d_distorted[:, 1, 0] = slope * x_n * y_n + 2.0 * p1 * x_n + 2.0 * p2 * y_n
+    d_distorted[:, 1, 1] = radial + slope * y_n * y_n + 6.0 * p1 * y_n + 2.0 * p2 * x_n
+    d_pixel = np.array([[K[0, 0], K[0, 1]], [0.0, K[1, 1]]])
+    d_normalised = np.zeros((count, 2, 3))
+    d_normalised[:, 0, 0] = inverse_z
+    d_normalised[:, 1, 1] = inverse_z
+    d_normalised[:, 0, 2] = -x_n * inverse_z
+    d_normalised[:, 1, 2] = -y_n * inverse_z
+    d_point3 = np.einsum("ij,njk,nkl->nil", d_pixel, d_distorted, d_normalised)
+    # X = r / (q . r): derivatives of the scene point w.r.t. the point's (x, y) and the plane q.
+    d_depth = -(depth**2)[:, None] * rays
+    d_scene_plane = d_depth[:, :, None] * rays[:, None, :]
+    d_scene_xy = d_depth[:, :, None] * plane[:, None, :2]
+    d_scene_xy[:, 0, 0] += depth
+    d_scene_xy[:, 1, 1] += depth
+    blocks = [np.zeros((count, 2, _GLOBAL_INTRINSIC))]
+    blocks[0][:, 0, 0] = x_d
+    blocks[0][:, 0, 2] = y_d
+    blocks[0][:, 0, 3] = 1.0
+    blocks[0][:, 1, 1] = y_d
+    blocks[0][:, 1, 4] = 1.0
+    if layout.with_distortion:
+        d_coefficients = np.empty((count, 2, 4))
+        d_coefficients[:, 0] = np.column_stack([x_n * r2, x_n * r2 * r2, 2 * x_n * y_n, r2 + 2 * x_n * x_n])
+        d_coefficients[:, 1] = np.column_stack([y_n * r2, y_n * r2 * r2, r2 + 2 * y_n * y_n, 2 * x_n * y_n])
+        blocks.append(np.einsum("ij,njk->nik", d_pixel, d_coefficients))
+    # d(R delta)/d(rotvec_k) = dR_k delta, and the point moves by minus that.
+    d_rotation = -np.einsum("kij,nj->nik", dR, layout.moves)
+    blocks.append(np.einsum("nij,njk->nik", d_point3, d_rotation))
+    global_block = np.concatenate(blocks, axis=2).reshape(2 * count, layout.global_count)
+    plane_block = np.einsum("nij,njk->nik", d_point3, d_scene_plane).reshape(2 * count, 3)
+    point_block = np.einsum("nij,njk->nik", d_point3, d_scene_xy).reshape(2 * count, 2)
+    values = np.concatenate([global_block, plane_block, point_block], axis=1).ravel()
+    jacobian = scipy.sparse.csr_matrix((values, layout.jacobian_columns, layout.jacobian_rowptr), shape=(2 * count, layout.size))
+    return pixels, jacobian
+
+
+def _residuals(x: np.ndarray, layout: _Layout) -> np.ndarray:
+    return (_project(x, layout, False)[0] - layout.pixels).ravel()
+
+
+def _jacobian(x: np.ndarray, layout: _Layout) -> scipy.sparse.csr_matrix:
+    return _project(x, layout, True)[1]
+
+
+def _rotation_from_foes(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Kabsch: the rotation taking stage directions onto camera directions, (3, 3)."""
+    M = sum(np.outer(camera, stage) for stage, camera in pairs)
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def fit_group_homographies(groups: Sequence[TranslationGroup], robust: bool = False) -> list[list[np.ndarray]]:
+    """The base->moved homography of every moved frame of every group."""
+    return [
+        [fit_homography(g.base_points, moved, robust=robust).H for moved in g.moved_points]
+        for g in groups
+    ]
+
+
+def initial_parameters(
+    groups: Sequence[Observations], homographies: list[list[np.ndarray]], K: np.ndarray, with_distortion: bool
+) -> np.ndarray:
+    """Seed vector: K, zero distortion, R by Kabsch on the FOE directions (sign fixed by the
+    plane being in front of the camera), each plane from its homographies, points from the
+    base-frame pixels."""
+    K_inverse = np.linalg.inv(K)
+    direction_pairs = []
+    frame_data = []
+    for g, H_group in zip(groups, homographies):
+        base_h = np.column_stack([g.base_points, np.ones(len(g.base_points))])
+        base_h = base_h[np.all(np.isfinite(base_h), axis=1)]
+        for H, move in zip(H_group, g.moves_mm):
+            H = np.asarray(H, float)
+            rank_one = H / sigma_from_minors(H) - np.eye(3)
+            e, a = focus_of_expansion(H)
+            # a ~ K^-T n / d and a.m = d / Z > 0 for points in front, fixing the sign of e.
+            if np.mean(base_h @ a) < 0:
+                e = -e
+            camera_direction = K_inverse @ e
+            camera_direction /= np.linalg.norm(camera_direction)
+            stage_direction = -move / np.linalg.norm(move)
+            direction_pairs.append((stage_direction, camera_direction))
+            frame_data.append(K_inverse @ rank_one @ K)
+    R = _rotation_from_foes(direction_pairs)
+    planes = []
+    index = 0
+    for g in groups:
+        estimates = []
+        for move in g.moves_mm:
+            t = -R @ move
+            estimates.append(frame_data[index].T @ t / (t @ t))
+            index += 1
+        planes.append(np.mean(estimates, axis=0))
+    points = []
+    for g in groups:
+        base_h = np.column_stack([g.base_points, np.ones(len(g.base_points))]) @ K_inverse.T
+        points.append(base_h[:, :2] / base_h[:, 2:3])
+    from calib.intrinsics import intrinsic_parameters
+
+    parts = [intrinsic_parameters(K)]
+    if with_distortion:
+        parts.append(np.zeros(4))
+    parts.append(cv2.Rodrigues(R)[0].ravel())
+    parts.append(np.concatenate(planes))
+    parts.append(np.concatenate(points).ravel())
+    return np.concatenate(parts)
+
+
+def _as_observations(groups: Sequence[TranslationGroup]) -> list[Observations]:
+    converted = []
+    for number, g in enumerate(groups, start=1):
+        base = np.asarray(g.base_points, float).reshape(-1, 2)
+        moved = np.asarray(g.moved_points, float)
+        moves = np.asarray(g.moves_mm, float).reshape(-1, 3)
+        if moved.shape != (len(moves), len(base), 2):
+            raise ValueError(
+                f"group {number}: moved_points has shape {moved.shape}, expected {(len(moves), len(base), 2)}"
+                " (one frame per move, one row per base point)"
+            )
+        if np.any(np.linalg.norm(moves, axis=1) == 0):
+            raise ValueError(f"group {number} has a zero stage move")
+        if np.isnan(base).any():
+            raise ValueError(f"group {number}: every base point must be observed (NaN in base_points)")
+        converted.append(Observations(base, moved, moves))
+    return converted
+
+
+def _covariance(jacobian: scipy.sparse.csr_matrix, residuals: np.ndarray, count: int) -> np.ndarray:
+    """Covariance of the first ``count`` unknowns: s^2 (J^T J)^-1, with s^2 the residual
+    variance per degree of freedom. Columns are scaled to unit norm before the Cholesky so
+    that pixels-scale and plane-scale unknowns do not ruin its conditioning."""
+    dof = max(len(residuals) - jacobian.shape[1], 1)
+    variance = float(residuals @ residuals) / dof
+    column_norms = np.sqrt(np.asarray(jacobian.multiply(jacobian).sum(axis=0))).ravel()
+    if np.any(column_norms == 0):
+        raise CalibrationError("an unknown of the refinement touches no observation")
+    scaled = jacobian @ scipy.sparse.diags(1.0 / column_norms)
+    normal = (scaled.T @ scaled).toarray()
+    try:
+        factor = scipy.linalg.cho_factor(normal)
+    except np.linalg.LinAlgError as error:
+        raise CalibrationError(
+            "the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns"
+        ) from error
+    selector = np.zeros((normal.shape[0], count))
+    selector[:count, :count] = np.eye(count)
+    inverse_columns = scipy.linalg.cho_solve(factor, selector)[:count]
+    scale = 1.0 / column_norms[:count]
+    return variance * inverse_columns * np.outer(scale, scale)
+
+
+def frame_rms(residuals: np.ndarray, layout: _Layout, group_count: int) -> list[np.ndarray]:
+    squared = residuals.reshape(-1, 2) ** 2
+    result = []
+    for g in range(group_count):
+        in_group = layout.group == g
+        frames = int(layout.frame[in_group].max()) + 1
+        values = np.full(frames, np.nan)
+        for f in range(frames):
+            chosen = in_group & (layout.frame == f)
+            if chosen.any():
+                values[f] = np.sqrt(np.mean(np.sum(squared[chosen], axis=1)))
+        result.append(values)
+    return result
+
+
+def refine(
+    groups: Sequence[TranslationGroup],
+    seed: Intrinsics | np.ndarray | None = None,
+    with_distortion: bool = False,
+    image_size: tuple[float, float] | None = None,
+    image_center: tuple[float, float] | None = None,
+    homographies: list[list[np.ndarray]] | None = None,
+) -> RefinedSolution:
+    """Refined intrinsics from every observed point of the groups (see ``TranslationGroup``).
+
+    ``seed`` is a K or Intrinsics to start from; omitted, the linear solution of
+    ``calib.selfcal.linear_intrinsics`` on the groups' homographies is used (which needs
+    ``image_size`` for its normalisation). ``homographies`` may pass the base->moved
+    homographies already fitted, one list per group.
+    """
+    observations = _as_observations(groups)
+    if homographies is None:
+        homographies = fit_group_homographies(observations)
+    if seed is None:
+        seed = linear_intrinsics(homographies, image_size=image_size, image_center=image_center)
+    seed_K = seed.K if isinstance(seed, Intrinsics) else np.asarray(seed, float)
+    layout = _Layout(observations, with_distortion)
+    x0 = initial_parameters(observations, homographies, seed_K, with_distortion)
+    seed_residuals = _residuals(x0, layout)
+    result = least_squares(
+        _residuals, x0, jac=_jacobian, method="trf", x_scale="jac", args=(layout,),
+        xtol=1e-10, ftol=1e-10,
+    )
+    K, distortion, R, _, planes, _ = _unpack(result.x, layout)
+    names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
+    covariance = _covariance(result.jac, result.fun, len(names))
+    std = dict(zip(names, np.sqrt(np.diag(covariance)).tolist()))
+    return RefinedSolution(
+        K=K,
+        std=std,
+        distortion=distortion,
+        stage_to_camera=R,
+        planes=planes,
+        rms_px=float(np.sqrt(np.mean(result.fun.reshape(-1, 2) ** 2) * 2)),
+        frame_rms_px=frame_rms(result.fun, layout, len(observations)),
+        covariance=covariance,
+        seed=Intrinsics(seed_K),
+        seed_rms_px=float(np.sqrt(np.mean(seed_residuals.reshape(-1, 2) ** 2) * 2)),
+        iterations=int(result.nfev),
+    )

@@ -1,0 +1,1 @@
+"""Hardware drivers: stages (serial, CAN) and cameras. No calibration math here."""

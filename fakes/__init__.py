@@ -1,0 +1,1 @@
+"""The simulated world that stands in for every piece of hardware."""
