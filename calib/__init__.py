@@ -4,7 +4,7 @@ from calib.errors import CalibrationError, DegenerateMotionError, NotPositiveDef
 from calib.intrinsics import PARAMETER_NAMES, Intrinsics, camera_matrix
 from calib.observability import Observability, observability
 from calib.pipeline import TranslationCalibration, calibrate_translation_groups
-from calib.refine import RefinedSolution, refine
+from calib.refine import RefinedSolution
 from calib.selfcal import LinearSolution, linear_intrinsics, sigma_from_eigenvalues, sigma_from_minors
 
 __all__ = [
@@ -21,7 +21,6 @@ __all__ = [
     "camera_matrix",
     "linear_intrinsics",
     "observability",
-    "refine",
     "sigma_from_eigenvalues",
     "sigma_from_minors",
 ]

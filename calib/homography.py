@@ -47,7 +47,9 @@ def fit_homography(
     Without ``robust``: OpenCV's least-squares estimator (method 0), which is the normalised
     DLT (Hartley's centring and isotropic scaling) followed by Levenberg-Marquardt on the
     transfer error; every point is used. With ``robust``: ``cv2.USAC_MAGSAC``, for matched
-    features with outliers, then the same least-squares fit on its inliers.
+    features with outliers, then the same least-squares fit on its inliers. OpenCV works in
+    single precision here: exact correspondences come back within about 1e-5 px, far below
+    any real feature noise.
     """
     src = np.ascontiguousarray(src, dtype=np.float64).reshape(-1, 2)
     dst = np.ascontiguousarray(dst, dtype=np.float64).reshape(-1, 2)

@@ -44,6 +44,7 @@ class SimulatedMotionSet:
     stage_to_camera: np.ndarray
     image_bounds: tuple[float, float, float, float]
     groups: list[SimulatedGroup]
+    distortion: np.ndarray | None = None
 
     @property
     def image_size(self) -> tuple[float, float]:
@@ -88,10 +89,27 @@ def random_plane(
     return normal, float(rng.uniform(*distance_range_mm))
 
 
-def project(K: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(..., 3) camera-frame points -> (..., 2) pixels through K (no distortion)."""
-    pixels = points @ K.T
-    return pixels[..., :2] / pixels[..., 2:3]
+def distort(normalised: np.ndarray, coefficients: np.ndarray | None) -> np.ndarray:
+    """OpenCV's radial-tangential model, (k1, k2, p1, p2[, k3]), on (..., 2) points z = 1."""
+    if coefficients is None:
+        return normalised
+    k1, k2, p1, p2, k3 = (list(coefficients) + [0.0])[:5]
+    x, y = normalised[..., 0], normalised[..., 1]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return np.stack(
+        [
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        ],
+        axis=-1,
+    )
+
+
+def project(K: np.ndarray, points: np.ndarray, distortion: np.ndarray | None = None) -> np.ndarray:
+    """(..., 3) camera-frame points -> (..., 2) pixels through the distortion, then K."""
+    normalised = distort(points[..., :2] / points[..., 2:3], distortion)
+    return normalised @ K[:2, :2].T + K[:2, 2]
 
 
 def _visible(pixels: np.ndarray, depth: np.ndarray, bounds: tuple[float, float, float, float]) -> np.ndarray:
@@ -109,6 +127,7 @@ def simulate_group(
     noise_px: float,
     noise: str,
     rng: np.random.Generator,
+    distortion: np.ndarray | None = None,
 ) -> SimulatedGroup:
     """Draw ``points`` plane points seen in the base frame and every moved frame."""
     normal, distance = plane
@@ -121,15 +140,19 @@ def simulate_group(
         depth_scale = distance / (rays @ normal)
         candidates = rays * depth_scale[:, None]
         moved = candidates[None, :, :] + translations_camera_mm[:, None, :]
-        seen = (depth_scale > 0) & np.all(_visible(project(K, moved), moved[..., 2], bounds), axis=0)
+        seen = (
+            (depth_scale > 0)
+            & _visible(project(K, candidates, distortion), candidates[:, 2], bounds)
+            & np.all(_visible(project(K, moved, distortion), moved[..., 2], bounds), axis=0)
+        )
         kept.extend(candidates[seen])
         if len(kept) >= points:
             break
     if len(kept) < points:
         raise ValueError("the plane is not visible in every frame of the group; shorten the moves")
     scene_points = np.array(kept[:points])
-    true_base = project(K, scene_points)
-    true_moved = project(K, scene_points[None, :, :] + translations_camera_mm[:, None, :])
+    true_base = project(K, scene_points, distortion)
+    true_moved = project(K, scene_points[None, :, :] + translations_camera_mm[:, None, :], distortion)
 
     def perturb(values: np.ndarray) -> np.ndarray:
         if noise == "uniform":
@@ -166,6 +189,7 @@ def simulate_motion_set(
     length_range_mm: tuple[float, float] = (100.0, 300.0),
     stage_to_camera: np.ndarray | None = None,
     directions_camera: list[np.ndarray] | None = None,
+    distortion: np.ndarray | None = None,
 ) -> SimulatedMotionSet:
     """The benchmark geometry of issue 2 (paper 000 section 5 leaves it unstated).
 
@@ -175,6 +199,7 @@ def simulate_motion_set(
     U(-noise_px, noise_px) to each coordinate, as the paper does; "gaussian" N(0, noise_px).
     ``stage_to_camera`` (3, 3) rotates stage axes into camera axes (random when omitted).
     ``directions_camera`` fixes the translation directions per group instead of drawing them.
+    ``distortion`` (k1, k2, p1, p2[, k3]) bends the projections (OpenCV convention).
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if stage_to_camera is None:
@@ -190,7 +215,10 @@ def simulate_motion_set(
         simulated.append(
             simulate_group(
                 K, stage_to_camera, directions * lengths[:, None], plane, image_bounds,
-                points_per_group, noise_px, noise, rng,
+                points_per_group, noise_px, noise, rng, distortion,
             )
         )
-    return SimulatedMotionSet(K=K, stage_to_camera=stage_to_camera, image_bounds=image_bounds, groups=simulated)
+    return SimulatedMotionSet(
+        K=K, stage_to_camera=stage_to_camera, image_bounds=image_bounds, groups=simulated,
+        distortion=None if distortion is None else np.asarray(distortion, float),
+    )

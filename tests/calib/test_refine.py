@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+from scipy.optimize._numdiff import approx_derivative
+
+from calib import calibrate_translation_groups, camera_matrix
+from calib import refine as refine_module
+from calib.refine import refine
+from fakes.point_scene import simulate_motion_set
+
+PAPER_BOUNDS = (-512.0, -512.0, 512.0, 512.0)
+PAPER_TRUTH = np.array([1000.0, 1000.0, 0.2, 0.0, 0.0])
+
+
+def paper_scene(seed, noise_px, groups=8, **kwargs):
+    return simulate_motion_set(camera_matrix(*PAPER_TRUTH), PAPER_BOUNDS, groups, seed=seed, noise_px=noise_px, **kwargs)
+
+
+@pytest.mark.parametrize("with_distortion", [False, True])
+def test_analytic_jacobian_matches_finite_differences(with_distortion):
+    scene = paper_scene(0, 1.0, groups=3, group_size=3)
+    observations = refine_module._as_observations(scene.groups)
+    layout = refine_module._Layout(observations, with_distortion)
+    homographies = refine_module.fit_group_homographies(observations)
+    x = refine_module.initial_parameters(observations, homographies, scene.K, with_distortion)
+    if with_distortion:
+        x[layout.distortion_slice] = [-0.1, 0.02, 0.001, -0.002]
+    analytic = refine_module._jacobian(x, layout).toarray()
+    numeric = approx_derivative(refine_module._residuals, x, method="3-point", args=(layout,))
+    scale = np.abs(numeric).max(axis=0) + 1e-9
+    assert np.max(np.abs(analytic - numeric) / scale) < 1e-5
+
+
+def test_noise_free_points_give_the_exact_camera_from_a_wrong_seed():
+    scene = paper_scene(1, 0.0)
+    wrong = camera_matrix(1040.0, 970.0, 3.0, 15.0, -12.0)
+    solution = refine(scene.groups, seed=wrong)
+    np.testing.assert_allclose(solution.parameters(), PAPER_TRUTH, atol=1e-6)
+    assert solution.rms_px < 1e-8
+    angle = np.arccos(np.clip((np.trace(solution.stage_to_camera.T @ scene.stage_to_camera) - 1) / 2, -1, 1))
+    assert angle < 1e-9
+
+
+def test_distortion_is_recovered_with_the_intrinsics():
+    truth = camera_matrix(1400.0, 1395.0, 0.0, 960.0, 600.0)
+    coefficients = [-0.15, 0.04, 0.0008, -0.0006]
+    scene = simulate_motion_set(truth, (0, 0, 1919, 1199), 8, seed=2, points_per_group=40, distortion=coefficients)
+    result = calibrate_translation_groups(scene.groups, image_size=(1920, 1200), with_distortion=True)
+    np.testing.assert_allclose(result.refined.K, truth, atol=1e-6)
+    np.testing.assert_allclose(result.refined.distortion, coefficients, atol=1e-9)
+    assert set(result.refined.std) == {"fu", "fv", "skew", "u0", "v0", "k1", "k2", "p1", "p2"}
+
+
+def test_refinement_is_never_worse_than_its_seed_on_the_benchmark_geometry():
+    for seed in range(12):
+        scene = paper_scene(seed, 1.0)
+        result = calibrate_translation_groups(scene.groups, image_size=(1024, 1024), image_center=(0.0, 0.0))
+        linear_error = np.linalg.norm(result.linear.parameters() - PAPER_TRUTH)
+        refined_error = np.linalg.norm(result.refined.parameters() - PAPER_TRUTH)
+        assert refined_error <= linear_error, seed
+        assert result.refined.rms_px <= result.refined.seed_rms_px
+
+
+def test_standard_deviations_are_honest():
+    # Over repeated noisy trials the errors divided by the reported 1-sigma have unit spread.
+    z_scores = []
+    for seed in range(40):
+        scene = paper_scene(100 + seed, 0.5, noise="gaussian")
+        result = calibrate_translation_groups(scene.groups, image_size=(1024, 1024), image_center=(0.0, 0.0))
+        std = np.array([result.refined.std[name] for name in ("fu", "fv", "skew", "u0", "v0")])
+        z_scores.append((result.refined.parameters() - PAPER_TRUTH) / std)
+    spread = np.sqrt(np.mean(np.square(z_scores), axis=0))
+    assert np.all((spread > 0.7) & (spread < 1.4)), spread
+
+
+def test_unseen_points_are_left_out_and_reported_frames_match_the_input():
+    scene = paper_scene(3, 0.2)
+    group = scene.groups[0]
+    moved = group.moved_points.copy()
+    moved[0, :5] = np.nan
+    patched = refine_module.Observations(group.base_points, moved, group.moves_mm)
+    groups = [patched] + list(scene.groups[1:])
+    solution = refine(groups, image_size=(1024, 1024), image_center=(0.0, 0.0))
+    assert len(solution.frame_rms_px) == 8
+    assert all(len(frames) == 3 for frames in solution.frame_rms_px)
+    assert np.all(np.abs(solution.parameters() - PAPER_TRUTH) < 10)
+
+
+def test_inconsistent_group_shapes_are_rejected_with_the_group_number():
+    scene = paper_scene(4, 0.0, groups=5)
+    group = scene.groups[2]
+    broken = refine_module.Observations(group.base_points, group.moved_points[:1], group.moves_mm)
+    with pytest.raises(ValueError, match="group 3: moved_points has shape"):
+        refine(list(scene.groups[:2]) + [broken], seed=scene.K)

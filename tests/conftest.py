@@ -1,0 +1,13 @@
+import numpy as np
+import pytest
+
+from calib import camera_matrix
+
+
+@pytest.fixture
+def paper_camera() -> np.ndarray:
+    """Paper 000 section 5: fu = fv = 1000, s = 0.2, principal point at the origin."""
+    return camera_matrix(1000.0, 1000.0, 0.2, 0.0, 0.0)
+
+
+PAPER_BOUNDS = (-512.0, -512.0, 512.0, 512.0)
