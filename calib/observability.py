@@ -139,17 +139,14 @@ class Observability:
         return self
 
 
-def constraint_figure(rows: np.ndarray, rank_tol: float) -> tuple[float, int, np.ndarray]:
-    """(s5 / s1, non-trivial rank, singular values) of an (n, 6) stack of constraint rows."""
-    singular_values = np.linalg.svd(rows, compute_uv=False)
-    if len(singular_values) < REQUIRED_RANK or singular_values[0] == 0:
-        padded = np.zeros(6)
-        padded[: len(singular_values)] = singular_values
-        rank = int(np.sum(singular_values > rank_tol * max(singular_values[0], 1e-300)))
-        return 0.0, min(rank, REQUIRED_RANK), padded
-    figure = float(singular_values[REQUIRED_RANK - 1] / singular_values[0])
-    rank = int(np.sum(singular_values[:REQUIRED_RANK] > rank_tol * singular_values[0]))
-    return figure, rank, singular_values
+def figure_and_rank(singular_values: np.ndarray, rank_tol: float) -> tuple[float, int]:
+    """(s5 / s1, non-trivial rank) from the singular values of a stack of constraint rows."""
+    padded = np.zeros(6)
+    padded[: len(singular_values)] = singular_values
+    if padded[0] == 0:
+        return 0.0, 0
+    rank = int(np.sum(padded[:REQUIRED_RANK] > rank_tol * padded[0]))
+    return float(padded[REQUIRED_RANK - 1] / padded[0]), rank
 
 
 def observability(
@@ -177,9 +174,9 @@ def observability(
             f"the translations of group {index[worst][0] + 1} are {angle:.2f} degrees from orthogonal;"
             f" make them orthogonal within {orthogonality_tol_deg} degrees"
         )
-    figure, rank, singular_values = constraint_figure(pair_constraint_rows(first, second), rank_tol)
-    causes = describe_degeneracy(units) if figure < DEFAULT_MIN_FIGURE else []
-    return Observability(figure, rank, singular_values, len(index), causes)
+    singular_values = np.linalg.svd(pair_constraint_rows(first, second), compute_uv=False)
+    figure, rank = figure_and_rank(singular_values, rank_tol)
+    return Observability(figure, rank, singular_values, len(index), describe_degeneracy(units))
 
 
 def raise_if_degenerate(report: Observability, min_figure: float = DEFAULT_MIN_FIGURE) -> None:
@@ -203,8 +200,8 @@ def raise_if_degenerate(report: Observability, min_figure: float = DEFAULT_MIN_F
         )
     if report.figure < min_figure:
         raise DegenerateMotionError(
-            f"the translations are nearly degenerate (observability {report.figure:.4f},"
-            f" needs {min_figure}){': ' + causes if causes else ''}; add groups in new,"
-            " well-spread directions",
+            f"the translations are nearly degenerate (observability s5/s1 = {report.figure:.4f}, condition"
+            f" number {1.0 / max(report.figure, 1e-300):.0f}; needs s5/s1 >= {min_figure:g})"
+            f"{': ' + causes if causes else ''}; add groups in new, well-spread directions",
             missing_groups=1,
         )

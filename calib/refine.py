@@ -22,8 +22,8 @@ from scipy.optimize import least_squares
 
 from calib.errors import CalibrationError
 from calib.homography import fit_homography
-from calib.intrinsics import PARAMETER_NAMES, Intrinsics, camera_matrix
-from calib.selfcal import LinearSolution, focus_of_expansion, linear_intrinsics, sigma_from_minors
+from calib.intrinsics import PARAMETER_NAMES, Intrinsics, camera_matrix, intrinsic_parameters
+from calib.selfcal import focus_of_expansion, linear_intrinsics, sigma_from_minors
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 _GLOBAL_INTRINSIC = len(PARAMETER_NAMES)
@@ -73,7 +73,7 @@ class RefinedSolution(Intrinsics):
     covariance: np.ndarray
     seed: Intrinsics
     seed_rms_px: float
-    iterations: int
+    evaluations: int
 
 
 class _Layout:
@@ -230,8 +230,8 @@ def initial_parameters(
         base_h = base_h[np.all(np.isfinite(base_h), axis=1)]
         for H, move in zip(H_group, g.moves_mm):
             H = np.asarray(H, float)
-            rank_one = H / sigma_from_minors(H) - np.eye(3)
-            e, a = focus_of_expansion(H)
+            sigma = sigma_from_minors(H)
+            e, a = focus_of_expansion(H, sigma)
             # a ~ K^-T n / d and a.m = d / Z > 0 for points in front, fixing the sign of e.
             if np.mean(base_h @ a) < 0:
                 e = -e
@@ -239,7 +239,7 @@ def initial_parameters(
             camera_direction /= np.linalg.norm(camera_direction)
             stage_direction = -move / np.linalg.norm(move)
             direction_pairs.append((stage_direction, camera_direction))
-            frame_data.append(K_inverse @ rank_one @ K)
+            frame_data.append(K_inverse @ (H / sigma - np.eye(3)) @ K)
     R = _rotation_from_foes(direction_pairs)
     planes = []
     index = 0
@@ -254,8 +254,6 @@ def initial_parameters(
     for g in groups:
         base_h = np.column_stack([g.base_points, np.ones(len(g.base_points))]) @ K_inverse.T
         points.append(base_h[:, :2] / base_h[:, 2:3])
-    from calib.intrinsics import intrinsic_parameters
-
     parts = [intrinsic_parameters(K)]
     if with_distortion:
         parts.append(np.zeros(4))
@@ -284,12 +282,10 @@ def _as_observations(groups: Sequence[TranslationGroup]) -> list[Observations]:
     return converted
 
 
-def _covariance(jacobian: scipy.sparse.csr_matrix, residuals: np.ndarray, count: int) -> np.ndarray:
-    """Covariance of the first ``count`` unknowns: s^2 (J^T J)^-1, with s^2 the residual
-    variance per degree of freedom. Columns are scaled to unit norm before the Cholesky so
-    that pixels-scale and plane-scale unknowns do not ruin its conditioning."""
-    dof = max(len(residuals) - jacobian.shape[1], 1)
-    variance = float(residuals @ residuals) / dof
+def _covariance(jacobian: scipy.sparse.csr_matrix, variance: float, count: int) -> np.ndarray:
+    """Covariance of the first ``count`` unknowns, variance (J^T J)^-1. Columns are scaled to
+    unit norm before the Cholesky so that pixel-scale and plane-scale unknowns do not ruin
+    its conditioning."""
     column_norms = np.sqrt(np.asarray(jacobian.multiply(jacobian).sum(axis=0))).ravel()
     if np.any(column_norms == 0):
         raise CalibrationError("an unknown of the refinement touches no observation")
@@ -353,7 +349,8 @@ def refine(
     )
     K, distortion, R, _, planes, _ = _unpack(result.x, layout)
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
-    covariance = _covariance(result.jac, result.fun, len(names))
+    dof = max(len(result.fun) - len(result.x), 1)
+    covariance = _covariance(result.jac, float(result.fun @ result.fun) / dof, len(names))
     std = dict(zip(names, np.sqrt(np.diag(covariance)).tolist()))
     return RefinedSolution(
         K=K,
@@ -366,5 +363,34 @@ def refine(
         covariance=covariance,
         seed=Intrinsics(seed_K),
         seed_rms_px=float(np.sqrt(np.mean(seed_residuals.reshape(-1, 2) ** 2) * 2)),
-        iterations=int(result.nfev),
+        evaluations=int(result.nfev),
     )
+
+
+def cramer_rao_covariance(
+    groups: Sequence[TranslationGroup],
+    K: np.ndarray,
+    stage_to_camera: np.ndarray,
+    planes: np.ndarray,
+    points: Sequence[np.ndarray],
+    noise_std_px: float,
+    distortion: np.ndarray | None = None,
+) -> np.ndarray:
+    """Cramer-Rao bound on the intrinsics for the refinement's measurement model.
+
+    Evaluated at the given (true) parameters: ``planes`` (G, 3) is n / d of each group's
+    plane in its base camera frame, ``points`` per group the (N, 2) ideal normalised
+    coordinates x / z of each point in the base frame; ``groups`` supply the stage moves and
+    which pixels are observed (their values are not used). Independent pixel noise of
+    ``noise_std_px`` per coordinate. Returns the covariance bound of fu, fv, skew, u0, v0
+    (then k1, k2, p1, p2 when ``distortion`` is given), in the order of ``RefinedSolution``.
+    """
+    observations = _as_observations(groups)
+    with_distortion = distortion is not None
+    layout = _Layout(observations, with_distortion)
+    parts = [intrinsic_parameters(K)]
+    if with_distortion:
+        parts.append(np.asarray(distortion, float))
+    parts += [cv2.Rodrigues(np.asarray(stage_to_camera, float))[0].ravel(), np.ravel(planes), np.concatenate(points).ravel()]
+    count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
+    return _covariance(_jacobian(np.concatenate(parts), layout), noise_std_px**2, count)

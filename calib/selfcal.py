@@ -16,14 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from calib.errors import DegenerateMotionError, NotPositiveDefiniteError
+from calib.errors import NotPositiveDefiniteError
 from calib.intrinsics import Intrinsics
 from calib.normalization import normalizing_transform
 from calib.observability import (
     REQUIRED_RANK,
     Observability,
-    constraint_figure,
     describe_degeneracy,
+    figure_and_rank,
     group_pair_indices,
     pair_constraint_rows,
     raise_if_degenerate,
@@ -103,6 +103,9 @@ def focus_of_expansion(H: np.ndarray, sigma: np.ndarray | None = None) -> tuple[
     return u[..., :, 0], s[..., 0:1] * vt[..., 0, :]
 
 
+_SIGMA_METHODS = {"minors": sigma_from_minors, "eigenvalues": sigma_from_eigenvalues}
+
+
 @dataclass(frozen=True)
 class LinearSolution(Intrinsics):
     """The linear estimate with what the solve saw.
@@ -156,6 +159,7 @@ def linear_intrinsics(
     image_size: tuple[float, float] | None = None,
     image_center: tuple[float, float] | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
+    sigma_method: str = "minors",
 ) -> LinearSolution:
     """K from groups of homographies of mutually orthogonal translations, paper 000 sec. 4.
 
@@ -165,7 +169,8 @@ def linear_intrinsics(
     paper's 3.2.1). Different groups may view different planes. ``image_size`` (width,
     height) turns on the normalisation of ``calib.normalization``, which the SVD needs to be
     accurate; ``image_center`` overrides the centre it uses (e.g. (0, 0) for coordinates
-    already centred).
+    already centred). ``sigma_method`` "eigenvalues" swaps in ``sigma_from_eigenvalues``
+    (for comparison only: see ``sigma_from_minors``).
 
     Steps: sigma from the minors (eq. (7)); the rank-one factor e of H / sigma - I; one row
     e1^T w e2 = 0 per orthogonal pair (eq. (10), (14)); the least-squares null vector of the
@@ -181,31 +186,20 @@ def linear_intrinsics(
     N = np.eye(3) if image_size is None else normalizing_transform(image_size, image_center)
     H = np.concatenate(stacked) if stacked else np.empty((0, 3, 3))
     H_normalised = N @ H @ np.linalg.inv(N)
-    sigma = sigma_from_minors(H_normalised)
+    if sigma_method not in _SIGMA_METHODS:
+        raise ValueError(f"sigma_method must be one of {sorted(_SIGMA_METHODS)}, got {sigma_method!r}")
+    sigma = _SIGMA_METHODS[sigma_method](H_normalised)
     foe, _ = focus_of_expansion(H_normalised, sigma)
     offsets = np.cumsum([0] + sizes)
     first = np.array([foe[offsets[g] + i] for g, i, _ in index]).reshape(-1, 3)
     second = np.array([foe[offsets[g] + j] for g, _, j in index]).reshape(-1, 3)
     rows = pair_constraint_rows(first, second)
-    report = None
-    if len(index) < REQUIRED_RANK:
-        report = Observability(0.0, 0, np.zeros(6), len(index))
-    else:
-        figure, rank, singular_values = constraint_figure(rows, 1.0 / max_condition)
-        if figure < 1.0 / max_condition:
-            by_group = [foe[offsets[g] : offsets[g + 1]] for g in range(len(sizes))]
-            report = Observability(figure, rank, singular_values, len(index), describe_degeneracy(by_group))
-    if report is not None:
-        try:
-            raise_if_degenerate(report, min_figure=1.0 / max_condition)
-        except DegenerateMotionError as error:
-            if report.rank == REQUIRED_RANK and report.pair_count >= REQUIRED_RANK:
-                raise DegenerateMotionError(
-                    f"{error} (condition number {1.0 / max(report.figure, 1e-300):.0f}, at most {max_condition:.0f})",
-                    error.missing_groups,
-                ) from None
-            raise
     _, singular_values, vt = np.linalg.svd(rows)
+    figure, rank = figure_and_rank(singular_values, 1.0 / max_condition)
+    if len(index) < REQUIRED_RANK or figure < 1.0 / max_condition:
+        by_group = [foe[offsets[g] : offsets[g + 1]] for g in range(len(sizes))]
+        causes = describe_degeneracy(by_group) if by_group else []
+        raise_if_degenerate(Observability(figure, rank, singular_values, len(index), causes), 1.0 / max_condition)
     C = symmetric_from_coordinates(vt[-1])
     if np.trace(C) < 0:
         C = -C
