@@ -99,6 +99,11 @@ def noise_trial(job):
         refined = refine(scene.groups, seed=linear, homographies=homographies)
         record["refine_s"] = time.perf_counter() - start
         record["refined"] = refined.parameters() - TRUTH
+    if groups == 5:
+        # The same solve without the conditioning guard: what the paper's spread is made of.
+        record["unguarded"], record["unguarded_failure"], _ = solve_linear(
+            homographies, image_size=IMAGE_SIZE, image_center=CENTER, max_condition=np.inf
+        )
     if groups == 8:
         planes = np.array([g.plane_normal / g.plane_distance_mm for g in scene.groups])
         points = [g.points_camera_mm[:, :2] / g.points_camera_mm[:, 2:3] for g in scene.groups]
@@ -180,6 +185,11 @@ def main() -> int:
             linear_rms = _common.rms(linear)
             print(format_row("  linear RMS", linear_rms))
             print(format_row("  refined RMS", _common.rms(refined)))
+            if groups == 5:
+                unguarded = [r["unguarded"] for r in cell if r["unguarded"] is not None]
+                indefinite = sum(1 for r in cell if r["unguarded_failure"])
+                print(format_row("  linear RMS, unguarded", _common.rms(unguarded))
+                      + f"   (no refusal: {indefinite} not positive definite, {len(unguarded)} solved)")
             if groups == 8:
                 crb = np.sqrt(np.mean([r["crb_variance"] for r in cell], axis=0))
                 print(format_row("  Cramer-Rao bound", crb))
