@@ -282,22 +282,40 @@ def _as_observations(groups: Sequence[TranslationGroup]) -> list[Observations]:
     return converted
 
 
-def _covariance(jacobian: scipy.sparse.csr_matrix, variance: float, count: int) -> np.ndarray:
-    """Covariance of the first ``count`` unknowns, variance (J^T J)^-1. Columns are scaled to
-    unit norm before the Cholesky so that pixel-scale and plane-scale unknowns do not ruin
-    its conditioning."""
+def _covariance(jacobian: scipy.sparse.csr_matrix, variance: float, count: int, point_start: int) -> np.ndarray:
+    """Covariance of the first ``count`` unknowns, variance (J^T J)^-1, marginalised over the
+    points by the Schur complement: each point's two columns touch only the unknowns before
+    ``point_start`` and itself, so its 2x2 block is eliminated in closed form and only the
+    small global-and-plane system is factored. Columns are scaled to unit norm first so that
+    pixel-scale and plane-scale unknowns do not ruin the conditioning."""
     column_norms = np.sqrt(np.asarray(jacobian.multiply(jacobian).sum(axis=0))).ravel()
     if np.any(column_norms == 0):
         raise CalibrationError("an unknown of the refinement touches no observation")
-    scaled = jacobian @ scipy.sparse.diags(1.0 / column_norms)
-    normal = (scaled.T @ scaled).toarray()
+    scaled = (jacobian @ scipy.sparse.diags(1.0 / column_norms)).tocsc()
+    globals_part = scaled[:, :point_start].toarray()
+    points_part = scaled[:, point_start:]
+    cross = (points_part.T @ globals_part).reshape(-1, 2, point_start)  # (P, 2, G)
+    point_normal = (points_part.T @ points_part).tocsr()
+    first = np.arange(0, point_normal.shape[0], 2)
+    blocks = np.empty((len(first), 2, 2))
+    blocks[:, 0, 0] = np.asarray(point_normal[first, first]).ravel()
+    blocks[:, 0, 1] = blocks[:, 1, 0] = np.asarray(point_normal[first, first + 1]).ravel()
+    blocks[:, 1, 1] = np.asarray(point_normal[first + 1, first + 1]).ravel()
+    determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
+    if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
+        raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
+    inverse_blocks = np.empty_like(blocks)
+    inverse_blocks[:, 0, 0] = blocks[:, 1, 1] / determinant
+    inverse_blocks[:, 1, 1] = blocks[:, 0, 0] / determinant
+    inverse_blocks[:, 0, 1] = inverse_blocks[:, 1, 0] = -blocks[:, 0, 1] / determinant
+    reduced = globals_part.T @ globals_part - np.einsum("pig,pij,pjh->gh", cross, inverse_blocks, cross)
     try:
-        factor = scipy.linalg.cho_factor(normal)
+        factor = scipy.linalg.cho_factor(reduced)
     except np.linalg.LinAlgError as error:
         raise CalibrationError(
             "the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns"
         ) from error
-    selector = np.zeros((normal.shape[0], count))
+    selector = np.zeros((point_start, count))
     selector[:count, :count] = np.eye(count)
     inverse_columns = scipy.linalg.cho_solve(factor, selector)[:count]
     scale = 1.0 / column_norms[:count]
@@ -350,7 +368,7 @@ def refine(
     K, distortion, R, _, planes, _ = _unpack(result.x, layout)
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
     dof = max(len(result.fun) - len(result.x), 1)
-    covariance = _covariance(result.jac, float(result.fun @ result.fun) / dof, len(names))
+    covariance = _covariance(result.jac, float(result.fun @ result.fun) / dof, len(names), layout.point_start)
     std = dict(zip(names, np.sqrt(np.diag(covariance)).tolist()))
     return RefinedSolution(
         K=K,
@@ -393,4 +411,4 @@ def cramer_rao_covariance(
         parts.append(np.asarray(distortion, float))
     parts += [cv2.Rodrigues(np.asarray(stage_to_camera, float))[0].ravel(), np.ravel(planes), np.concatenate(points).ravel()]
     count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
-    return _covariance(_jacobian(np.concatenate(parts), layout), noise_std_px**2, count)
+    return _covariance(_jacobian(np.concatenate(parts), layout), noise_std_px**2, count, layout.point_start)

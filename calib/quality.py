@@ -1,0 +1,49 @@
+"""Image checks that reject a frame before matching, each with a reason a person can act on."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+BLACK_PERCENTILE_LIMIT = 0.05
+SATURATED_FRACTION_LIMIT = 0.02
+FEATURELESS_STD_LIMIT = 0.01
+BLUR_RATIO_LIMIT = 0.35
+
+
+def full_scale(image: np.ndarray) -> float:
+    return 65535.0 if image.dtype == np.uint16 else 255.0 if image.dtype == np.uint8 else float(np.max(image) or 1.0)
+
+
+def sharpness(image: np.ndarray) -> float:
+    """Mean squared Laplacian response over the variance of the image: detail per contrast,
+    so that a dim frame is not mistaken for a blurred one."""
+    values = image.astype(np.float32)
+    variance = float(values.var())
+    if variance == 0:
+        return 0.0
+    return float(np.mean(cv2.Laplacian(values, cv2.CV_32F, ksize=3) ** 2) / variance)
+
+
+def exposure_problem(image: np.ndarray) -> str | None:
+    """Why a frame cannot be used on its own merits (black, saturated, featureless), or None."""
+    scale = full_scale(image)
+    values = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if np.percentile(values, 99) < BLACK_PERCENTILE_LIMIT * scale:
+        return "black (99% of pixels below 5% of full scale): check the lens cap, light and exposure"
+    saturated = float(np.mean(values >= scale))
+    if saturated > SATURATED_FRACTION_LIMIT:
+        return f"saturated ({100 * saturated:.1f}% of pixels at full scale): reduce exposure or gain"
+    if float(values.std()) < FEATURELESS_STD_LIMIT * scale:
+        return "featureless (contrast under 1% of full scale): the camera sees no texture"
+    return None
+
+
+def blur_problem(frame_sharpness: float, reference_sharpness: float) -> str | None:
+    """Why a frame is too blurred compared with the sequence's typical sharpness, or None."""
+    if reference_sharpness > 0 and frame_sharpness < BLUR_RATIO_LIMIT * reference_sharpness:
+        return (
+            f"blurred (sharpness {frame_sharpness / reference_sharpness:.2f} of the sequence's median):"
+            " check focus, and that the stage had settled before the grab"
+        )
+    return None

@@ -1,0 +1,274 @@
+"""Calibration from a captured sequence: frames with the stage positions they were taken at.
+
+Each group is one base frame and two or three moved frames whose stage moves from the base
+are mutually orthogonal. Frames that are black, saturated, featureless, blurred, poorly
+matched or not related to the base by a pure translation are rejected by name with the
+reason; a group left with fewer than two moves is dropped; the calibration proceeds when
+enough groups remain and says what it left out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from calib import features
+from calib.errors import CalibrationError, DegenerateMotionError
+from calib.normalization import normalizing_transform
+from calib.pipeline import TranslationCalibration
+from calib.quality import blur_problem, exposure_problem, sharpness
+from calib.refine import Observations, refine
+from calib.selfcal import linear_intrinsics, sigma_from_minors
+
+MIN_TRACKS = 30
+# s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
+# of its base at all. Measured on rendered frames: a pure translation gives 1e-5 without
+# distortion but 0.09 with k1 = -0.08 (the homography absorbs the lens), a 0.5 degree turn
+# adds 0.015; so this screen only catches gross changes, and the subtle ones are caught by
+# their reprojection error after the refinement (``OUTLIER_FRAME_FACTOR``).
+MAX_NON_TRANSLATION = 0.25
+# A frame whose RMS reprojection error exceeds this multiple of the median frame's (and
+# ``OUTLIER_FRAME_FLOOR_PX``) does not fit a pure translation by its recorded stage move:
+# measured, a 0.1 degree camera turn during a move gives 1.7 px against 0.03 px.
+OUTLIER_FRAME_FACTOR = 4.0
+OUTLIER_FRAME_FLOOR_PX = 0.3
+MAX_ORTHOGONALITY_ERROR_DEG = 0.5
+
+
+@dataclass(frozen=True)
+class CapturedFrame:
+    """One frame of a sequence: the image, the read-back stage position (mm, stage axes),
+    its group, its role in the group, and the name reports use for it."""
+
+    image: np.ndarray
+    stage_position_mm: np.ndarray
+    group: int
+    role: Literal["base", "move"]
+    name: str
+
+
+@dataclass
+class FrameReport:
+    name: str
+    group: int
+    role: str
+    used: bool = True
+    reason: str | None = None
+    sharpness: float = 0.0
+    tentative_matches: int = 0
+    tracked: int = 0
+    homography_rms_px: float = float("nan")
+    non_translation: float = float("nan")
+
+
+@dataclass(frozen=True)
+class SequenceCalibration(TranslationCalibration):
+    """The linear and refined estimates, with a report per frame and what was left out."""
+
+    frames: list[FrameReport] = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+    groups_used: list[int] = field(default_factory=list)
+
+    @property
+    def frames_used(self) -> int:
+        return sum(1 for f in self.frames if f.used)
+
+    @property
+    def frames_rejected(self) -> int:
+        return sum(1 for f in self.frames if not f.used)
+
+
+def non_translation(H: np.ndarray, image_size: tuple[int, int]) -> float:
+    """s2 / s1 of H / sigma - I in normalised coordinates: 0 for a pure translation."""
+    N = normalizing_transform(image_size)
+    normalised = N @ H @ np.linalg.inv(N)
+    singular_values = np.linalg.svd(normalised / sigma_from_minors(normalised) - np.eye(3), compute_uv=False)
+    return float(singular_values[1] / singular_values[0])
+
+
+def _groups(frames: Sequence[CapturedFrame]) -> dict[int, tuple[CapturedFrame, list[CapturedFrame]]]:
+    grouped: dict[int, tuple[list[CapturedFrame], list[CapturedFrame]]] = {}
+    for frame in frames:
+        bases, moves = grouped.setdefault(frame.group, ([], []))
+        (bases if frame.role == "base" else moves).append(frame)
+    result = {}
+    for group, (bases, moves) in grouped.items():
+        if len(bases) != 1:
+            raise ValueError(f"group {group} has {len(bases)} base frames; each group needs exactly one")
+        if len(moves) not in (2, 3):
+            raise ValueError(f"group {group} has {len(moves)} moved frames; each group needs 2 or 3")
+        result[group] = (bases[0], moves)
+    return result
+
+
+def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
+    units = moves_mm / np.linalg.norm(moves_mm, axis=1, keepdims=True)
+    for i in range(len(units)):
+        for j in range(i + 1, len(units)):
+            angle = np.degrees(np.arccos(np.clip(abs(units[i] @ units[j]), 0.0, 1.0)))
+            if 90.0 - angle > MAX_ORTHOGONALITY_ERROR_DEG:
+                raise ValueError(
+                    f"group {group}: the stage moves of its frames are {angle:.2f} degrees apart, not orthogonal"
+                    f" (within {MAX_ORTHOGONALITY_ERROR_DEG} degrees)"
+                )
+
+
+def calibrate_sequence(
+    frames: Sequence[CapturedFrame], with_distortion: bool = True, max_tracks_per_group: int = 800
+) -> SequenceCalibration:
+    """Track, check, solve linearly and refine; see the module docstring.
+
+    Raises ValueError for a malformed sequence (the message names the group), and
+    DegenerateMotionError when too few usable groups remain (naming what was rejected).
+    """
+    if not frames:
+        raise ValueError("the sequence has no frames")
+    height, width = frames[0].image.shape[:2]
+    image_size = (width, height)
+    for frame in frames:
+        if frame.image.shape[:2] != (height, width):
+            raise ValueError(f"{frame.name} is {frame.image.shape[1]}x{frame.image.shape[0]}, the others {width}x{height}")
+    groups = _groups(frames)
+    reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
+    for frame in frames:
+        reports[frame.name].sharpness = sharpness(features.to_gray8(frame.image))
+        problem = exposure_problem(frame.image)
+        if problem:
+            _reject(reports[frame.name], problem)
+    reference = float(np.median([r.sharpness for r in reports.values() if r.used] or [0.0]))
+    for report in reports.values():
+        if report.used:
+            problem = blur_problem(report.sharpness, reference)
+            if problem:
+                _reject(report, problem)
+
+    accepted: dict[int, _GroupTracks] = {}
+    messages: list[str] = []
+    for group, (base, moves) in sorted(groups.items()):
+        moves_mm = np.array([np.asarray(m.stage_position_mm, float) - np.asarray(base.stage_position_mm, float) for m in moves])
+        _check_orthogonal(group, moves_mm)
+        tracks = _track_group(base, moves, moves_mm, reports, image_size)
+        if tracks is not None:
+            accepted[group] = tracks
+    while True:
+        for group in list(accepted):
+            usable = [i for i, name in enumerate(accepted[group].names) if reports[name].used]
+            if len(usable) < 2:
+                for name in accepted[group].names:
+                    if reports[name].used:
+                        _reject(reports[name], "its group has fewer than two usable moves left")
+                del accepted[group]
+                messages.append(f"group {group} dropped: fewer than two usable moved frames remain")
+            elif len(usable) < len(accepted[group].names):
+                accepted[group] = accepted[group].subset(usable)
+        rejected = [r for r in reports.values() if not r.used]
+        summary = f"{len(rejected)} of {len(reports)} frames rejected: " + "; ".join(f"{r.name}: {r.reason}" for r in rejected)
+        try:
+            linear = linear_intrinsics([t.homographies for t in accepted.values()], image_size=image_size)
+        except DegenerateMotionError as error:
+            raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
+        observations = [t.observations() for t in accepted.values()]
+        refined = refine(observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()])
+        if not _reject_inconsistent_frames(refined, accepted, groups, reports):
+            break
+    if rejected:
+        messages.insert(0, summary)
+        messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
+    return SequenceCalibration(
+        linear=linear, refined=refined, frames=list(reports.values()), messages=messages, groups_used=list(accepted)
+    )
+
+
+@dataclass(frozen=True)
+class _GroupTracks:
+    """The usable moved frames of a group: names, moves, tracked points, homographies."""
+
+    base_name: str
+    base_points: np.ndarray
+    names: list[str]
+    moves_mm: np.ndarray
+    moved_points: np.ndarray
+    homographies: list[np.ndarray]
+
+    def subset(self, keep: list[int]) -> _GroupTracks:
+        return _GroupTracks(
+            self.base_name, self.base_points, [self.names[i] for i in keep], self.moves_mm[keep],
+            self.moved_points[keep], [self.homographies[i] for i in keep],
+        )
+
+    def observations(self) -> Observations:
+        seen = np.any(np.all(np.isfinite(self.moved_points), axis=2), axis=0)
+        return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
+
+
+def _track_group(base, moves, moves_mm, reports, image_size) -> _GroupTracks | None:
+    """Track the base frame's corners into each usable moved frame, rejecting by name."""
+    if not reports[base.name].used:
+        for move in moves:
+            _reject(reports[move.name], f"its group's base frame {base.name} was rejected")
+        return None
+    base_features = features.describe(base.image)
+    corners = features.base_corners(base_features)
+    kept = []
+    for index, move in enumerate(moves):
+        report = reports[move.name]
+        if not report.used:
+            continue
+        try:
+            tracked = features.track(base_features, features.describe(move.image), corners)
+        except CalibrationError as error:
+            _reject(report, f"not matched to base frame {base.name}: {error}")
+            continue
+        report.tentative_matches, report.tracked = tracked.tentative_matches, tracked.tracked
+        report.homography_rms_px = tracked.rms_px
+        report.non_translation = non_translation(tracked.homography, image_size)
+        if tracked.tracked < MIN_TRACKS:
+            _reject(report, f"too few tracked points ({tracked.tracked}, at least {MIN_TRACKS} needed)")
+        elif report.non_translation > MAX_NON_TRANSLATION:
+            _reject(
+                report,
+                f"not a translation of base frame {base.name} (rotation residual {report.non_translation:.3f}"
+                f" > {MAX_NON_TRANSLATION}): the camera turned or the scene changed",
+            )
+        else:
+            kept.append((index, tracked))
+    if not kept:
+        return None
+    return _GroupTracks(
+        base.name, corners, [moves[i].name for i, _ in kept], moves_mm[[i for i, _ in kept]],
+        np.array([t.moved_points for _, t in kept]), [t.homography for _, t in kept],
+    )
+
+
+def _reject_inconsistent_frames(refined, accepted: dict[int, _GroupTracks], groups, reports) -> bool:
+    """Reject the frames whose reprojection error marks them as not a pure translation by
+    their recorded move; True when any was rejected (the solve is then repeated)."""
+    per_frame = [(group, position, rms) for group, values in zip(accepted, refined.frame_rms_px) for position, rms in enumerate(values)]
+    median = float(np.median([rms for _, _, rms in per_frame]))
+    limit = max(OUTLIER_FRAME_FACTOR * median, OUTLIER_FRAME_FLOOR_PX)
+    changed = False
+    for group, position, rms in per_frame:
+        if rms <= limit:
+            continue
+        tracks = accepted[group]
+        reason = (
+            f"does not fit a pure translation by its recorded stage move (reprojection RMS {rms:.2f} px, median"
+            f" frame {median:.2f} px): the camera turned, the stage missed its position, or the scene moved"
+        )
+        if position == 0:
+            _reject(reports[tracks.base_name], reason)
+            for name in tracks.names:
+                if reports[name].used:
+                    _reject(reports[name], f"its group's base frame {tracks.base_name} was rejected")
+        else:
+            _reject(reports[tracks.names[position - 1]], reason)
+        changed = True
+    return changed
+
+
+def _reject(report: FrameReport, reason: str) -> None:
+    report.used = False
+    report.reason = reason

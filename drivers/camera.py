@@ -1,0 +1,38 @@
+"""The camera interface every camera driver (and the fake camera) implements."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One grabbed image.
+
+    ``image`` is (H, W) or (H, W, C), uint8 or uint16, as the device delivered it;
+    ``timestamp_s`` is the host's monotonic clock at the moment the frame was received;
+    ``metadata`` holds what the device knows about it (exposure, gain, device ids, ...).
+    """
+
+    image: np.ndarray
+    timestamp_s: float
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def bit_depth(self) -> int:
+        return 16 if self.image.dtype == np.uint16 else 8
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """A source of frames. Exposure and gain are optional device features."""
+
+    def grab(self) -> Frame:
+        """Acquire one new frame (never a stale one)."""
+        ...
+
+    def close(self) -> None:
+        ...

@@ -1,0 +1,56 @@
+"""A camera that renders the simulated world from wherever the fake stage has put it."""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+from drivers.camera import Frame
+from fakes.render import Renderer
+from fakes.world import World
+
+
+class FakeCamera:
+    """Implements ``drivers.camera.Camera``: each ``grab()`` renders ``world`` at its current
+    ``stage_position_mm`` (which the stage simulators move), with fresh sensor noise."""
+
+    def __init__(self, world: World, camera_id: str = "fake-0") -> None:
+        self.world = world
+        self.camera_id = camera_id
+        self._renderer = Renderer(world)
+        self._counter = itertools.count()
+        self._closed = False
+
+    @property
+    def exposure(self) -> float:
+        """Relative exposure (1.0 maps albedo 1 to full scale)."""
+        return self.world.photometry.exposure
+
+    @exposure.setter
+    def exposure(self, value: float) -> None:
+        self.world.photometry = self.world.photometry.model_copy(update={"exposure": float(value)})
+
+    def grab(self) -> Frame:
+        if self._closed:
+            raise RuntimeError(f"camera {self.camera_id} is closed")
+        position = tuple(self.world.stage_position_mm)
+        image = self._renderer.render(self.world)
+        return Frame(
+            image=image,
+            timestamp_s=time.monotonic(),
+            metadata={
+                "camera_id": self.camera_id,
+                "frame_index": next(self._counter),
+                "stage_position_mm": position,
+                "exposure": self.exposure,
+            },
+        )
+
+    def close(self) -> None:
+        self._closed = True
+
+    def __enter__(self) -> FakeCamera:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()

@@ -1,0 +1,206 @@
+"""The ground truth of a simulated rig: camera, lens, mount, stage position and scene.
+
+Frames: the *world* frame is the stage's own axes with the origin at the stage's home, in
+mm. The camera centre is ``stage_position_mm + mount.offset_mm``; a world point X is
+``R (X - centre)`` in camera coordinates, with ``R`` = ``mount.stage_to_camera`` (the
+rotation from stage axes to camera axes; camera x right, y down, z forward). So a stage
+move delta shifts the scene by ``-R delta`` in camera coordinates, as the calibration
+assumes.
+
+A world is saved as JSON (schema in ``docs/world-format.md``) and loaded back with full
+validation, so a scenario can be shared and replayed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from scipy.spatial.transform import Rotation
+
+WORLD_SCHEMA_VERSION = 1
+
+Vector3 = tuple[float, float, float]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class CameraModel(_Model):
+    """True intrinsics (pixels; origin at the top-left pixel's centre) and lens distortion
+    in OpenCV's radial-tangential convention (k1, k2, p1, p2, k3)."""
+
+    width_px: int = Field(gt=0)
+    height_px: int = Field(gt=0)
+    fu: float = Field(gt=0)
+    fv: float = Field(gt=0)
+    skew: float = 0.0
+    u0: float
+    v0: float
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fu, self.skew, self.u0], [0.0, self.fv, self.v0], [0.0, 0.0, 1.0]])
+
+    @property
+    def has_distortion(self) -> bool:
+        return any(c != 0.0 for c in self.distortion)
+
+
+class Mount(_Model):
+    """How the camera sits on the stage: ``rotation_deg`` is the rotation vector (degrees)
+    of the stage-to-camera rotation R, ``offset_mm`` the camera centre relative to the
+    stage carriage, in stage axes."""
+
+    rotation_deg: Vector3 = (0.0, 0.0, 0.0)
+    offset_mm: Vector3 = (0.0, 0.0, 0.0)
+
+    @property
+    def stage_to_camera(self) -> np.ndarray:
+        return Rotation.from_rotvec(np.radians(self.rotation_deg)).as_matrix()
+
+
+class NoiseTexture(_Model):
+    """Band-limited multi-octave noise with sharpened contrast: blobs and corners at every
+    scale from ``finest_mm`` up, for feature matching under zoom."""
+
+    kind: Literal["noise"] = "noise"
+    seed: int = 0
+    texel_mm: float = Field(0.75, gt=0)
+    finest_mm: float = Field(1.5, gt=0)
+    contrast: float = Field(2.0, gt=0)
+
+
+class CheckerboardTexture(_Model):
+    """A checkerboard of ``columns`` x ``rows`` squares (so (columns-1) x (rows-1) inner
+    corners) with a white margin of ``margin_squares``; rendered analytically, so corners
+    are exact. The plane's local origin is the board's centre."""
+
+    kind: Literal["checkerboard"] = "checkerboard"
+    square_mm: float = Field(30.0, gt=0)
+    columns: int = Field(10, ge=2)
+    rows: int = Field(7, ge=2)
+    margin_squares: float = Field(1.0, ge=0)
+    dark: float = Field(0.08, ge=0, le=1)
+    light: float = Field(0.92, ge=0, le=1)
+
+    def inner_corners_mm(self) -> np.ndarray:
+        """(rows-1) * (columns-1) inner corners in plane coordinates (mm), row-major, in the
+        order ``cv2.findChessboardCorners`` reports them for pattern size (columns-1, rows-1)."""
+        xs = (np.arange(1, self.columns) - self.columns / 2.0) * self.square_mm
+        ys = (np.arange(1, self.rows) - self.rows / 2.0) * self.square_mm
+        grid_x, grid_y = np.meshgrid(xs, ys)
+        return np.column_stack([grid_x.ravel(), grid_y.ravel()])
+
+
+class Plane(_Model):
+    """A textured rectangle. ``center_mm`` in world coordinates; ``rotation_deg`` is the
+    rotation vector (degrees) taking the plane's local axes (x, y in the plane, z its
+    normal) to world axes; ``size_mm`` its extent along local x and y."""
+
+    name: str = "plane"
+    center_mm: Vector3
+    rotation_deg: Vector3 = (0.0, 0.0, 0.0)
+    size_mm: tuple[float, float] = (2000.0, 2000.0)
+    texture: NoiseTexture | CheckerboardTexture = Field(default_factory=NoiseTexture, discriminator="kind")
+
+    @field_validator("size_mm")
+    @classmethod
+    def _positive_size(cls, value: tuple[float, float]) -> tuple[float, float]:
+        if min(value) <= 0:
+            raise ValueError("both sides must be positive")
+        return value
+
+    @property
+    def axes(self) -> np.ndarray:
+        """(3, 3): rows are the plane's local x, y and normal in world coordinates."""
+        return Rotation.from_rotvec(np.radians(self.rotation_deg)).as_matrix().T
+
+
+class Photometry(_Model):
+    """How light becomes counts. Signal is albedo x exposure x vignetting (fraction of full
+    scale); shot noise (Poisson, approximated as Gaussian) from ``full_well_e``; read noise
+    as a fraction of full scale; optional Gaussian defocus blur (pixels, 1-sigma);
+    vignetting as cos^4 falloff scaled by ``vignetting`` (0 = none, 1 = natural)."""
+
+    bit_depth: Literal[8, 16] = 8
+    exposure: float = Field(1.0, gt=0)
+    read_noise: float = Field(0.01, ge=0)
+    shot_noise: bool = True
+    full_well_e: float = Field(20000.0, gt=0)
+    defocus_px: float = Field(0.0, ge=0)
+    vignetting: float = Field(0.0, ge=0, le=1)
+    background: float = Field(0.03, ge=0, le=1)
+
+
+class World(_Model):
+    """Everything the fakes need to produce what real hardware would."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    schema_version: Literal[1] = WORLD_SCHEMA_VERSION
+    seed: int = 0
+    camera: CameraModel
+    mount: Mount = Field(default_factory=Mount)
+    stage_position_mm: Vector3 = (0.0, 0.0, 0.0)
+    planes: list[Plane] = Field(min_length=1)
+    photometry: Photometry = Field(default_factory=Photometry)
+
+    @model_validator(mode="after")
+    def _unique_plane_names(self) -> World:
+        names = [p.name for p in self.planes]
+        if len(set(names)) != len(names):
+            raise ValueError(f"plane names must be unique, got {names}")
+        return self
+
+    def camera_pose(self, stage_position_mm: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(R, centre): a world point X is R @ (X - centre) in camera coordinates."""
+        position = np.asarray(self.stage_position_mm if stage_position_mm is None else stage_position_mm, float)
+        return self.mount.stage_to_camera, position + np.asarray(self.mount.offset_mm, float)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the world as JSON, atomically (a temporary file renamed into place)."""
+        target = Path(path)
+        text = json.dumps(self.model_dump(mode="json"), indent=2) + "\n"
+        handle, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(handle, "w") as stream:
+                stream.write(text)
+                stream.flush()
+                os.fsync(stream.fileno())
+            os.replace(temporary, target)
+        except BaseException:
+            Path(temporary).unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> World:
+        """Read and validate a world file; pydantic's ValidationError names bad fields."""
+        return cls.model_validate_json(Path(path).read_text())
+
+
+def default_world(seed: int = 0) -> World:
+    """The built-in fake rig: the paper's camera (1024 x 1024, f = 1000, skew 0.2, principal
+    point at the centre) on a slightly rotated mount, facing a textured wall 1000 mm away
+    whose normal is tilted 20 degrees from the optical axis."""
+    return World(
+        seed=seed,
+        camera=CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),
+        mount=Mount(rotation_deg=(2.0, -3.0, 1.5)),
+        planes=[
+            Plane(
+                name="wall",
+                center_mm=(0.0, 0.0, 1000.0),
+                rotation_deg=(0.0, 20.0, 0.0),
+                size_mm=(3000.0, 3000.0),
+                texture=NoiseTexture(seed=seed),
+            )
+        ],
+    )
