@@ -1,0 +1,45 @@
+import json
+
+import pytest
+from pydantic import ValidationError
+
+from fakes.world import CheckerboardTexture, Plane, World, default_world
+
+
+def test_a_world_survives_a_round_trip_through_its_file(tmp_path):
+    world = default_world(seed=4)
+    world.planes.append(Plane(name="board", center_mm=(0, 0, 700), texture=CheckerboardTexture(columns=9, rows=6)))
+    world.stage_position_mm = (10.0, -5.0, 2.5)
+    path = tmp_path / "world.json"
+    world.save(path)
+    loaded = World.load(path)
+    assert loaded == world
+    assert json.loads(path.read_text())["schema_version"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["world.json"]
+
+
+def test_a_broken_world_file_names_the_field(tmp_path):
+    data = default_world().model_dump(mode="json")
+    data["camera"]["fu"] = -3
+    data["planes"][0]["texture"]["kind"] = "marble"
+    path = tmp_path / "world.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValidationError) as raised:
+        World.load(path)
+    locations = {".".join(str(p) for p in error["loc"]) for error in raised.value.errors()}
+    assert "camera.fu" in locations
+    assert any(location.startswith("planes.0.texture") for location in locations)
+
+
+def test_plane_names_must_be_unique():
+    world = default_world()
+    with pytest.raises(ValidationError, match="plane names must be unique"):
+        World(camera=world.camera, planes=[world.planes[0], world.planes[0]])
+
+
+def test_the_camera_pose_follows_the_stage():
+    world = default_world()
+    world.mount = world.mount.model_copy(update={"offset_mm": (5.0, 0.0, -20.0)})
+    rotation, centre = world.camera_pose((100.0, 50.0, 0.0))
+    assert centre.tolist() == [105.0, 50.0, -20.0]
+    assert abs(abs(float((rotation @ rotation.T).trace())) - 3.0) < 1e-12
