@@ -135,3 +135,33 @@ def track(
     rejected = np.flatnonzero(good)[~fit.inliers]
     moved_points[rejected] = np.nan
     return FrameTracks(moved_points, H, tentative, coarse_inliers, int(fit.inlier_count), fit.rms_px)
+
+
+def track_through_map(
+    base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, map_x: np.ndarray, map_y: np.ndarray,
+    max_fb_px: float = 0.1, max_residual_px: float = 1.0,
+) -> np.ndarray:
+    """Re-track base ``corners`` through a dense model of the motion.
+
+    ``map_x``, ``map_y`` (H, W) float32 give, for every base pixel, where the model puts it
+    in the moved frame (lens distortion included, which no homography can). The moved frame
+    resampled through them looks like the base frame, so Lucas-Kanade only measures the
+    model's small residual, without the bias a residual warp leaves. Returns (N, 2) moved
+    pixels, NaN where tracking failed or the residual exceeds ``max_residual_px``.
+    """
+    warped = cv2.remap(moved.gray, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    start = corners.astype(np.float32).reshape(-1, 1, 2)
+    forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=1, criteria=LK_CRITERIA)
+    backward, back_status, _ = cv2.calcOpticalFlowPyrLK(warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=1, criteria=LK_CRITERIA)
+    residual = (forward - start).reshape(-1, 2)
+    disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
+    good = (
+        (status.ravel() == 1) & (back_status.ravel() == 1) & (disagreement < max_fb_px)
+        & (np.linalg.norm(residual, axis=1) < max_residual_px)
+    )
+    query = forward.reshape(1, -1, 2)
+    moved_x = cv2.remap(map_x, query[..., 0], query[..., 1], cv2.INTER_LINEAR).ravel()
+    moved_y = cv2.remap(map_y, query[..., 0], query[..., 1], cv2.INTER_LINEAR).ravel()
+    moved_points = np.column_stack([moved_x, moved_y]).astype(np.float64)
+    moved_points[~good] = np.nan
+    return moved_points

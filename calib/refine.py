@@ -131,6 +131,46 @@ def _unpack(x: np.ndarray, layout: _Layout):
     return K, distortion, R, dR.reshape(3, 3, 3), planes, points
 
 
+def _to_pixels(K: np.ndarray, distortion: np.ndarray, x_n: np.ndarray, y_n: np.ndarray):
+    """Pixels of ideal normalised coordinates through (k1, k2, p1, p2) and K, with the
+    intermediate terms the Jacobian reuses."""
+    k1, k2, p1, p2 = distortion
+    r2 = x_n * x_n + y_n * y_n
+    radial = 1.0 + k1 * r2 + k2 * r2 * r2
+    x_d = x_n * radial + 2.0 * p1 * x_n * y_n + p2 * (r2 + 2.0 * x_n * x_n)
+    y_d = y_n * radial + p1 * (r2 + 2.0 * y_n * y_n) + 2.0 * p2 * x_n * y_n
+    pixels = np.column_stack([K[0, 0] * x_d + K[0, 1] * y_d + K[0, 2], K[1, 1] * y_d + K[1, 2]])
+    return pixels, (x_d, y_d, r2, radial)
+
+
+def ideal_coordinates(pixels: np.ndarray, K: np.ndarray, distortion: np.ndarray) -> np.ndarray:
+    """(N, 2) ideal normalised coordinates of (N, 2) pixels: K inverted here (OpenCV's
+    undistortion ignores skew), distortion undone by OpenCV's iteration to 1e-12."""
+    pixels = np.asarray(pixels, float).reshape(-1, 2)
+    y = (pixels[:, 1] - K[1, 2]) / K[1, 1]
+    x = (pixels[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    distorted = np.column_stack([x, y])
+    if not np.any(distortion):
+        return distorted
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    points = distorted.reshape(-1, 1, 2)
+    coefficients = np.asarray(distortion, float)
+    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
+        ideal = cv2.undistortPointsIter(points, np.eye(3), coefficients, None, None, criteria)
+    else:
+        ideal = cv2.undistortPoints(points, np.eye(3), coefficients, R=None, P=None, criteria=criteria)
+    return ideal.reshape(-1, 2)
+
+
+def transfer_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
+    """Where base-frame pixels of ``group`` (index into the refined groups) appear after the
+    stage move ``move_mm``, by the refined model: lens, plane and stage-to-camera rotation."""
+    ideal = ideal_coordinates(base_pixels, solution.K, solution.distortion)
+    rays = np.column_stack([ideal, np.ones(len(ideal))])
+    points = rays / (rays @ solution.planes[group])[:, None] - solution.stage_to_camera @ np.asarray(move_mm, float)
+    return _to_pixels(solution.K, solution.distortion, points[:, 0] / points[:, 2], points[:, 1] / points[:, 2])[0]
+
+
 def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool):
     """Pixels of every observation, and optionally the sparse Jacobian (2 rows each)."""
     K, distortion, R, dR, planes, points = _unpack(x, layout)
@@ -142,14 +182,10 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool):
     inverse_z = 1.0 / camera_points[:, 2]
     x_n = camera_points[:, 0] * inverse_z
     y_n = camera_points[:, 1] * inverse_z
-    k1, k2, p1, p2 = distortion
-    r2 = x_n * x_n + y_n * y_n
-    radial = 1.0 + k1 * r2 + k2 * r2 * r2
-    x_d = x_n * radial + 2.0 * p1 * x_n * y_n + p2 * (r2 + 2.0 * x_n * x_n)
-    y_d = y_n * radial + p1 * (r2 + 2.0 * y_n * y_n) + 2.0 * p2 * x_n * y_n
-    pixels = np.column_stack([K[0, 0] * x_d + K[0, 1] * y_d + K[0, 2], K[1, 1] * y_d + K[1, 2]])
+    pixels, (x_d, y_d, r2, radial) = _to_pixels(K, distortion, x_n, y_n)
     if not with_jacobian:
         return pixels, None
+    k1, k2, p1, p2 = distortion
     count = len(layout.point)
     slope = 2.0 * (k1 + 2.0 * k2 * r2)
     d_distorted = np.empty((count, 2, 2))
@@ -263,6 +299,18 @@ def initial_parameters(
     return np.concatenate(parts)
 
 
+def _parameters_from_solution(groups: Sequence[Observations], solution: RefinedSolution, with_distortion: bool) -> np.ndarray:
+    """Seed vector continuing from an earlier refinement of the same groups."""
+    parts = [intrinsic_parameters(solution.K)]
+    if with_distortion:
+        parts.append(np.asarray(solution.distortion, float))
+    parts.append(cv2.Rodrigues(solution.stage_to_camera)[0].ravel())
+    parts.append(np.ravel(solution.planes))
+    distortion = solution.distortion if with_distortion else np.zeros(4)
+    parts.append(np.concatenate([ideal_coordinates(g.base_points, solution.K, distortion) for g in groups]).ravel())
+    return np.concatenate(parts)
+
+
 def _as_observations(groups: Sequence[TranslationGroup]) -> list[Observations]:
     converted = []
     for number, g in enumerate(groups, start=1):
@@ -347,7 +395,8 @@ def refine(
 ) -> RefinedSolution:
     """Refined intrinsics from every observed point of the groups (see ``TranslationGroup``).
 
-    ``seed`` is a K or Intrinsics to start from; omitted, the linear solution of
+    ``seed`` is a K or Intrinsics to start from (a RefinedSolution of the same groups seeds
+    every unknown, not only K); omitted, the linear solution of
     ``calib.selfcal.linear_intrinsics`` on the groups' homographies is used (which needs
     ``image_size`` for its normalisation). ``homographies`` may pass the base->moved
     homographies already fitted, one list per group.
@@ -359,11 +408,17 @@ def refine(
         seed = linear_intrinsics(homographies, image_size=image_size, image_center=image_center)
     seed_K = seed.K if isinstance(seed, Intrinsics) else np.asarray(seed, float)
     layout = _Layout(observations, with_distortion)
-    x0 = initial_parameters(observations, homographies, seed_K, with_distortion)
+    if isinstance(seed, RefinedSolution) and len(seed.planes) == len(observations):
+        x0 = _parameters_from_solution(observations, seed, with_distortion)
+    else:
+        x0 = initial_parameters(observations, homographies, seed_K, with_distortion)
     seed_residuals = _residuals(x0, layout)
     result = least_squares(
         _residuals, x0, jac=_jacobian, method="trf", x_scale="jac", args=(layout,),
         xtol=1e-10, ftol=1e-10,
+        # lsmr's default tolerances (1e-6) leave the trust-region steps inexact: measured,
+        # with distortion on, 109 iterations and a higher final cost instead of 4.
+        tr_options={"atol": 1e-12, "btol": 1e-12},
     )
     K, distortion, R, _, planes, _ = _unpack(result.x, layout)
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
