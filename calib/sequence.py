@@ -90,7 +90,11 @@ def non_translation(H: np.ndarray, image_size: tuple[int, int]) -> float:
     return float(singular_values[1] / singular_values[0])
 
 
-def _groups(frames: Sequence[CapturedFrame]) -> dict[int, tuple[CapturedFrame, list[CapturedFrame]]]:
+def _groups(frames: Sequence[CapturedFrame]) -> dict[int, tuple[CapturedFrame, list[CapturedFrame], np.ndarray]]:
+    """(base, moves, moves from the base in mm) per group, validated before any tracking."""
+    names = [f.name for f in frames]
+    if len(set(names)) != len(names):
+        raise ValueError("frame names must be unique: reports refer to frames by name")
     grouped: dict[int, tuple[list[CapturedFrame], list[CapturedFrame]]] = {}
     for frame in frames:
         bases, moves = grouped.setdefault(frame.group, ([], []))
@@ -101,7 +105,10 @@ def _groups(frames: Sequence[CapturedFrame]) -> dict[int, tuple[CapturedFrame, l
             raise ValueError(f"group {group} has {len(bases)} base frames; each group needs exactly one")
         if len(moves) not in (2, 3):
             raise ValueError(f"group {group} has {len(moves)} moved frames; each group needs 2 or 3")
-        result[group] = (bases[0], moves)
+        base_mm = np.asarray(bases[0].stage_position_mm, float)
+        moves_mm = np.array([np.asarray(m.stage_position_mm, float) - base_mm for m in moves])
+        _check_orthogonal(group, moves_mm)
+        result[group] = (bases[0], moves, moves_mm)
     return result
 
 
@@ -133,26 +140,14 @@ def calibrate_sequence(
         if frame.image.shape[:2] != (height, width):
             raise ValueError(f"{frame.name} is {frame.image.shape[1]}x{frame.image.shape[0]}, the others {width}x{height}")
     groups = _groups(frames)
-    reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
-    for frame in frames:
-        reports[frame.name].sharpness = sharpness(features.to_gray8(frame.image))
-        problem = exposure_problem(frame.image)
-        if problem:
-            _reject(reports[frame.name], problem)
-    reference = float(np.median([r.sharpness for r in reports.values() if r.used] or [0.0]))
-    for report in reports.values():
-        if report.used:
-            problem = blur_problem(report.sharpness, reference)
-            if problem:
-                _reject(report, problem)
-
+    reports = _screen_frames(frames)
     accepted: dict[int, _GroupTracks] = {}
     messages: list[str] = []
-    for group, (base, moves) in sorted(groups.items()):
-        moves_mm = np.array([np.asarray(m.stage_position_mm, float) - np.asarray(base.stage_position_mm, float) for m in moves])
-        _check_orthogonal(group, moves_mm)
-        tracks = _track_group(base, moves, moves_mm, reports, image_size)
-        if tracks is not None:
+    for group, (base, moves, moves_mm) in sorted(groups.items()):
+        tracks = _track_group(base, moves, moves_mm, reports, image_size, max_tracks_per_group)
+        if tracks is None:
+            messages.append(f"group {group} dropped: {reports[base.name].reason or 'none of its moved frames is usable'}")
+        else:
             accepted[group] = tracks
     while True:
         for group in list(accepted):
@@ -225,14 +220,30 @@ class _GroupTracks:
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
 
 
-def _track_group(base, moves, moves_mm, reports, image_size) -> _GroupTracks | None:
+def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
+    """A report per frame, with the black, saturated, featureless and blurred ones rejected."""
+    reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
+    for frame in frames:
+        reports[frame.name].sharpness = sharpness(features.to_gray8(frame.image))
+        problem = exposure_problem(frame.image)
+        if problem:
+            _reject(reports[frame.name], problem)
+    reference = float(np.median([r.sharpness for r in reports.values() if r.used] or [0.0]))
+    for report in reports.values():
+        problem = blur_problem(report.sharpness, reference) if report.used else None
+        if problem:
+            _reject(report, problem)
+    return reports
+
+
+def _track_group(base, moves, moves_mm, reports, image_size, max_tracks: int) -> _GroupTracks | None:
     """Track the base frame's corners into each usable moved frame, rejecting by name."""
     if not reports[base.name].used:
         for move in moves:
             _reject(reports[move.name], f"its group's base frame {base.name} was rejected")
         return None
     base_features = features.describe(base.image)
-    corners = features.base_corners(base_features)
+    corners = features.base_corners(base_features, max_corners=max_tracks)
     kept = []
     for index, move in enumerate(moves):
         report = reports[move.name]

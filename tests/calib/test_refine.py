@@ -91,3 +91,14 @@ def test_inconsistent_group_shapes_are_rejected_with_the_group_number():
     broken = refine_module.Observations(group.base_points, group.moved_points[:1], group.moves_mm)
     with pytest.raises(ValueError, match="group 3: moved_points has shape"):
         refine(list(scene.groups[:2]) + [broken], seed=scene.K)
+
+
+def test_the_refined_model_transfers_base_pixels_to_where_the_moved_frame_sees_them():
+    truth = camera_matrix(1200.0, 1190.0, 0.8, 640.0, 512.0)
+    coefficients = [-0.1, 0.02, 0.0005, -0.0004]
+    scene = simulate_motion_set(truth, (0, 0, 1279, 1023), 6, seed=9, points_per_group=30, distortion=coefficients)
+    result = calibrate_translation_groups(scene.groups, image_size=(1280, 1024), with_distortion=True)
+    for index, group in enumerate(scene.groups):
+        for move, expected in zip(group.moves_mm, group.true_moved_points):
+            predicted = refine_module.transfer_points(result.refined, index, group.true_base_points, move)
+            np.testing.assert_allclose(predicted, expected, atol=1e-6)
