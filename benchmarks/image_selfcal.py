@@ -148,7 +148,7 @@ def render_speed() -> float:
 
 
 def row(label, values):
-    return f"  {label:<34}" + "".join(f"{v:>10.4f}" for v in values)
+    return f"  {label:<34}" + "".join(f"{v:>10.4f}" if np.isfinite(v) else f"{'-':>10}" for v in values)
 
 
 def main() -> int:
@@ -179,7 +179,9 @@ def main() -> int:
         print(row("self-calibration, refined", refined))
         print(row("self-calibration, reported 1-sigma", std))
         print(row("checkerboard (calibrateCamera)", board))
-        ratio = refined / board
+        # OpenCV does not estimate skew, so its skew error is the truth's and no ratio is shown.
+        ratio = np.divide(refined, board, out=np.full(5, np.nan), where=board > 0)
+        ratio[2] = np.nan
         print(row("refined / checkerboard", ratio))
         print(
             f"  refined RMS reprojection {np.median([r[2]['rms_px'] for r in mine]):.3f} px;"
