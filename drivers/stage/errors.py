@@ -1,0 +1,47 @@
+"""Stage errors a caller can act on, one class per kind of failure."""
+
+from __future__ import annotations
+
+
+class StageError(Exception):
+    """Base class of everything a stage driver raises."""
+
+
+class LimitViolation(StageError):
+    """A target is outside the soft limits; nothing was sent to the device."""
+
+
+class NotHomedError(StageError):
+    """The stage has no trusted position reference (home it first)."""
+
+
+class DeviceAlarm(StageError):
+    """The device reported an alarm or fault, with its own code and text."""
+
+    def __init__(self, code: int | str, text: str, device: str = "") -> None:
+        self.code = code
+        self.text = text
+        prefix = f"{device} " if device else ""
+        super().__init__(f"{prefix}alarm {code}: {text}")
+
+
+class CommandRejected(StageError):
+    """The device refused a command (its error code and text)."""
+
+    def __init__(self, code: int | str, text: str, command: str = "") -> None:
+        self.code = code
+        self.text = text
+        self.command = command
+        super().__init__(f"command {command!r} rejected with error {code}: {text}")
+
+
+class ReplyTimeout(StageError):
+    """The device did not answer within the time allowed."""
+
+
+class Disconnected(StageError):
+    """The connection to the device was lost."""
+
+
+class MotionIncomplete(StageError):
+    """The device reported the move done but the read-back differs from the target."""

@@ -1,0 +1,234 @@
+"""GRBL 1.1 stage driver (G-code over serial, send-response streaming).
+
+One command line at a time, each answered by ``ok`` or ``error:N`` before the next is sent
+(the send-response protocol: a move is short enough that the character-counting protocol's
+throughput buys nothing, and an error then always belongs to the line that caused it).
+Moves are always absolute (``G90 G1`` in one block); relative moves become absolute targets
+here, so a retried command cannot move twice. A move is done when GRBL reports Idle, the
+read-back is within tolerance of the target and the settle time has passed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import serial
+
+from drivers.stage import grbl_codec as codec
+from drivers.stage.base import AxisLimits, StageStatus, check_limits, move_timeout_s, straight_move_time_s
+from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, MotionIncomplete, NotHomedError, ReplyTimeout
+from drivers.stage.lines import LineLink
+
+WELCOME_PREFIX = "Grbl "
+
+
+class GrblStage:
+    """A GRBL-controlled stage on ``url`` (a device path or any ``serial_for_url`` URL).
+
+    ``limits`` default to GRBL's own travel from ``$$`` ([-$13x, 0] per axis, its machine
+    coordinates after homing). ``feed_mm_min`` defaults to the slowest axis's max rate.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        axes: str = "XYZ",
+        limits: Sequence[AxisLimits] | None = None,
+        feed_mm_min: float | None = None,
+        settle_s: float = 0.05,
+        tolerance_mm: float = 0.005,
+        reply_timeout_s: float = 2.0,
+        poll_interval_s: float = 0.01,
+        baudrate: int = 115200,
+    ) -> None:
+        self.axes = tuple(axes)
+        self.settle_s = settle_s
+        self.tolerance_mm = tolerance_mm
+        self.reply_timeout_s = reply_timeout_s
+        self.poll_interval_s = poll_interval_s
+        try:
+            port = serial.serial_for_url(url, baudrate=baudrate, timeout=0.05, write_timeout=reply_timeout_s)
+        except (serial.SerialException, OSError, ValueError) as error:
+            raise Disconnected(f"GRBL: cannot open {url} ({error}); check the port name and that nothing else holds it") from error
+        self._link = LineLink(port, f"GRBL on {url}")
+        self._alarm: DeviceAlarm | None = None
+        self._wco: np.ndarray | None = None
+        self._locked = self._reset()
+        self.settings = self._read_settings()
+        self.homed = self.settings.homing and not self._locked
+        if not self.settings.homing:
+            self.homed = True
+        if limits is None:
+            limits = [AxisLimits(a, -float(t), 0.0) for a, t in zip(self.axes, self.settings.max_travel_mm)]
+        self.limits = list(limits)
+        self.feed_mm_min = float(feed_mm_min or np.min(self.settings.max_rate_mm_min))
+
+    # -- protocol plumbing ------------------------------------------------------------
+
+    def _reset(self) -> bool:
+        """Soft reset and wait for the welcome; True when GRBL comes up alarm-locked
+        (homing required before motion)."""
+        self._link.write(codec.SOFT_RESET)
+        deadline = time.monotonic() + self.reply_timeout_s
+        while not self._link.readline(deadline).startswith(WELCOME_PREFIX):
+            pass
+        # The unlock hint follows the welcome at once when GRBL boots into its alarm lock.
+        status = self._query_status()
+        return status.state == "Alarm"
+
+    def _record_alarm(self, line: str) -> DeviceAlarm | None:
+        """Remember a pushed ``ALARM:N`` (it may arrive while waiting for anything else)."""
+        code = codec.parse_code(line, "ALARM")
+        if code is None:
+            return None
+        self._alarm = DeviceAlarm(code, codec.alarm_text(code), "GRBL")
+        if code in (1, 3, 6, 7, 8, 9):
+            self.homed = False
+        return self._alarm
+
+    def _command(self, line: bytes, timeout_s: float | None = None) -> list[str]:
+        """Send one line and return the lines received before its ``ok``."""
+        self._link.write(line)
+        deadline = time.monotonic() + (timeout_s or self.reply_timeout_s)
+        received = []
+        text = line.decode().strip()
+        while True:
+            reply = self._link.readline(deadline)
+            if reply == "ok":
+                return received
+            code = codec.parse_code(reply, "error")
+            if code is not None:
+                raise CommandRejected(code, codec.error_text(code), text)
+            alarm = self._record_alarm(reply)
+            if alarm is not None:
+                raise alarm
+            if reply:
+                received.append(reply)
+
+    def _query_status(self) -> codec.StatusReport:
+        self._link.write(codec.STATUS_QUERY)
+        deadline = time.monotonic() + self.reply_timeout_s
+        while True:
+            line = self._link.readline(deadline)
+            report = codec.parse_status(line, self._wco)
+            if report is not None:
+                if report.wco_mm is not None:
+                    self._wco = report.wco_mm
+                return report
+            self._record_alarm(line)
+
+    def _read_settings(self) -> codec.GrblSettings:
+        values = dict(filter(None, (codec.parse_setting(line) for line in self._command(b"$$\n"))))
+        return codec.GrblSettings.from_values(values, len(self.axes))
+
+    # -- the Stage interface ----------------------------------------------------------
+
+    def status(self) -> StageStatus:
+        report = self._query_status()
+        if report.machine_mm is None:
+            raise ReplyTimeout("GRBL: status report without a position (is $10 set to report MPos or WPos?)")
+        return StageStatus(
+            state=report.state if report.substate is None else f"{report.state}:{report.substate}",
+            position_mm=report.machine_mm[: len(self.axes)],
+            idle=report.state == "Idle",
+            homed=self.homed,
+            alarm=(str(self._alarm) if self._alarm else "alarm lock: home the stage or clear the alarm") if report.state == "Alarm" else None,
+        )
+
+    def position(self) -> np.ndarray:
+        return self.status().position_mm
+
+    def home(self) -> None:
+        """``$H``; its ``ok`` arrives when the cycle ends. A failed homing raises the alarm
+        and stays locked: unlocking is the caller's explicit ``clear_alarm()``."""
+        if not self.settings.homing:
+            raise CommandRejected(5, codec.error_text(5), "$H")
+        search_s = 1.5 * float(np.max(self.settings.max_travel_mm)) / (self.settings.homing_seek_mm_min / 60.0)
+        self._command(b"$H\n", timeout_s=move_timeout_s(2.0 * search_s, margin_s=2.0))
+        self.homed = True
+        self._alarm = None
+
+    def clear_alarm(self) -> None:
+        """``$X``: the explicit unlock, for a user who has checked the machine."""
+        self._command(b"$X\n")
+        self._alarm = None
+
+    def _check_ready(self, target: np.ndarray) -> None:
+        check_limits(target, self.limits)
+        if not self.homed:
+            raise NotHomedError("GRBL: the stage is not homed; home it before moving (its position is not trusted)")
+
+    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        """Move to an absolute position (mm); returns the read-back once done."""
+        target = np.asarray(position_mm, dtype=float)
+        self._check_ready(target)
+        start = self.position()
+        expected_s = straight_move_time_s(
+            start, target, self.settings.max_rate_mm_min / 60.0, self.settings.acceleration_mm_s2, self.feed_mm_min / 60.0
+        )
+        self._command(codec.move_line(target, "".join(self.axes), self.feed_mm_min))
+        if not wait:
+            return target
+        return self._finish(target, move_timeout_s(expected_s))
+
+    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        """Move relative to the current read-back, sent as an absolute target."""
+        target = self.position() + np.asarray(delta_mm, dtype=float)
+        return self.move_to(target, wait=wait)
+
+    def _finish(self, target: np.ndarray, timeout_s: float) -> np.ndarray:
+        try:
+            self.wait_idle(timeout_s)
+        except ReplyTimeout:
+            self.stop()
+            raise ReplyTimeout(f"GRBL: the move to {target.tolist()} mm did not finish within {timeout_s:.1f} s; the stage was stopped") from None
+        read_back = self.position()
+        error = float(np.max(np.abs(read_back - target)))
+        if error > self.tolerance_mm:
+            raise MotionIncomplete(
+                f"GRBL: read-back {np.round(read_back, 4).tolist()} mm is {error:.4f} mm from the target"
+                f" {target.tolist()} mm (tolerance {self.tolerance_mm} mm)"
+            )
+        time.sleep(self.settle_s)
+        return read_back
+
+    def wait_idle(self, timeout_s: float) -> None:
+        """Poll the status until Idle; DeviceAlarm on an alarm, ReplyTimeout at the deadline."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            report = self._query_status()
+            if report.state == "Idle":
+                return
+            if report.state == "Alarm":
+                raise self._alarm or DeviceAlarm("lock", "GRBL entered its alarm state", "GRBL")
+            if time.monotonic() > deadline:
+                raise ReplyTimeout(f"GRBL: still {report.state} after {timeout_s:.1f} s")
+            time.sleep(self.poll_interval_s)
+
+    def stop(self) -> None:
+        """Feed hold (a controlled deceleration that keeps the position), then a soft reset
+        to flush the queued motion; resetting only once halted keeps GRBL out of alarm 3."""
+        self._link.write(codec.FEED_HOLD)
+        fastest = float(np.max(self.settings.max_rate_mm_min)) / 60.0
+        deadline = time.monotonic() + move_timeout_s(fastest / float(np.min(self.settings.acceleration_mm_s2)), margin_s=0.5)
+        while True:
+            report = self._query_status()
+            if report.state in ("Idle", "Alarm") or (report.state == "Hold" and report.substate == 0):
+                break
+            if time.monotonic() > deadline:
+                break
+            time.sleep(self.poll_interval_s)
+        self._locked = self._reset()
+        if self._locked:
+            self.homed = False
+
+    def close(self) -> None:
+        self._link.close()
+
+    def __enter__(self) -> GrblStage:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()

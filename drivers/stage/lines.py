@@ -1,0 +1,63 @@
+"""Deadline-bounded line reading over a serial port (pyserial), shared by serial drivers."""
+
+from __future__ import annotations
+
+import time
+
+import serial
+
+from drivers.stage.errors import Disconnected, ReplyTimeout
+
+MAX_LINE_BYTES = 512
+
+
+class LineLink:
+    """Writes bytes and reads newline-terminated replies, each read bounded by a deadline,
+    so a silent device or one that streams garbage without a newline still times out."""
+
+    def __init__(self, port: serial.SerialBase, device: str) -> None:
+        self._port = port
+        self._device = device
+        self._buffer = bytearray()
+        self.discarded_bytes = 0
+
+    def write(self, data: bytes) -> None:
+        try:
+            self._port.write(data)
+            self._port.flush()
+        except (serial.SerialException, OSError) as error:
+            raise Disconnected(f"{self._device}: write failed ({error}); check the cable and power") from error
+
+    def readline(self, deadline: float) -> str:
+        """The next line (without its terminator), or ReplyTimeout at ``deadline``
+        (time.monotonic)."""
+        while True:
+            newline = self._buffer.find(b"\n")
+            if newline >= 0:
+                line = bytes(self._buffer[:newline])
+                del self._buffer[: newline + 1]
+                return line.decode("ascii", errors="replace").strip("\r")
+            if len(self._buffer) > MAX_LINE_BYTES:
+                self.discarded_bytes += len(self._buffer)
+                self._buffer.clear()
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                garbage = f" ({self.discarded_bytes + len(self._buffer)} bytes without a line end)" if self._buffer or self.discarded_bytes else ""
+                raise ReplyTimeout(f"{self._device}: no reply in time{garbage}")
+            self._port.timeout = min(remaining, 0.05)
+            try:
+                chunk = self._port.read(max(1, self._port.in_waiting))
+            except (serial.SerialException, OSError) as error:
+                raise Disconnected(f"{self._device}: connection lost ({error}); check the cable and power") from error
+            self._buffer += chunk
+
+    def drain(self) -> None:
+        """Forget anything received but not yet read."""
+        self._buffer.clear()
+        try:
+            self._port.reset_input_buffer()
+        except (serial.SerialException, OSError) as error:
+            raise Disconnected(f"{self._device}: connection lost ({error})") from error
+
+    def close(self) -> None:
+        self._port.close()

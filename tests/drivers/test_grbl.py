@@ -1,0 +1,150 @@
+"""The GRBL driver against the GRBL simulator on a real pseudo-terminal."""
+
+import time
+
+import numpy as np
+import pytest
+
+from drivers.stage import CommandRejected, DeviceAlarm, Disconnected, LimitViolation, MotionIncomplete, NotHomedError, ReplyTimeout, Stage
+from drivers.stage.grbl import GrblStage
+from fakes.grbl_sim import GrblSimulator
+
+FAST = dict(max_rate_mm_min=(60000.0,) * 3, acceleration_mm_s2=(20000.0,) * 3)
+SLOW = dict(max_rate_mm_min=(1200.0,) * 3, acceleration_mm_s2=(500.0,) * 3)
+
+
+@pytest.fixture
+def sim():
+    with GrblSimulator(**FAST) as simulator:
+        yield simulator
+
+
+@pytest.fixture
+def stage(sim):
+    with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0) as driver:
+        driver.home()
+        yield driver
+
+
+def motion_lines(sim):
+    return [line for line in sim.lines if line.startswith("G")]
+
+
+def test_home_then_absolute_and_relative_moves_read_back(stage, sim):
+    assert isinstance(stage, Stage)
+    assert stage.position().tolist() == [0.0, 0.0, 0.0]
+    reached = stage.move_to([-120.0, -35.5, -7.25])
+    np.testing.assert_allclose(reached, [-120.0, -35.5, -7.25], atol=1e-3)
+    np.testing.assert_allclose(sim.position, [-120.0, -35.5, -7.25])
+    stage.move_by([20.0, 0.5, -2.75])
+    np.testing.assert_allclose(stage.position(), [-100.0, -35.0, -10.0], atol=1e-3)
+    # The relative move went out as an absolute target, so a resend could not move twice.
+    assert motion_lines(sim)[-1] == "G90 G1 X-100.0000 Y-35.0000 Z-10.0000 F60000.0"
+    status = stage.status()
+    assert status.idle and status.homed and status.alarm is None
+
+
+def test_settings_set_the_soft_limits_and_a_violation_sends_no_motion(sim, stage):
+    assert [(a.minimum_mm, a.maximum_mm) for a in stage.limits] == [(-300.0, 0.0)] * 3
+    sent_before = bytes(sim.received)
+    with pytest.raises(LimitViolation, match=r"target Y=-300.500 mm is outside the soft limits \[-300, 0\] mm of axis Y"):
+        stage.move_to([-10.0, -300.5, -1.0])
+    with pytest.raises(LimitViolation, match="target X=5.000 mm"):
+        stage.move_by([5.0, 0.0, 0.0])
+    assert bytes(sim.received) == sent_before + b"?"  # move_by read the position, nothing more
+    assert motion_lines(sim) == []
+
+
+def test_motion_before_homing_is_refused_without_sending_a_move():
+    with GrblSimulator(**FAST) as sim, GrblStage(sim.port, reply_timeout_s=0.5) as stage:
+        assert not stage.status().homed
+        with pytest.raises(NotHomedError, match="not homed"):
+            stage.move_to([-1.0, -1.0, -1.0])
+        assert motion_lines(sim) == []
+
+
+def test_stop_mid_move_decelerates_and_keeps_the_position():
+    with GrblSimulator(**SLOW) as sim, GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0) as stage:
+        stage.home()
+        stage.move_to([-200.0, 0.0, 0.0], wait=False)
+        deadline = time.monotonic() + 2.0
+        while sim.state != "Run" and time.monotonic() < deadline:
+            time.sleep(0.005)
+        time.sleep(0.1)
+        stage.stop()
+        status = stage.status()
+        assert status.state == "Idle" and status.homed and status.alarm is None
+        stopped_at = status.position_mm[0]
+        assert -200.0 < stopped_at < 0.0
+        assert sim.segment is None and sim.queue == []
+        np.testing.assert_allclose(stage.position(), status.position_mm)
+
+
+def test_an_alarm_mid_move_is_raised_with_its_code_and_the_stage_is_stopped(sim, stage):
+    sim.inject("alarm_mid_move", code=1, at=0.3)
+    with pytest.raises(DeviceAlarm, match="alarm 1: Hard limit triggered") as raised:
+        stage.move_to([-250.0, 0.0, 0.0])
+    assert raised.value.code == 1
+    assert sim.state == "Alarm" and sim.segment is None
+    assert -250.0 < sim.position[0] < 0.0
+    with pytest.raises(NotHomedError):
+        stage.move_to([-1.0, 0.0, 0.0])
+
+
+def test_a_failed_homing_stays_locked_until_cleared_explicitly(sim):
+    with GrblStage(sim.port, reply_timeout_s=0.5) as stage:
+        sim.inject("homing_fail", code=9)
+        with pytest.raises(DeviceAlarm, match="alarm 9: Homing fail. Could not find limit switch"):
+            stage.home()
+        assert "$X" not in sim.lines
+        assert sim.state == "Alarm"
+        stage.clear_alarm()
+        assert sim.lines[-1] == "$X" and sim.state == "Idle"
+        with pytest.raises(NotHomedError):
+            stage.move_to([-1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("faults", [["no_reply"], ["no_reply", "garbage"]])
+def test_a_silent_or_babbling_device_times_out(sim, stage, faults):
+    for fault in faults:
+        sim.inject(fault)
+    started = time.monotonic()
+    with pytest.raises(ReplyTimeout, match="no reply in time"):
+        stage.position()
+    assert time.monotonic() - started < 0.5 + 0.3
+
+
+def test_slow_replies_within_the_timeout_work_and_beyond_it_fail(sim, stage):
+    sim.inject("slow_replies", delay_s=0.2)
+    np.testing.assert_allclose(stage.position(), [0.0, 0.0, 0.0])
+    sim.inject("slow_replies", delay_s=1.0)
+    with pytest.raises(ReplyTimeout):
+        stage.position()
+
+
+def test_a_disconnect_mid_move_is_reported(sim, stage):
+    sim.inject("disconnect_mid_move", at=0.3)
+    with pytest.raises(Disconnected, match="check the cable and power"):
+        stage.move_to([-250.0, -250.0, 0.0])
+
+
+def test_a_missed_target_is_reported_with_the_read_back(sim, stage):
+    sim.inject("miss_target", offset_mm=(0.0, 0.02, 0.0))
+    with pytest.raises(MotionIncomplete, match="0.0200 mm from the target"):
+        stage.move_to([-10.0, -10.0, -10.0])
+
+
+def test_a_stalled_move_times_out_after_its_computed_time_and_is_stopped(sim, stage):
+    sim.inject("stall")
+    started = time.monotonic()
+    with pytest.raises(ReplyTimeout, match="did not finish within 1.0 s; the stage was stopped"):
+        stage.move_to([-1.0, 0.0, 0.0])
+    # 1 mm at these rates takes about 14 ms: the timeout is 1.5x that plus a 1 s margin,
+    # then the feed hold gets its own bounded wait (0.5 s margin) before the reset.
+    assert 0.9 < time.monotonic() - started < 2.0
+    assert sim.segment is None and sim.state == "Alarm"  # reset of a stalled (running) axis
+
+
+def test_a_rejected_command_carries_grbl_code_and_text(sim, stage):
+    with pytest.raises(CommandRejected, match="error 20: Unsupported or invalid g-code"):
+        stage._command(b"G2 X1\n")
