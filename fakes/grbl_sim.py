@@ -15,53 +15,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from fakes.motion_profile import StraightMove
 from fakes.pty_device import PtyDevice
 
 WELCOME = b"\r\nGrbl 1.1h ['$' for help]\r\n"
 _WORD = re.compile(r"([A-Z])([-+]?[0-9]*\.?[0-9]+)")
-
-
-class _Segment:
-    """A straight move from ``start`` to ``end`` beginning at ``t0`` (trapezoidal)."""
-
-    def __init__(self, start, end, speed, acceleration, t0):
-        self.start, self.end, self.t0 = np.asarray(start, float), np.asarray(end, float), t0
-        self.length = float(np.linalg.norm(self.end - self.start))
-        self.direction = (self.end - self.start) / self.length if self.length else np.zeros(3)
-        self.acceleration = acceleration
-        self.speed = min(speed, np.sqrt(self.length * acceleration)) if self.length else 0.0
-        ramp = self.speed / acceleration if acceleration else 0.0
-        cruise = (self.length - self.speed * ramp) / self.speed if self.speed else 0.0
-        self.ramp, self.duration = ramp, 2 * ramp + max(cruise, 0.0)
-        self.hold_at: float | None = None
-
-    def travelled(self, t: float) -> tuple[float, float]:
-        """(distance along the segment, speed) at time t."""
-        if self.hold_at is not None and t > self.hold_at:
-            s_hold, v_hold = self._profile(self.hold_at)
-            stop = v_hold / self.acceleration
-            dt = min(t - self.hold_at, stop)
-            return min(s_hold + v_hold * dt - 0.5 * self.acceleration * dt * dt, self.length), v_hold - self.acceleration * dt
-        return self._profile(t)
-
-    def _profile(self, t: float) -> tuple[float, float]:
-        t = min(max(t - self.t0, 0.0), self.duration)
-        a, v, ramp = self.acceleration, self.speed, self.ramp
-        if t < ramp:
-            return 0.5 * a * t * t, a * t
-        if t < self.duration - ramp:
-            return 0.5 * a * ramp * ramp + v * (t - ramp), v
-        left = self.duration - t
-        return self.length - 0.5 * a * left * left, a * left
-
-    def position(self, t: float) -> np.ndarray:
-        return self.start + self.direction * self.travelled(t)[0]
-
-    def finished(self, t: float) -> bool:
-        distance, speed = self.travelled(t)
-        if self.hold_at is not None:
-            return speed <= 1e-9
-        return t - self.t0 >= self.duration
 
 
 class GrblSimulator(PtyDevice):
@@ -96,7 +54,7 @@ class GrblSimulator(PtyDevice):
         self.absolute = True
         self.feed: float | None = None
         self.queue: list[np.ndarray] = []
-        self.segment: _Segment | None = None
+        self.segment: StraightMove | None = None
         self.homing_until: float | None = None
         self.lines: list[str] = []
         self._line = bytearray()
@@ -308,7 +266,7 @@ class GrblSimulator(PtyDevice):
             target = target + np.asarray(self._faults.pop("miss_target").get("offset_mm", (0.05, 0.0, 0.0)))
         if "stall" in self._faults:
             self._faults.pop("stall")
-            self.segment = _Segment(self.position, target, 1e-6, 1e-6, now)
+            self.segment = StraightMove(self.position, target, 1e-6, 1e-6, now)
             self.state = "Run"
             return
         if self.instant:
@@ -326,7 +284,7 @@ class GrblSimulator(PtyDevice):
         accelerations = np.array([self.settings[120 + i] for i in range(3)])
         speed = min(float(np.min(rates[moving] / share[moving])), (self.feed or rates.min() * 60) / 60.0)
         acceleration = float(np.min(accelerations[moving] / share[moving]))
-        self.segment = _Segment(self.position, target, speed, acceleration, now)
+        self.segment = StraightMove(self.position, target, speed, acceleration, now)
         self.state = "Run"
 
     def _advance(self, now: float) -> None:

@@ -1,0 +1,166 @@
+"""Zaber ASCII stage driver: one Zaber axis per stage axis, addressed as (device, axis).
+
+Positions travel in microsteps; this driver converts with each axis's ``microstep_mm``.
+Replies carry a flag: faults (F..) and motion warnings (WL, WS, WM) become DeviceAlarm with
+the device's code and text, WR/WH mean not homed. Every move is ``move abs``, relative
+moves included, so a retried command cannot move twice.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import serial
+
+from drivers.stage import zaber_codec as codec
+from drivers.stage.base import AxisLimits, StageStatus, check_limits, move_timeout_s, trapezoid_time_s
+from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, MotionIncomplete, NotHomedError, ReplyTimeout
+from drivers.stage.lines import LineLink
+
+
+@dataclass(frozen=True)
+class ZaberAxis:
+    """How one stage axis maps onto a Zaber device: address, axis number, microstep size
+    (mm), soft limits (mm), and the speed and acceleration used to bound waits."""
+
+    name: str
+    device: int
+    axis: int
+    microstep_mm: float
+    minimum_mm: float
+    maximum_mm: float
+    speed_mm_s: float = 20.0
+    acceleration_mm_s2: float = 200.0
+
+
+class ZaberStage:
+    def __init__(
+        self, url: str, axes: Sequence[ZaberAxis], settle_s: float = 0.05, tolerance_mm: float = 0.002,
+        reply_timeout_s: float = 1.0, poll_interval_s: float = 0.01, baudrate: int = 115200,
+    ) -> None:
+        self.zaber_axes = list(axes)
+        self.axes = tuple(a.name for a in self.zaber_axes)
+        self.limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in self.zaber_axes]
+        self.settle_s, self.tolerance_mm = settle_s, tolerance_mm
+        self.reply_timeout_s, self.poll_interval_s = reply_timeout_s, poll_interval_s
+        try:
+            port = serial.serial_for_url(url, baudrate=baudrate, timeout=0.05, write_timeout=reply_timeout_s)
+        except (serial.SerialException, OSError, ValueError) as error:
+            raise Disconnected(f"Zaber: cannot open {url} ({error}); check the port name and that nothing else holds it") from error
+        self._link = LineLink(port, f"Zaber on {url}")
+
+    def _ask(self, axis: ZaberAxis, text: str, check_flags: bool = True) -> codec.Reply:
+        """Send one command to one axis and return its reply (alerts and info skipped)."""
+        self._link.write(codec.command(axis.device, axis.axis, text))
+        deadline = time.monotonic() + self.reply_timeout_s
+        while True:
+            reply = codec.parse_reply(self._link.readline(deadline))
+            if reply is None or reply.device != axis.device or reply.axis not in (axis.axis, 0):
+                continue
+            if not reply.accepted:
+                raise CommandRejected(reply.data, codec.REJECTION_REASONS.get(reply.data, "rejected"), text)
+            if check_flags and (reply.flag in codec.FAULTS or reply.flag in codec.MOTION_WARNINGS):
+                raise DeviceAlarm(reply.flag, reply.flag_text(), f"Zaber device {axis.device} axis {axis.axis}")
+            return reply
+
+    def _poll(self) -> list[codec.Reply]:
+        return [self._ask(axis, "get pos") for axis in self.zaber_axes]
+
+    @staticmethod
+    def _millimetres(reply: codec.Reply, axis: ZaberAxis) -> float:
+        return int(reply.data.split()[0]) * axis.microstep_mm
+
+    def status(self) -> StageStatus:
+        replies = [self._ask(axis, "get pos", check_flags=False) for axis in self.zaber_axes]
+        flags = [r.flag for r in replies if r.flag != "--"]
+        alarms = [f"{r.flag}: {r.flag_text()}" for r in replies if r.flag in codec.FAULTS or r.flag in codec.MOTION_WARNINGS]
+        return StageStatus(
+            state="BUSY" if any(r.busy for r in replies) else "IDLE",
+            position_mm=np.array([self._millimetres(r, a) for r, a in zip(replies, self.zaber_axes)]),
+            idle=not any(r.busy for r in replies),
+            homed=not any(f in codec.NOT_HOMED_FLAGS for f in flags),
+            alarm="; ".join(alarms) or None,
+        )
+
+    def position(self) -> np.ndarray:
+        return np.array([self._millimetres(r, a) for r, a in zip(self._poll(), self.zaber_axes)])
+
+    def home(self) -> None:
+        for axis in self.zaber_axes:
+            self._ask(axis, "home", check_flags=False)
+        travel = max(a.maximum_mm - a.minimum_mm for a in self.zaber_axes)
+        slowest = min(a.speed_mm_s for a in self.zaber_axes)
+        self.wait_idle(move_timeout_s(trapezoid_time_s(travel, slowest, min(a.acceleration_mm_s2 for a in self.zaber_axes))))
+
+    def clear_alarm(self) -> None:
+        """``warnings clear`` on every device: the explicit acknowledgement of a fault."""
+        for device in sorted({a.device for a in self.zaber_axes}):
+            self._link.write(f"/{device} warnings clear\n".encode("ascii"))
+            deadline = time.monotonic() + self.reply_timeout_s
+            while (reply := codec.parse_reply(self._link.readline(deadline))) is None or reply.device != device:
+                pass
+
+    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        target = np.asarray(position_mm, dtype=float)
+        check_limits(target, self.limits)
+        status = self.status()
+        if not status.homed:
+            raise NotHomedError("Zaber: the stage has no reference position (WR/WH); home it before moving")
+        start = status.position_mm
+        expected = max(
+            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target, start, self.zaber_axes)
+        )
+        steps = [int(round(t / a.microstep_mm)) for t, a in zip(target, self.zaber_axes)]
+        for axis, step in zip(self.zaber_axes, steps):
+            self._ask(axis, f"move abs {step}")
+        if not wait:
+            return target
+        try:
+            self.wait_idle(move_timeout_s(expected))
+        except ReplyTimeout:
+            self.stop()
+            raise ReplyTimeout(f"Zaber: the move to {target.tolist()} mm did not finish in time; the stage was stopped") from None
+        read_back = self.position()
+        error = float(np.max(np.abs(read_back - target)))
+        if error > self.tolerance_mm:
+            raise MotionIncomplete(
+                f"Zaber: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target"
+                f" {target.tolist()} mm (tolerance {self.tolerance_mm} mm)"
+            )
+        time.sleep(self.settle_s)
+        return read_back
+
+    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
+
+    def wait_idle(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if not any(r.busy for r in self._poll()):
+                return
+            if time.monotonic() > deadline:
+                raise ReplyTimeout(f"Zaber: still moving after {timeout_s:.1f} s")
+            time.sleep(self.poll_interval_s)
+
+    def stop(self) -> None:
+        """``stop`` on every axis (a controlled deceleration), then wait for rest."""
+        for axis in self.zaber_axes:
+            self._ask(axis, "stop", check_flags=False)
+        fastest = max(a.speed_mm_s / a.acceleration_mm_s2 for a in self.zaber_axes)
+        deadline = time.monotonic() + move_timeout_s(fastest, margin_s=0.5)
+        while any(r.busy for r in (self._ask(a, "get pos", check_flags=False) for a in self.zaber_axes)):
+            if time.monotonic() > deadline:
+                raise ReplyTimeout("Zaber: the stage did not come to rest after stop")
+            time.sleep(self.poll_interval_s)
+
+    def close(self) -> None:
+        self._link.close()
+
+    def __enter__(self) -> ZaberStage:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
