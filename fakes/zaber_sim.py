@@ -166,17 +166,14 @@ class ZaberSimulator(PtyDevice):
             move = axis.move
             if move is None:
                 continue
-            if move.length == 0:
-                axis.move = None
-                continue
-            progress = move.travelled(now)[0] / move.length
+            progress = move.travelled(now)[0] / move.length if move.length else 0.0
             for fault, flag in (("stall", "FS"), ("limit_hit", "WL")):
-                if fault in self._faults and progress >= self._faults[fault].get("at", 0.5):
+                if fault in self._faults and move.length and progress >= self._faults[fault].get("at", 0.5):
                     self._faults.pop(fault)
                     axis.position, axis.move = axis.current(now), None
                     axis.flags.add(flag)
                     return
-            if "disconnect_mid_move" in self._faults and progress >= self._faults["disconnect_mid_move"].get("at", 0.5):
+            if "disconnect_mid_move" in self._faults and move.length and progress >= self._faults["disconnect_mid_move"].get("at", 0.5):
                 self._faults.pop("disconnect_mid_move")
                 self.disconnect()
                 return
