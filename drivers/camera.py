@@ -36,3 +36,7 @@ class Camera(Protocol):
 
     def close(self) -> None:
         ...
+
+
+class CameraError(Exception):
+    """A camera could not be opened or delivered no frame."""
