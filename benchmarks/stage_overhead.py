@@ -3,7 +3,8 @@
 at unlimited speed: what the controller itself adds to every frame.
 
 Targets (exit code 1 when missed), median of 200 cycles:
-  GRBL over a pseudo-terminal < 5 ms; Zaber ASCII over a pseudo-terminal (3 devices) < 10 ms.
+  GRBL over a pseudo-terminal < 5 ms; CiA 402 on python-can's virtual bus (3 drives, SDO)
+  < 10 ms; Zaber ASCII over a pseudo-terminal (3 devices) < 10 ms.
 Run: python benchmarks/stage_overhead.py [--cycles 200]
 """
 
@@ -17,8 +18,10 @@ import time
 
 import numpy as np
 
+from drivers.stage.cia402 import Cia402Axis, Cia402Stage
 from drivers.stage.grbl import GrblStage
 from drivers.stage.zaber import ZaberAxis, ZaberStage
+from fakes.cia402_sim import Cia402Simulator
 from fakes.grbl_sim import GrblSimulator
 from fakes.zaber_sim import ZaberSimulator
 
@@ -47,6 +50,11 @@ def main() -> int:
     with GrblSimulator(instant=True) as sim, GrblStage(sim.port, settle_s=0.0, poll_interval_s=0.0005) as stage:
         stage.home()
         results["GRBL (pty)"] = (cycle_times(stage, targets(rng, arguments.cycles, -250, -1)), 5.0)
+    cia_axes = [Cia402Axis(n, i, 1000.0, -200.0, 200.0, 1e3, 1e6) for n, i in (("x", 1), ("y", 2), ("z", 3))]
+    bus = {"interface": "virtual", "channel": "stage-overhead"}
+    with Cia402Simulator("stage-overhead", instant=True) as sim, Cia402Stage(bus, cia_axes, settle_s=0.0) as stage:
+        stage.home()
+        results["CiA 402 (virtual CAN, 3 drives)"] = (cycle_times(stage, targets(rng, arguments.cycles, -199, 199)), 10.0)
     axes = [ZaberAxis(n, d, 1, 0.0001, 0.0, 190.0, 1e6, 1e9) for n, d in (("x", 1), ("y", 2), ("z", 3))]
     with ZaberSimulator(speed=1e12, acceleration=1e15) as sim, ZaberStage(sim.port, axes, settle_s=0.0, poll_interval_s=0.0005) as stage:
         stage.home()

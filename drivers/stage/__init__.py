@@ -1,4 +1,4 @@
-"""Stage drivers: the Stage protocol, its errors, and the GRBL, CiA 402 and Zaber drivers."""
+"""Stage drivers: the Stage protocol and its errors; drivers in ``grbl``, ``cia402``, ``zaber``."""
 
 from drivers.stage.base import AxisLimits, Stage, StageStatus
 from drivers.stage.errors import (

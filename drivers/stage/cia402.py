@@ -1,0 +1,303 @@
+"""CANopen CiA 402 stage driver: one drive (node) per axis, through canopen's BaseNode402.
+
+The state machine (controlword 0x6040 / statusword 0x6041), operation modes and homing are
+canopen's; this driver adds the profile-position set-point handshake (new set-point bit 4,
+set-point acknowledge bit 12, target reached bit 10), units (counts per mm from the
+config), limits, timeouts and error mapping: EMCY messages become DeviceAlarm with the
+drive's error code, a lost heartbeat becomes Disconnected, an unanswered SDO ReplyTimeout.
+Objects are accessed by SDO, which every drive supports whatever its PDO mapping.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import canopen
+import numpy as np
+from canopen.profiles.p402 import BaseNode402
+
+from drivers.stage.base import AxisLimits, StageStatus, check_limits, move_timeout_s, trapezoid_time_s
+from drivers.stage.errors import DeviceAlarm, Disconnected, MotionIncomplete, NotHomedError, ReplyTimeout, StageError
+
+GENERIC_EDS = Path(__file__).resolve().parent / "data" / "cia402_axis.eds"
+CW_ENABLE = 0x000F
+CW_NEW_SETPOINT = 0x0010
+CW_CHANGE_IMMEDIATELY = 0x0020
+CW_HALT = 0x0100
+SW_FAULT = 0x0008
+SW_TARGET_REACHED = 0x0400
+SW_SETPOINT_ACK = 0x1000
+
+
+class _NoSdoFallbackWarnings(logging.Filter):
+    # Using SDO for the statusword is this driver's choice, not an accident to warn about.
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "fallback to SDO" not in record.getMessage()
+
+
+logging.getLogger("canopen.profiles.p402").addFilter(_NoSdoFallbackWarnings())
+
+
+@dataclass(frozen=True)
+class Cia402Axis:
+    """One stage axis on one drive: node id, counts per mm, soft limits (mm), the profile
+    speed and acceleration (mm/s, mm/s^2) written to the drive, and the homing method."""
+
+    name: str
+    node_id: int
+    counts_per_mm: float
+    minimum_mm: float
+    maximum_mm: float
+    speed_mm_s: float = 50.0
+    acceleration_mm_s2: float = 500.0
+    homing_method: int = 35
+
+    def __post_init__(self) -> None:
+        for label, value in (("speed", self.speed_mm_s), ("acceleration", self.acceleration_mm_s2)):
+            counts = value * self.counts_per_mm
+            if not 0 < counts < 2**32:
+                raise ValueError(
+                    f"axis {self.name}: {label} {value:g} x {self.counts_per_mm:g} counts/mm = {counts:.3g} counts"
+                    " does not fit the drive's unsigned 32-bit object; lower it"
+                )
+
+
+class Cia402Stage:
+    """``bus`` is a python-can bus or the keyword arguments for one (e.g.
+    ``{"interface": "socketcan", "channel": "can0"}``)."""
+
+    def __init__(
+        self, bus: can.BusABC | dict, axes: Sequence[Cia402Axis], eds: str | Path = GENERIC_EDS,
+        heartbeat_ms: int = 50, settle_s: float = 0.05, tolerance_mm: float = 0.002, sdo_timeout_s: float = 0.3,
+        poll_interval_s: float = 0.0,
+    ) -> None:
+        self.cia_axes = list(axes)
+        self.axes = tuple(a.name for a in self.cia_axes)
+        self.limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in self.cia_axes]
+        self.settle_s, self.tolerance_mm, self.poll_interval_s = settle_s, tolerance_mm, poll_interval_s
+        self.heartbeat_ms = heartbeat_ms
+        self.network = canopen.Network()
+        try:
+            if isinstance(bus, dict):
+                self.network.connect(**bus)
+            else:
+                self.network.bus = bus
+                self.network.notifier = can.Notifier(bus, self.network.listeners, 1)
+        except (can.CanError, OSError, ValueError) as error:
+            raise Disconnected(f"CiA 402: cannot open the CAN bus {bus} ({error})") from error
+        self._lock = threading.Lock()
+        self._emcy: dict[int, canopen.emcy.EmcyError] = {}
+        self._heartbeat: dict[int, float] = {}
+        # The last controlword written per node (None: unknown, e.g. after canopen's homing).
+        self._controlword: dict[int, int | None] = {}
+        self._last_read_back: np.ndarray | None = None
+        self.nodes: dict[str, BaseNode402] = {}
+        for axis in self.cia_axes:
+            node = BaseNode402(axis.node_id, str(eds))
+            node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
+            self.network.add_node(node)
+            node.emcy.add_callback(lambda error, node_id=axis.node_id: self._on_emcy(node_id, error))
+            node.nmt.add_heartbeat_callback(lambda state, node_id=axis.node_id: self._on_heartbeat(node_id))
+            self.nodes[axis.name] = node
+        self._sdo(self._configure)
+        self.homed = False
+
+    # -- plumbing ---------------------------------------------------------------------
+
+    def _on_emcy(self, node_id: int, error) -> None:
+        if error.code:
+            with self._lock:
+                self._emcy[node_id] = error
+
+    def _on_heartbeat(self, node_id: int) -> None:
+        with self._lock:
+            self._heartbeat[node_id] = time.monotonic()
+
+    def _check_bus(self) -> None:
+        """DeviceAlarm for a pending EMCY, Disconnected for a node whose heartbeat stopped."""
+        with self._lock:
+            emcy = dict(self._emcy)
+            beats = dict(self._heartbeat)
+        for node_id, error in emcy.items():
+            raise DeviceAlarm(f"0x{error.code:04X}", error.get_desc() or "drive fault", f"CiA 402 node {node_id}")
+        if self.heartbeat_ms:
+            limit = 4 * self.heartbeat_ms / 1000.0 + 0.05
+            for axis in self.cia_axes:
+                seen = beats.get(axis.node_id)
+                if seen is not None and time.monotonic() - seen > limit:
+                    raise Disconnected(
+                        f"CiA 402 node {axis.node_id}: heartbeat lost ({time.monotonic() - seen:.2f} s since the last);"
+                        " check the CAN cable, termination and the drive's power"
+                    )
+
+    def _sdo(self, action, *args):
+        """Run an SDO-based action, mapping canopen's failures to stage errors."""
+        try:
+            return action(*args)
+        except canopen.SdoCommunicationError as error:
+            self._check_bus()
+            raise ReplyTimeout(f"CiA 402: a drive did not answer an SDO request ({error})") from error
+        except canopen.SdoAbortedError as error:
+            raise StageError(f"CiA 402: the drive refused an object access ({error})") from error
+
+    def _configure(self) -> None:
+        for axis in self.cia_axes:
+            node = self.nodes[axis.name]
+            node.sdo[0x1017].raw = self.heartbeat_ms
+            node.sdo[0x6081].raw = int(axis.speed_mm_s * axis.counts_per_mm)
+            node.sdo[0x6083].raw = int(axis.acceleration_mm_s2 * axis.counts_per_mm)
+            node.sdo[0x6084].raw = int(axis.acceleration_mm_s2 * axis.counts_per_mm)
+            node.sdo[0x6098].raw = axis.homing_method
+            node.nmt.state = "OPERATIONAL"
+            self._enable(node)
+
+    def _enable(self, node: BaseNode402) -> None:
+        if node.state == "FAULT":
+            raise DeviceAlarm(f"0x{node.sdo[0x603F].raw:04X}", "the drive is in FAULT; reset it explicitly", f"CiA 402 node {node.id}")
+        try:
+            node.state = "OPERATION ENABLED"
+        except RuntimeError as error:
+            raise StageError(f"CiA 402 node {node.id}: could not enable operation ({error})") from error
+
+    def _set_mode(self, node: BaseNode402, mode: int) -> None:
+        node.sdo[0x6060].raw = mode
+        deadline = time.monotonic() + node.TIMEOUT_SWITCH_OP_MODE
+        while node.sdo[0x6061].raw != mode:
+            if time.monotonic() > deadline:
+                raise StageError(f"CiA 402 node {node.id}: the drive did not switch to operation mode {mode}")
+
+    # -- the Stage interface ----------------------------------------------------------
+
+    def status(self) -> StageStatus:
+        def read():
+            words = [self.nodes[a.name].sdo[0x6041].raw for a in self.cia_axes]
+            counts = [self.nodes[a.name].sdo[0x6064].raw for a in self.cia_axes]
+            return words, counts
+
+        self._check_bus()
+        words, counts = self._sdo(read)
+        faults = [f"node {a.node_id}" for a, w in zip(self.cia_axes, words) if w & SW_FAULT]
+        return StageStatus(
+            state="FAULT" if faults else ("IDLE" if all(w & SW_TARGET_REACHED for w in words) else "MOVING"),
+            position_mm=np.array([c / a.counts_per_mm for c, a in zip(counts, self.cia_axes)]),
+            idle=not faults and all(w & SW_TARGET_REACHED for w in words),
+            homed=self.homed,
+            alarm="fault on " + ", ".join(faults) if faults else None,
+        )
+
+    def position(self) -> np.ndarray:
+        self._check_bus()
+        return self._sdo(lambda: np.array([self.nodes[a.name].sdo[0x6064].raw / a.counts_per_mm for a in self.cia_axes]))
+
+    def home(self) -> None:
+        """Each drive's configured homing method, through canopen's homing routine."""
+        travel = max(a.maximum_mm - a.minimum_mm for a in self.cia_axes)
+        timeout = move_timeout_s(trapezoid_time_s(travel, min(a.speed_mm_s for a in self.cia_axes), min(a.acceleration_mm_s2 for a in self.cia_axes)))
+        for axis in self.cia_axes:
+            node = self.nodes[axis.name]
+            if not self._sdo(node.homing, timeout):
+                self._check_bus()
+                raise DeviceAlarm("homing", "the homing cycle failed or timed out; check the home switch", f"CiA 402 node {axis.node_id}")
+            self._sdo(self._set_mode, node, 1)
+            self._controlword[axis.node_id] = None
+        self.homed = True
+
+    def clear_alarm(self) -> None:
+        """Fault reset on every faulted drive: the explicit acknowledgement of an EMCY."""
+        for axis in self.cia_axes:
+            node = self.nodes[axis.name]
+            if self._sdo(lambda n=node: n.state) == "FAULT":
+                self._sdo(node.reset_from_fault)
+        with self._lock:
+            self._emcy.clear()
+
+    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        target = np.asarray(position_mm, dtype=float)
+        check_limits(target, self.limits)
+        if not self.homed:
+            raise NotHomedError("CiA 402: the stage is not homed; home it before moving")
+        self._check_bus()
+        # The last read-back serves to estimate the move's duration; only the first move reads.
+        start = self._last_read_back if self._last_read_back is not None else self.position()
+        self._last_read_back = None  # unknown again until this move is verified
+        counts = [int(round(t * a.counts_per_mm)) for t, a in zip(target, self.cia_axes)]
+        self._sdo(self._start_moves, counts)
+        if not wait:
+            return target
+        expected = max(trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target, start, self.cia_axes))
+        try:
+            self.wait_idle(move_timeout_s(expected))
+        except ReplyTimeout:
+            self.stop()
+            raise ReplyTimeout(f"CiA 402: the move to {target.tolist()} mm did not finish in time; the stage was stopped") from None
+        read_back = self.position()
+        self._last_read_back = read_back
+        error = float(np.max(np.abs(read_back - target)))
+        if error > self.tolerance_mm:
+            raise MotionIncomplete(f"CiA 402: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target {target.tolist()} mm")
+        time.sleep(self.settle_s)
+        return read_back
+
+    def _start_moves(self, counts: list[int]) -> None:
+        """Profile position: target, new set-point, wait for its acknowledge, release."""
+        for axis, count in zip(self.cia_axes, counts):
+            node = self.nodes[axis.name]
+            node.sdo[0x607A].raw = count
+            # The drive acts on the rising edge of bit 4: make sure it starts low (homing or
+            # a halt may have left it high) and lift the halt bit with it.
+            if self._controlword.get(axis.node_id) != CW_ENABLE:
+                node.sdo[0x6040].raw = CW_ENABLE
+            node.sdo[0x6040].raw = CW_ENABLE | CW_NEW_SETPOINT | CW_CHANGE_IMMEDIATELY
+            deadline = time.monotonic() + node.TIMEOUT_SWITCH_STATE_SINGLE
+            while not node.sdo[0x6041].raw & SW_SETPOINT_ACK:
+                if time.monotonic() > deadline:
+                    self._check_bus()
+                    raise ReplyTimeout(f"CiA 402 node {axis.node_id}: set-point not acknowledged")
+            node.sdo[0x6040].raw = CW_ENABLE
+            self._controlword[axis.node_id] = CW_ENABLE
+
+    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
+
+    def wait_idle(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check_bus()
+            words = self._sdo(lambda: [self.nodes[a.name].sdo[0x6041].raw for a in self.cia_axes])
+            for axis, word in zip(self.cia_axes, words):
+                if word & SW_FAULT:
+                    code = self._sdo(lambda n=self.nodes[axis.name]: n.sdo[0x603F].raw)
+                    raise DeviceAlarm(f"0x{code:04X}", "drive fault", f"CiA 402 node {axis.node_id}")
+            if all(word & SW_TARGET_REACHED for word in words):
+                return
+            if time.monotonic() > deadline:
+                raise ReplyTimeout(f"CiA 402: still moving after {timeout_s:.1f} s")
+            if self.poll_interval_s:
+                time.sleep(self.poll_interval_s)
+
+    def stop(self) -> None:
+        """Halt (bit 8): every drive decelerates on its profile and holds position."""
+        def halt():
+            for axis in self.cia_axes:
+                self.nodes[axis.name].sdo[0x6040].raw = CW_ENABLE | CW_HALT
+                self._controlword[axis.node_id] = CW_ENABLE | CW_HALT
+
+        self._last_read_back = None
+        self._sdo(halt)
+        slowest = max(a.speed_mm_s / a.acceleration_mm_s2 for a in self.cia_axes)
+        self.wait_idle(move_timeout_s(slowest, margin_s=0.5))
+
+    def close(self) -> None:
+        self.network.disconnect()
+
+    def __enter__(self) -> Cia402Stage:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
