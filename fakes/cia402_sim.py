@@ -208,12 +208,14 @@ class _Axis:
 
 class Cia402Simulator:
     """Drives with ``node_ids`` on the virtual CAN ``channel``; ``instant`` makes motion take
-    no time; ``heartbeat_ms`` starts each node's heartbeat producer."""
+    no time; ``heartbeat_ms`` starts each node's heartbeat producer; ``listener`` is called
+    every 2 ms with the positions (counts, in node order), e.g. a ``WorldLink``."""
 
     def __init__(
         self, channel: str, node_ids=(1, 2, 3), heartbeat_ms: int = 50, instant: bool = False,
-        travel_counts: tuple[int, int] = (-10_000_000, 10_000_000),
+        travel_counts: tuple[int, int] = (-10_000_000, 10_000_000), listener=None,
     ) -> None:
+        self.listener = listener
         self.channel, self.instant, self.heartbeat_ms = channel, instant, heartbeat_ms
         self.lock = threading.RLock()
         self.network = canopen.Network()
@@ -237,6 +239,8 @@ class Cia402Simulator:
                 now = time.monotonic()
                 for axis in self.axes.values():
                     axis.advance(now)
+                if self.listener is not None:
+                    self.listener(np.array([axis.current(now) for axis in self.axes.values()]))
 
     def inject(self, node_id: int, fault: str, **options) -> None:
         """'fault_mid_move' (code, at), 'limit_hit' (at), 'homing_fail', 'slow_replies'

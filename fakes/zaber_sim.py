@@ -35,13 +35,16 @@ _PRECEDENCE = ("FZ", "FS", "FE", "WL", "WS", "WR", "WH", "NI")
 
 
 class ZaberSimulator(PtyDevice):
-    """``devices`` maps address -> number of axes. Speeds in microsteps/s."""
+    """``devices`` maps address -> number of axes. Speeds in microsteps/s. ``listener`` is
+    called with every axis position (microsteps, ordered by device then axis) as they move,
+    e.g. a ``fakes.world_link.WorldLink``."""
 
     def __init__(
         self, devices: dict[int, int] | None = None, limit_max: int = 2_000_000, speed: float = 400_000.0,
-        acceleration: float = 4_000_000.0,
+        acceleration: float = 4_000_000.0, listener=None,
     ) -> None:
         super().__init__()
+        self.listener = listener
         self.axes = {
             (address, number): _Axis(limit_max, speed, acceleration)
             for address, count in (devices or {1: 1, 2: 1, 3: 1}).items()
@@ -159,7 +162,13 @@ class ZaberSimulator(PtyDevice):
         axis.move = StraightMove(np.array([axis.position]), np.array([target]), axis.speed, axis.acceleration, now)
         axis.homing = homing
 
+    def _notify(self, now: float) -> None:
+        if self.listener is not None:
+            self.listener(np.array([self.axes[key].current(now) for key in sorted(self.axes)]))
+
     def tick(self, now: float) -> None:
+        if self.listener is not None and any(axis.move is not None for axis in self.axes.values()):
+            self._notify(now)
         if "garbage" in self._faults:
             self.send(bytes(self._garbage.choice(b"@!#0123 OKRJIDLEBUSY-") for _ in range(16)))
         for axis in self.axes.values():
@@ -182,3 +191,4 @@ class ZaberSimulator(PtyDevice):
                 if getattr(axis, "homing", False):
                     axis.position, axis.homed = 0.0, True
                     axis.flags -= {"WR", "WH"}
+                self._notify(now)

@@ -76,13 +76,14 @@ def test_stop_mid_move_halts_every_drive_between_start_and_target(channel):
         assert all(axis.move is None for axis in sim.axes.values())
 
 
-def test_a_drive_fault_mid_move_arrives_as_its_emcy_code_and_needs_an_explicit_reset(stage, sim):
-    sim.inject(2, "fault_mid_move", code=0x8611, at=0.3)
+@pytest.mark.parametrize("fault, code", [("fault_mid_move", "0x8611"), ("limit_hit", "0x8612")])
+def test_a_drive_fault_mid_move_arrives_as_its_emcy_code_and_needs_an_explicit_reset(stage, sim, fault, code):
+    sim.inject(2, fault, at=0.3)
     started = time.monotonic()
-    with pytest.raises(DeviceAlarm, match="node 2 alarm 0x8611") as raised:
+    with pytest.raises(DeviceAlarm, match=f"node 2 alarm {code}") as raised:
         stage.move_to([0.0, 120.0, 0.0])
     assert time.monotonic() - started < 1.5
-    assert raised.value.code == "0x8611"
+    assert raised.value.code == code
     assert sim.axes[2].state == "FAULT" and sim.axes[2].move is None
     with pytest.raises(DeviceAlarm):
         stage.position()
