@@ -51,6 +51,7 @@ class ZaberSimulator(PtyDevice):
             for number in range(1, count + 1)
         }
         self.lines: list[str] = []
+        self.alerts = False
         self._line = bytearray()
         self._faults: dict[str, dict] = {}
         self._garbage = random.Random(1)
@@ -142,6 +143,9 @@ class ZaberSimulator(PtyDevice):
                         moving.move.hold_at = now
                     moving.flags.add("NI")
             self._reply(address, axis, True, busy, self._flag(keys), "0")
+        elif text == "set comm.alert 1" or text == "set comm.alert 0":
+            self.alerts = text.endswith("1")
+            self._reply(address, axis, True, busy, self._flag(keys), "0")
         elif text == "warnings clear":
             flag = self._flag(keys)
             for key in keys:
@@ -181,6 +185,7 @@ class ZaberSimulator(PtyDevice):
                     self._faults.pop(fault)
                     axis.position, axis.move = axis.current(now), None
                     axis.flags.add(flag)
+                    self._alert(axis, flag)
                     return
             if "disconnect_mid_move" in self._faults and move.length and progress >= self._faults["disconnect_mid_move"].get("at", 0.5):
                 self._faults.pop("disconnect_mid_move")
@@ -192,3 +197,9 @@ class ZaberSimulator(PtyDevice):
                     axis.position, axis.homed = 0.0, True
                     axis.flags -= {"WR", "WH"}
                 self._notify(now)
+                self._alert(axis, self._flag([key for key, value in self.axes.items() if value is axis]))
+
+    def _alert(self, axis: _Axis, flag: str) -> None:
+        if self.alerts:
+            address, number = next(key for key, value in self.axes.items() if value is axis)
+            self.send(f"!{address:02d} {number} IDLE {flag}\r\n".encode("ascii"))

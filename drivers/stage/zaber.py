@@ -39,7 +39,7 @@ class ZaberAxis:
 class ZaberStage:
     def __init__(
         self, url: str, axes: Sequence[ZaberAxis], settle_s: float = 0.05, tolerance_mm: float = 0.002,
-        reply_timeout_s: float = 1.0, poll_interval_s: float = 0.01, baudrate: int = 115200,
+        reply_timeout_s: float = 1.0, poll_interval_s: float = 0.01, baudrate: int = 115200, alerts: bool = False,
     ) -> None:
         self.zaber_axes = list(axes)
         self.axes = tuple(a.name for a in self.zaber_axes)
@@ -51,15 +51,29 @@ class ZaberStage:
         except (serial.SerialException, OSError, ValueError) as error:
             raise Disconnected(f"Zaber: cannot open {url} ({error}); check the port name and that nothing else holds it") from error
         self._link = LineLink(port, f"Zaber on {url}")
+        self._pending_alert: DeviceAlarm | None = None
+        if alerts:
+            # Devices then push "!" alerts when motion ends or a fault strikes; a fault seen in
+            # one is raised by the next exchange, after its own reply has been read.
+            for axis in self.zaber_axes:
+                self._ask(axis, "set comm.alert 1", check_flags=False)
 
     def _ask(self, axis: ZaberAxis, text: str, check_flags: bool = True) -> codec.Reply:
         """Send one command to one axis and return its reply (alerts and info skipped)."""
         self._link.write(codec.command(axis.device, axis.axis, text))
         deadline = time.monotonic() + self.reply_timeout_s
         while True:
-            reply = codec.parse_reply(self._link.readline(deadline))
+            line = self._link.readline(deadline)
+            alert = codec.parse_alert(line)
+            if alert is not None and (alert.flag in codec.FAULTS or alert.flag in codec.MOTION_WARNINGS):
+                flag_text = codec.FAULTS.get(alert.flag) or codec.WARNINGS.get(alert.flag, alert.flag)
+                self._pending_alert = DeviceAlarm(alert.flag, flag_text, f"Zaber device {alert.device} axis {alert.axis}")
+            reply = codec.parse_reply(line)
             if reply is None or reply.device != axis.device or reply.axis not in (axis.axis, 0):
                 continue
+            if check_flags and self._pending_alert is not None:
+                alarm, self._pending_alert = self._pending_alert, None
+                raise alarm
             if not reply.accepted:
                 raise CommandRejected(reply.data, codec.REJECTION_REASONS.get(reply.data, "rejected"), text)
             if check_flags and (reply.flag in codec.FAULTS or reply.flag in codec.MOTION_WARNINGS):

@@ -85,3 +85,25 @@ def parse_reply(line: str) -> Reply | None:
         return None
     device, axis, flag_ok, status, flag, data = match.groups()
     return Reply(int(device), int(axis), flag_ok == "OK", status == "BUSY", flag, data.strip())
+
+
+@dataclass(frozen=True)
+class Alert:
+    """A pushed ``!<device:02> <axis> <IDLE|BUSY> <flag> [data]`` alert (``comm.alert 1``)."""
+
+    device: int
+    axis: int
+    busy: bool
+    flag: str
+    data: str
+
+
+_ALERT = re.compile(r"^!(\d{2}) (\d+) (IDLE|BUSY) (--|[A-Z]{2}) ?(.*)$")
+
+
+def parse_alert(line: str) -> Alert | None:
+    match = _ALERT.match(line.strip())
+    if not match:
+        return None
+    device, axis, status, flag, data = match.groups()
+    return Alert(int(device), int(axis), status == "BUSY", flag, data.strip())

@@ -119,3 +119,15 @@ def test_reply_parsing():
     assert codec.parse_reply("@02 0 RJ IDLE -- BADDATA").accepted is False
     assert codec.parse_reply("!01 1 IDLE --") is None and codec.parse_reply("#01 0 info") is None
     assert codec.parse_reply("@1 1 OK IDLE -- 0") is None
+
+
+def test_alerts_are_parsed_and_a_fault_alert_is_raised(sim):
+    assert codec.parse_alert("!01 1 IDLE FS") == codec.Alert(1, 1, False, "FS", "")
+    assert codec.parse_alert("@01 1 OK IDLE -- 0") is None
+    with ZaberStage(sim.port, axes(), settle_s=0.0, reply_timeout_s=0.5, alerts=True) as stage:
+        assert sim.alerts
+        stage.home()
+        np.testing.assert_allclose(stage.move_to([2.0, 2.0, 2.0]), [2.0, 2.0, 2.0])
+        sim.inject("stall", at=0.3)
+        with pytest.raises(DeviceAlarm, match="alarm FS: stalled and stopped"):
+            stage.move_to([120.0, 2.0, 2.0])
