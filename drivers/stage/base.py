@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from drivers.stage.errors import LimitViolation
+
+from drivers.stage.errors import LimitViolation, MotionIncomplete, ReplyTimeout
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,29 @@ def straight_move_time_s(
 def move_timeout_s(expected_s: float, margin_s: float = 1.0, factor: float = 1.5) -> float:
     """How long to wait for a move expected to take ``expected_s``: never fixed, never forever."""
     return factor * expected_s + margin_s
+
+
+def complete_move(stage, target_mm: np.ndarray, timeout_s: float, device: str) -> np.ndarray:
+    """What "done" means for every driver: the device at rest within ``timeout_s`` (else
+    the stage is stopped and ReplyTimeout raised), the read-back within the stage's
+    ``tolerance_mm`` of the target (else MotionIncomplete), then its ``settle_s``.
+    Returns the read-back (mm)."""
+    try:
+        stage.wait_idle(timeout_s)
+    except ReplyTimeout:
+        stage.stop()
+        raise ReplyTimeout(
+            f"{device}: the move to {target_mm.tolist()} mm did not finish within {timeout_s:.1f} s; the stage was stopped"
+        ) from None
+    read_back = stage.position()
+    error = float(np.max(np.abs(read_back - target_mm)))
+    if error > stage.tolerance_mm:
+        raise MotionIncomplete(
+            f"{device}: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target"
+            f" {target_mm.tolist()} mm (tolerance {stage.tolerance_mm} mm)"
+        )
+    time.sleep(stage.settle_s)
+    return read_back
 
 
 @dataclass(frozen=True)

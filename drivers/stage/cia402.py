@@ -22,8 +22,8 @@ import canopen
 import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
-from drivers.stage.base import AxisLimits, StageStatus, check_limits, move_timeout_s, trapezoid_time_s
-from drivers.stage.errors import DeviceAlarm, Disconnected, MotionIncomplete, NotHomedError, ReplyTimeout, StageError
+from drivers.stage.base import AxisLimits, StageStatus, check_limits, complete_move, move_timeout_s, trapezoid_time_s
+from drivers.stage.errors import DeviceAlarm, Disconnected, NotHomedError, ReplyTimeout, StageError
 
 GENERIC_EDS = Path(__file__).resolve().parent / "data" / "cia402_axis.eds"
 CW_ENABLE = 0x000F
@@ -231,18 +231,8 @@ class Cia402Stage:
         if not wait:
             return target
         expected = max(trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target, start, self.cia_axes))
-        try:
-            self.wait_idle(move_timeout_s(expected))
-        except ReplyTimeout:
-            self.stop()
-            raise ReplyTimeout(f"CiA 402: the move to {target.tolist()} mm did not finish in time; the stage was stopped") from None
-        read_back = self.position()
-        self._last_read_back = read_back
-        error = float(np.max(np.abs(read_back - target)))
-        if error > self.tolerance_mm:
-            raise MotionIncomplete(f"CiA 402: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target {target.tolist()} mm")
-        time.sleep(self.settle_s)
-        return read_back
+        self._last_read_back = complete_move(self, target, move_timeout_s(expected), "CiA 402")
+        return self._last_read_back
 
     def _start_moves(self, counts: list[int]) -> None:
         """Profile position: target, new set-point, wait for its acknowledge, release."""

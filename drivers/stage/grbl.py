@@ -17,8 +17,8 @@ import numpy as np
 import serial
 
 from drivers.stage import grbl_codec as codec
-from drivers.stage.base import AxisLimits, StageStatus, check_limits, move_timeout_s, straight_move_time_s
-from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, MotionIncomplete, NotHomedError, ReplyTimeout
+from drivers.stage.base import AxisLimits, StageStatus, check_limits, complete_move, move_timeout_s, straight_move_time_s
+from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, NotHomedError, ReplyTimeout
 from drivers.stage.lines import LineLink
 
 WELCOME_PREFIX = "Grbl "
@@ -171,28 +171,12 @@ class GrblStage:
         self._command(codec.move_line(target, "".join(self.axes), self.feed_mm_min))
         if not wait:
             return target
-        return self._finish(target, move_timeout_s(expected_s))
+        return complete_move(self, target, move_timeout_s(expected_s), "GRBL")
 
     def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
         """Move relative to the current read-back, sent as an absolute target."""
         target = self.position() + np.asarray(delta_mm, dtype=float)
         return self.move_to(target, wait=wait)
-
-    def _finish(self, target: np.ndarray, timeout_s: float) -> np.ndarray:
-        try:
-            self.wait_idle(timeout_s)
-        except ReplyTimeout:
-            self.stop()
-            raise ReplyTimeout(f"GRBL: the move to {target.tolist()} mm did not finish within {timeout_s:.1f} s; the stage was stopped") from None
-        read_back = self.position()
-        error = float(np.max(np.abs(read_back - target)))
-        if error > self.tolerance_mm:
-            raise MotionIncomplete(
-                f"GRBL: read-back {np.round(read_back, 4).tolist()} mm is {error:.4f} mm from the target"
-                f" {target.tolist()} mm (tolerance {self.tolerance_mm} mm)"
-            )
-        time.sleep(self.settle_s)
-        return read_back
 
     def wait_idle(self, timeout_s: float) -> None:
         """Poll the status until Idle; DeviceAlarm on an alarm, ReplyTimeout at the deadline."""

@@ -16,8 +16,8 @@ import numpy as np
 import serial
 
 from drivers.stage import zaber_codec as codec
-from drivers.stage.base import AxisLimits, StageStatus, check_limits, move_timeout_s, trapezoid_time_s
-from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, MotionIncomplete, NotHomedError, ReplyTimeout
+from drivers.stage.base import AxisLimits, StageStatus, check_limits, complete_move, move_timeout_s, trapezoid_time_s
+from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, NotHomedError, ReplyTimeout
 from drivers.stage.lines import LineLink
 
 
@@ -132,20 +132,7 @@ class ZaberStage:
             self._ask(axis, f"move abs {step}")
         if not wait:
             return target
-        try:
-            self.wait_idle(move_timeout_s(expected))
-        except ReplyTimeout:
-            self.stop()
-            raise ReplyTimeout(f"Zaber: the move to {target.tolist()} mm did not finish in time; the stage was stopped") from None
-        read_back = self.position()
-        error = float(np.max(np.abs(read_back - target)))
-        if error > self.tolerance_mm:
-            raise MotionIncomplete(
-                f"Zaber: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target"
-                f" {target.tolist()} mm (tolerance {self.tolerance_mm} mm)"
-            )
-        time.sleep(self.settle_s)
-        return read_back
+        return complete_move(self, target, move_timeout_s(expected), "Zaber")
 
     def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
         return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
