@@ -3,17 +3,49 @@
 from __future__ import annotations
 
 import json
-from typing import NoReturn
+import tempfile
+from pathlib import Path
+from typing import NoReturn, Optional
 
+import numpy as np
 import typer
 from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from calib import CalibrationError
+from calib import PARAMETER_NAMES, CalibrationError
+from drivers.camera import CameraError
+from drivers.stage import StageError
+from rig.config import ConfigError, RigConfig, load_config
+from rig.plan import PlanError, load_plan, plan_selfcal
+from rig.session import SessionError
 
 app = typer.Typer(help="activecal: drive a camera-calibration rig and calibrate from it.", no_args_is_help=True, add_completion=False)
+plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True)
+stage_app = typer.Typer(help="Manual stage control.", no_args_is_help=True)
+camera_app = typer.Typer(help="Manual camera control.", no_args_is_help=True)
+config_app = typer.Typer(help="Check configuration files.", no_args_is_help=True)
+app.add_typer(plan_app, name="plan")
+app.add_typer(stage_app, name="stage")
+app.add_typer(camera_app, name="camera")
+app.add_typer(config_app, name="config")
 console = Console()
 errors = Console(stderr=True)
+USER_ERRORS = (ConfigError, PlanError, SessionError, StageError, CalibrationError, CameraError, ValueError, OSError)
+CONFIG_OPTION = typer.Option(None, "--config", help="rig.toml; the built-in fake rig when omitted.")
+
+
+def fail(message: str, code: int = 1) -> NoReturn:
+    """One line on stderr and a non-zero exit: what a user's mistake gets instead of a traceback."""
+    errors.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(code=code)
+
+
+def _config(path: Optional[Path]) -> RigConfig:
+    try:
+        return load_config(path)
+    except ConfigError as error:
+        fail(f"{error.path}: {error.problems[0][0]}: {error.problems[0][1]} (run 'rig config check {error.path}' for all problems)")
 
 
 @app.callback()
@@ -21,41 +53,247 @@ def main() -> None:
     """activecal: drive a camera-calibration rig and calibrate from it."""
 
 
-def fail(message: str) -> NoReturn:
-    """One line on stderr and exit status 1: what a user's mistake gets instead of a traceback."""
-    errors.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
-    raise typer.Exit(code=1)
+# -- plans ---------------------------------------------------------------------------
+
+
+@plan_app.command("selfcal")
+def plan_selfcal_command(
+    out: Path = typer.Option(..., "--out", help="Where to write the plan (JSON)."),
+    groups: Optional[int] = typer.Option(None, "--groups", help="Groups of orthogonal moves (default from the config: 8)."),
+    seed: int = typer.Option(0, help="Seed of the planner's search."),
+    config: Optional[Path] = CONFIG_OPTION,
+) -> None:
+    """Choose groups of orthogonal translations that make all five intrinsics observable."""
+    rig_config = _config(config)
+    try:
+        plan = plan_selfcal(rig_config.stage.axes, rig_config.plan, groups=groups, seed=seed)
+        plan.save(out)
+    except USER_ERRORS as error:
+        fail(str(error))
+    console.print(f"plan with {len(plan.groups)} groups ({len(plan.steps())} frames), observability {plan.observability:.3f}: {out}")
+
+
+# -- acquisition ---------------------------------------------------------------------
+
+
+def _progress() -> Progress:
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[group]}"),
+                    TimeRemainingColumn(), console=console, transient=False)
+
+
+def run_acquisition(config: RigConfig, plan, out: Path, dry_run: bool, resume: bool) -> str:
+    from rig.hardware import open_rig
+    from rig.session import acquire, create_session, open_for_resume
+
+    if resume:
+        session, plan, records = open_for_resume(out, config)
+    else:
+        session, records = create_session(out, config, plan, dry_run), []
+    total = len(plan.steps())
+    with _progress() as progress, open_rig(config, dry_run=dry_run) as rig:
+        task = progress.add_task("frames", total=total, completed=len(records), group="")
+
+        def on_frame(done, total, record):
+            progress.update(task, completed=done, group=f"group {record['group']} of {len(plan.groups)}")
+
+        return acquire(session, plan, rig, records, on_frame)
+
+
+def _report_status(status: str, out: Path) -> None:
+    from rig.session import SessionDirectory
+
+    session = SessionDirectory(out)
+    data, kept = session.read(), len(session.records())
+    if status == "interrupted":
+        fail(f"interrupted; {kept} frames kept in {out}; continue with --resume", code=130)
+    if status == "failed":
+        fail(f"acquisition failed: {data['reason']}; the stage was stopped and {kept} frames are kept in {out}")
+    console.print(f"session complete: {kept} frames in {out}")
+
+
+@app.command()
+def acquire(
+    plan: Optional[Path] = typer.Argument(None, help="The plan (JSON); with --resume the session's own plan is used."),
+    out: Path = typer.Option(..., "--out", help="Session directory."),
+    config: Optional[Path] = CONFIG_OPTION,
+    dry_run: bool = typer.Option(False, "--dry-run", help="Replace the configured hardware by its simulators."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted session from its last frame."),
+) -> None:
+    """Run a plan: move, settle, grab and store every frame of it."""
+    rig_config = _config(config)
+    try:
+        if not resume and plan is None:
+            fail("give the plan to acquire (made by 'rig plan selfcal'), or --resume an existing session")
+        loaded = None if resume else load_plan(plan, rig_config.stage.axes)
+        status = run_acquisition(rig_config, loaded, out, dry_run, resume)
+    except USER_ERRORS as error:
+        fail(str(error))
+    _report_status(status, out)
+
+
+# -- calibration ---------------------------------------------------------------------
+
+
+def _intrinsics_table(title: str, report: dict, truth: dict | None = None) -> Table:
+    table = Table(title=title)
+    columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma"] + (["error"] if truth else [])
+    for column in columns:
+        table.add_column(column, justify="right")
+    for name in PARAMETER_NAMES:
+        row = [name] + ([f"{truth[name]:.3f}"] if truth else []) + [f"{report['linear'][name]:.3f}", f"{report[name]:.3f}"]
+        row.append(f"{report['std'][name]:.4f}" if report.get("std") else "-")
+        if truth:
+            row.append(f"{report[name] - truth[name]:+.4f}")
+        table.add_row(*row)
+    return table
+
+
+@app.command()
+def calibrate(
+    session: Path = typer.Argument(..., help="A complete session directory."),
+    method: str = typer.Option("refined", help="linear (paper 000) or refined (bundle adjustment)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Also write the camera as OpenCV FileStorage YAML."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Calibrate the camera from a session's frames; writes calibration.json into it."""
+    from rig.calibration import calibrate_session, export_opencv_yaml
+
+    if method not in ("linear", "refined"):
+        fail(f"--method must be linear or refined, got {method!r}")
+    try:
+        report, result = calibrate_session(session, method)
+        if out is not None:
+            first = result.frames[0]
+            del first
+            import cv2
+
+            image = cv2.imread(str(next((session / "images").glob("*.png"))), cv2.IMREAD_UNCHANGED)
+            export_opencv_yaml(report, out, (image.shape[1], image.shape[0]))
+    except USER_ERRORS as error:
+        fail(str(error))
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+        return
+    console.print(_intrinsics_table(f"Calibration of {session} ({method})", report))
+    for message in report["messages"]:
+        console.print(message, markup=False)
+    if report.get("rms_reprojection_px") is not None:
+        console.print(f"RMS reprojection {report['rms_reprojection_px']:.3f} px; {report['frames_used']} frames used, {report['frames_rejected']} rejected")
+
+
+# -- the demo ------------------------------------------------------------------------
 
 
 @app.command()
 def demo(
-    seed: int = typer.Option(0, help="Seed of the simulated world."),
-    groups: int = typer.Option(8, min=1, help="Number of orthogonal translation groups."),
-    noise_px: float = typer.Option(0.3, help="Feature-position noise, 1-sigma, pixels."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Session directory (a new temporary one when omitted)."),
+    seed: int = typer.Option(0, help="Seed of the simulated world and the planner."),
+    groups: int = typer.Option(8, help="Groups of orthogonal translations."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object (calibration and truth)."),
 ) -> None:
-    """Calibrate a simulated camera from simulated stage translations; print estimate and truth."""
-    from rig.demo import run_demo, stage_to_camera_error_deg
+    """Plan, acquire on the built-in fake rig, calibrate, and compare with the truth."""
+    from rig.calibration import calibrate_session
+    from rig.config import FakeRigConfig
 
+    config = RigConfig(fake=FakeRigConfig(seed=seed))
+    out = out or Path(tempfile.mkdtemp(prefix="rig-demo-"))
     try:
-        run = run_demo(seed=seed, groups=groups, noise_px=noise_px)
-    except (CalibrationError, ValueError) as error:
+        plan = plan_selfcal(config.stage.axes, config.plan, groups=groups, seed=seed)
+        status = run_acquisition(config, plan, out, dry_run=True, resume=False)
+        if status != "complete":
+            _report_status(status, out)
+        report, _ = calibrate_session(out)
+    except USER_ERRORS as error:
         fail(str(error))
+    from rig.hardware import _world
+
+    camera = _world(config).camera
+    truth = {"fu": camera.fu, "fv": camera.fv, "skew": camera.skew, "u0": camera.u0, "v0": camera.v0}
     if as_json:
-        typer.echo(json.dumps(run.as_json(), indent=2))
+        typer.echo(json.dumps({**report, "truth": {"K": camera.K.tolist(), **truth}, "session": str(out)}, indent=2))
         return
-    refined = run.calibration.refined
-    table = Table(title=f"Self-calibration of the simulated camera ({groups} groups, {noise_px} px noise, seed {seed})")
-    for column in ("parameter", "truth", "linear", "refined", "error", "1-sigma"):
-        table.add_column(column, justify="right")
-    for row in run.rows():
-        table.add_row(
-            str(row["parameter"]), f"{row['truth']:.3f}", f"{row['linear']:.3f}", f"{row['refined']:.3f}",
-            f"{row['error']:+.3f}", f"{row['std']:.3f}",
-        )
-    console.print(table)
-    console.print(
-        f"RMS reprojection {refined.rms_px:.3f} px (seed {refined.seed_rms_px:.3f} px); linear system condition"
-        f" {run.calibration.linear.condition_number:.1f}; stage-to-camera rotation error"
-        f" {stage_to_camera_error_deg(run):.3f} deg"
-    )
+    console.print(_intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", report, truth))
+    console.print(f"RMS reprojection {report['rms_reprojection_px']:.3f} px; {report['frames_used']} frames used; session kept in {out}")
+
+
+# -- manual control ------------------------------------------------------------------
+
+
+def _with_stage(config: Optional[Path], action, dry_run: bool = False):
+    from rig.hardware import open_rig
+
+    rig_config = _config(config)
+    try:
+        with open_rig(rig_config, dry_run=dry_run) as rig:
+            return action(rig)
+    except USER_ERRORS as error:
+        fail(str(error))
+
+
+@stage_app.command("home")
+def stage_home(config: Optional[Path] = CONFIG_OPTION) -> None:
+    """Home the stage."""
+    position = _with_stage(config, lambda rig: (rig.stage.home(), rig.stage.position())[1])
+    console.print(f"homed at {np.round(position, 4).tolist()} mm")
+
+
+@stage_app.command("move")
+def stage_move(
+    position: list[float] = typer.Argument(..., help="Target, one value per axis (mm)."),
+    relative: bool = typer.Option(False, "--relative", help="Move by POSITION instead of to it."),
+    config: Optional[Path] = CONFIG_OPTION,
+) -> None:
+    """Move to an absolute position (or by a relative one)."""
+    def move(rig):
+        if not rig.stage.status().homed:
+            fail("the stage is not homed; run 'rig stage home' first")
+        return rig.stage.move_by(position) if relative else rig.stage.move_to(position)
+
+    console.print(f"at {np.round(_with_stage(config, move), 4).tolist()} mm")
+
+
+@stage_app.command("position")
+def stage_position(config: Optional[Path] = CONFIG_OPTION) -> None:
+    """Print the stage's read-back position and state."""
+    status = _with_stage(config, lambda rig: rig.stage.status())
+    console.print(f"{np.round(status.position_mm, 4).tolist()} mm, {status.state}, {'homed' if status.homed else 'not homed'}"
+                  + (f", alarm: {status.alarm}" if status.alarm else ""), markup=False)
+
+
+@stage_app.command("stop")
+def stage_stop(config: Optional[Path] = CONFIG_OPTION) -> None:
+    """Stop any motion (controlled deceleration)."""
+    _with_stage(config, lambda rig: rig.stage.stop())
+    console.print("stopped")
+
+
+@stage_app.command("unlock")
+def stage_unlock(config: Optional[Path] = CONFIG_OPTION) -> None:
+    """Clear an alarm or fault, after you have checked the machine (never done automatically)."""
+    _with_stage(config, lambda rig: rig.stage.clear_alarm())
+    console.print("alarm cleared; home the stage before trusting its position")
+
+
+@camera_app.command("snap")
+def camera_snap(out: Path = typer.Option(..., "--out", help="PNG file to write."), config: Optional[Path] = CONFIG_OPTION) -> None:
+    """Grab one frame and save it losslessly."""
+    from rig.storage import write_png_atomic
+
+    frame = _with_stage(config, lambda rig: rig.camera.grab())
+    try:
+        write_png_atomic(out, frame.image)
+    except USER_ERRORS as error:
+        fail(str(error))
+    console.print(f"{frame.image.shape[1]}x{frame.image.shape[0]} {frame.bit_depth}-bit frame: {out}")
+
+
+@config_app.command("check")
+def config_check(path: Path = typer.Argument(..., help="rig.toml to check.")) -> None:
+    """Print every problem of a config file with its field path and a hint."""
+    try:
+        load_config(path)
+    except ConfigError as error:
+        for where, what in error.problems:
+            errors.print(f"{error.path}: {where}: {what}", markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(code=1)
+    console.print(f"{path}: ok")

@@ -1,0 +1,206 @@
+"""Motion plans as data: groups of mutually orthogonal stage translations.
+
+``plan_selfcal`` chooses the groups: directions that maximise the observability figure of
+paper 000's Proposition 2 (``calib.observability``), within the soft limits, ordered to
+keep travel short. A hand-written plan goes through the same checks on load.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from calib import DegenerateMotionError, observability
+from calib.observability import DEFAULT_MIN_FIGURE
+from rig.config import AxisConfig, PlanDefaults
+
+PLAN_SCHEMA_VERSION = 1
+ORTHOGONALITY_TOL_DEG = 0.5
+
+
+class PlanGroup(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    base_mm: list[float]
+    moves_mm: list[list[float]] = Field(min_length=2, max_length=3)
+
+    def positions(self) -> list[np.ndarray]:
+        base = np.asarray(self.base_mm, float)
+        return [base] + [base + np.asarray(m, float) for m in self.moves_mm]
+
+
+class Plan(BaseModel):
+    """A self-calibration plan: each group is a base position and 2 or 3 orthogonal moves
+    from it (stage axes, mm)."""
+
+    model_config = ConfigDict(extra="forbid")
+    schema_version: int = PLAN_SCHEMA_VERSION
+    kind: str = "selfcal"
+    axes: list[str]
+    groups: list[PlanGroup] = Field(min_length=1)
+    observability: float | None = None
+
+    @field_validator("schema_version")
+    @classmethod
+    def _version(cls, value: int) -> int:
+        if value != PLAN_SCHEMA_VERSION:
+            raise ValueError(f"plan schema version {value} is not supported (this software reads {PLAN_SCHEMA_VERSION})")
+        return value
+
+    def steps(self) -> list[dict]:
+        """Every position the acquisition visits: group, role, move index, target."""
+        steps = []
+        for group_index, group in enumerate(self.groups, start=1):
+            for move_index, position in enumerate(group.positions()):
+                steps.append({
+                    "group": group_index, "role": "base" if move_index == 0 else "move",
+                    "move": move_index, "target_mm": [float(v) for v in position],
+                })
+        return steps
+
+    def save(self, path: str | os.PathLike) -> None:
+        target = Path(path)
+        handle, temporary = tempfile.mkstemp(dir=target.parent or ".", prefix=f".{target.name}.", suffix=".tmp")
+        with os.fdopen(handle, "w") as stream:
+            stream.write(self.model_dump_json(indent=2) + "\n")
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, target)
+
+
+class PlanError(Exception):
+    """A plan that must not be run, with the reason."""
+
+
+def check_plan(plan: Plan, axes: list[AxisConfig]) -> Plan:
+    """Axis names, sizes, orthogonality within 0.5 degrees, every position inside the soft
+    limits, and the observability of the whole set; raises PlanError naming the group."""
+    names = [a.name for a in axes]
+    if plan.axes != names:
+        raise PlanError(f"the plan is for axes {plan.axes}, the rig has {names}")
+    for number, group in enumerate(plan.groups, start=1):
+        if len(group.base_mm) != len(axes) or any(len(m) != len(axes) for m in group.moves_mm):
+            raise PlanError(f"group {number}: every position needs {len(axes)} coordinates ({', '.join(names)})")
+        for position in group.positions():
+            for value, axis in zip(position, axes):
+                if not axis.minimum_mm <= value <= axis.maximum_mm:
+                    raise PlanError(
+                        f"group {number}: {axis.name}={value:.3f} mm is outside the soft limits"
+                        f" [{axis.minimum_mm:g}, {axis.maximum_mm:g}] mm"
+                    )
+    try:
+        report = observability([_padded(g.moves_mm) for g in plan.groups], orthogonality_tol_deg=ORTHOGONALITY_TOL_DEG)
+        report.require()
+    except (ValueError, DegenerateMotionError) as error:
+        raise PlanError(str(error)) from None
+    return plan
+
+
+def _padded(moves: list[list[float]]) -> np.ndarray:
+    """Moves as 3-vectors (a stage with fewer axes moves in a subspace of 3-D)."""
+    moves = np.asarray(moves, float)
+    return np.pad(moves, ((0, 0), (0, 3 - moves.shape[1])))
+
+
+def load_plan(path: str | os.PathLike, axes: list[AxisConfig]) -> Plan:
+    try:
+        plan = Plan.model_validate_json(Path(path).read_text())
+    except FileNotFoundError:
+        raise PlanError(f"{path}: not found; check the path") from None
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise PlanError(f"{path}: {where}: {first['msg']}") from None
+    return check_plan(plan, axes)
+
+
+def _random_pair(rng: np.random.Generator, usable: np.ndarray) -> np.ndarray:
+    """Two orthogonal unit directions within the span of the usable axes."""
+    first = rng.normal(size=3) * usable
+    first /= np.linalg.norm(first)
+    second = rng.normal(size=3) * usable
+    second -= first * (first @ second)
+    norm = np.linalg.norm(second)
+    if norm < 1e-9:
+        return np.array([first, first])
+    return np.array([first, second / norm])
+
+
+def plan_selfcal(axes: list[AxisConfig], defaults: PlanDefaults, groups: int | None = None, seed: int = 0, candidates: int = 400) -> Plan:
+    """The most observable of ``candidates`` random sets of orthogonal pairs, with lengths
+    and base positions that keep every position inside the limits (less a margin)."""
+    groups = groups or defaults.groups
+    if groups < 5:
+        raise PlanError(f"{groups} groups requested; at least 5 are needed (8 or more give steady results)")
+    if len(axes) > 3:
+        raise PlanError("a stage has at most 3 translation axes")
+    low = np.array([a.minimum_mm for a in axes] + [0.0] * (3 - len(axes))) + defaults.margin_mm
+    high = np.array([a.maximum_mm for a in axes] + [0.0] * (3 - len(axes))) - defaults.margin_mm
+    travel = np.maximum(high - low, 0.0)
+    usable = (travel >= defaults.min_move_mm).astype(float)
+    rng = np.random.default_rng(seed)
+    best, best_figure = None, -1.0
+    for _ in range(candidates):
+        directions = [_random_pair(rng, usable) for _ in range(groups)]
+        try:
+            figure = observability(directions, orthogonality_tol_deg=ORTHOGONALITY_TOL_DEG).figure
+        except ValueError:
+            continue
+        if figure > best_figure:
+            best, best_figure = directions, figure
+    if best is None or best_figure < DEFAULT_MIN_FIGURE:
+        moving = [a.name for a, u in zip(axes, usable) if u]
+        raise PlanError(
+            f"no observable plan fits the soft limits: only axes {moving or 'none'} have {defaults.min_move_mm:g} mm of"
+            f" travel, and translations confined to {'a plane' if len(moving) == 2 else 'fewer than 3 axes'} cannot fix"
+            " all five intrinsics (observability"
+            f" {max(best_figure, 0.0):.4f} < {DEFAULT_MIN_FIGURE}); widen the limits or lower plan.min_move_mm"
+        )
+    centre = (low + high) / 2.0
+    plan_groups = []
+    for directions in best:
+        # The largest length per move (up to max_move_mm) that keeps base, base+m1 and base+m2
+        # inside the box when the three points are centred on the box's centre.
+        lengths = np.full(2, defaults.max_move_mm)
+        for _ in range(60):
+            moves = directions * lengths[:, None]
+            base = centre - moves.sum(axis=0) / 3.0
+            points = np.vstack([base, base + moves])
+            if np.all(points >= low - 1e-9) and np.all(points <= high + 1e-9):
+                break
+            lengths *= 0.95
+        else:
+            raise PlanError("the soft limits leave no room for the moves; widen them or lower plan.min_move_mm")
+        if np.any(lengths < defaults.min_move_mm):
+            raise PlanError(
+                f"the soft limits only allow moves of {lengths.min():.0f} mm, below plan.min_move_mm"
+                f" ({defaults.min_move_mm:g} mm); widen the limits or lower it"
+            )
+        plan_groups.append((base, moves))
+    ordered = _nearest_neighbour_order(plan_groups, start=np.clip(np.zeros(3), low, high))
+    dimension = len(axes)
+    return Plan(
+        axes=[a.name for a in axes],
+        groups=[PlanGroup(base_mm=base[:dimension].round(3).tolist(), moves_mm=moves[:, :dimension].round(3).tolist()) for base, moves in ordered],
+        observability=round(best_figure, 4),
+    )
+
+
+def _nearest_neighbour_order(groups, start):
+    """Visit the groups greedily, always going to the nearest base next (travel time)."""
+    remaining = list(groups)
+    ordered, here = [], start
+    while remaining:
+        nearest = min(range(len(remaining)), key=lambda i: np.linalg.norm(remaining[i][0] - here))
+        base, moves = remaining.pop(nearest)
+        ordered.append((base, moves))
+        here = base + moves[-1]
+    return ordered
+
+
+def plan_to_json(plan: Plan) -> str:
+    return json.dumps(plan.model_dump(mode="json"), indent=2)

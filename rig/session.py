@@ -1,0 +1,205 @@
+"""Acquisition sessions on disk (format in docs/session-format.md).
+
+A session directory is never inconsistent: ``session.json`` (atomic rewrites) holds the
+config snapshot, plan and status; ``frames.jsonl`` gets one fsynced line per frame, written
+only after the frame's PNG is complete; ``images/`` holds the frames; ``session.log`` the log.
+Ctrl-C or SIGTERM stops the stage and leaves the session ``interrupted``, resumable.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import json
+import logging
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from drivers.stage import StageError
+from rig import __version__
+from rig.config import RigConfig
+from rig.hardware import Rig
+from rig.plan import Plan
+from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_png_atomic
+
+SESSION_SCHEMA_VERSION = 1
+RESUMABLE = ("interrupted", "failed", "running")
+
+
+class SessionError(Exception):
+    """A session that cannot be created, resumed or read, with the reason and the fix."""
+
+
+class Interrupted(Exception):
+    """Ctrl-C or SIGTERM during an acquisition."""
+
+
+def _now() -> str:
+    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def hardware_digest(config: RigConfig) -> str:
+    """What must not change between the start of a session and its resume: the stage, the
+    camera and the simulated world (plan defaults may)."""
+    import hashlib
+
+    relevant = config.model_dump(mode="json", include={"stage", "camera", "fake"})
+    return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()
+
+
+class SessionDirectory:
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self.session_json = self.root / "session.json"
+        self.frames_jsonl = self.root / "frames.jsonl"
+        self.images = self.root / "images"
+        self.log = self.root / "session.log"
+
+    def read(self) -> dict:
+        try:
+            return json.loads(self.session_json.read_text())
+        except FileNotFoundError:
+            raise SessionError(f"{self.root} is not a session (no session.json); check the path") from None
+        except json.JSONDecodeError as error:
+            raise SessionError(f"{self.session_json} is not valid JSON ({error})") from None
+
+    def records(self) -> list[dict]:
+        if not self.frames_jsonl.exists():
+            return []
+        records = []
+        for number, line in enumerate(self.frames_jsonl.read_text().splitlines(), start=1):
+            if not line.strip():
+                continue
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError:
+                raise SessionError(f"{self.frames_jsonl} line {number} is damaged; the session cannot be trusted") from None
+        return records
+
+    def update(self, **fields) -> dict:
+        data = self.read()
+        data.update(fields, updated=_now())
+        write_json_atomic(self.session_json, data)
+        return data
+
+
+def create_session(root: str | Path, config: RigConfig, plan: Plan, dry_run: bool) -> SessionDirectory:
+    session = SessionDirectory(root)
+    if session.root.exists() and any(session.root.iterdir()):
+        raise SessionError(f"{session.root} exists and is not empty; choose a new --out, or add --resume to continue it")
+    session.images.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(session.session_json, {
+        "schema_version": SESSION_SCHEMA_VERSION, "software_version": __version__, "created": _now(), "updated": _now(),
+        "dry_run": dry_run, "config": config.model_dump(mode="json"), "hardware_digest": hardware_digest(config),
+        "plan": plan.model_dump(mode="json"), "frames_planned": len(plan.steps()), "status": "running", "reason": None,
+    })
+    session.frames_jsonl.touch()
+    return session
+
+
+def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirectory, Plan, list[dict]]:
+    """Check that an interrupted session can go on: status, config, every recorded frame's
+    sha256. Returns the session, its plan and its records."""
+    session = SessionDirectory(root)
+    data = session.read()
+    if data.get("schema_version") != SESSION_SCHEMA_VERSION:
+        raise SessionError(f"{session.root}: session format {data.get('schema_version')} is not supported by this version")
+    if data["status"] not in RESUMABLE:
+        raise SessionError(f"{session.root} is {data['status']}; only an interrupted or failed session can be resumed")
+    if data["hardware_digest"] != hardware_digest(config):
+        raise SessionError(
+            f"{session.root}: the stage, camera or simulated world in the config differ from those the session started"
+            " with; resume with the same config (it is saved in session.json)"
+        )
+    records = session.records()
+    for record in records:
+        image = session.root / record["image"]
+        if not image.exists() or sha256_of(image) != record["sha256"]:
+            raise SessionError(f"{session.root}: frame {record['index']} ({record['image']}) is missing or does not match its sha256")
+    for leftover in session.root.rglob(".*.tmp"):
+        leftover.unlink()
+    return session, Plan.model_validate(data["plan"]), records
+
+
+@contextlib.contextmanager
+def _signals_raise_interrupted():
+    """SIGTERM (and SIGINT) raise Interrupted in the main thread for the duration."""
+    def handler(signum, frame):
+        raise Interrupted(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _logger(session: SessionDirectory) -> logging.Logger:
+    logger = logging.getLogger(f"rig.session.{session.root.resolve()}")
+    logger.setLevel(logging.INFO)
+    if not logger.handlers:
+        handler = logging.FileHandler(session.log)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        logger.addHandler(handler)
+    return logger
+
+
+def acquire(
+    session: SessionDirectory, plan: Plan, rig: Rig, records: list[dict] | None = None,
+    on_frame: Callable[[int, int, dict], None] | None = None,
+) -> str:
+    """Visit every remaining plan step: move, verify, settle, grab, store. Returns the final
+    status ('complete', 'interrupted' or 'failed') written to session.json."""
+    log = _logger(session)
+    steps = plan.steps()
+    done = len(records or [])
+    session.update(status="running", reason=None)
+    log.info("acquisition %s at frame %d of %d", "resumed" if done else "started", done, len(steps))
+    try:
+        with _signals_raise_interrupted():
+            if not rig.stage.status().homed:
+                log.info("homing the stage")
+                rig.stage.home()
+            for index in range(done, len(steps)):
+                step = steps[index]
+                started = time.monotonic()
+                read_back = rig.stage.move_to(step["target_mm"])
+                frame = rig.camera.grab()
+                name = f"images/frame_{index:05d}.png"
+                digest = write_png_atomic(session.root / name, frame.image)
+                record = {
+                    "index": index, "step": index, "group": step["group"], "role": step["role"], "move": step["move"],
+                    "commanded_mm": step["target_mm"], "readback_mm": np.asarray(read_back, float).round(6).tolist(),
+                    "camera_id": frame.metadata.get("camera_id"), "timestamp": frame.timestamp_s, "image": name, "sha256": digest,
+                }
+                append_line_durably(session.frames_jsonl, record)
+                log.info("frame %d group %d %s at %s mm (%.3f s)", index, step["group"], step["role"], record["readback_mm"], time.monotonic() - started)
+                if on_frame is not None:
+                    on_frame(index + 1, len(steps), record)
+    except Interrupted as signal_name:
+        _stop_quietly(rig, log)
+        log.warning("interrupted by %s at frame %d", signal_name, index if "index" in locals() else done)
+        session.update(status="interrupted", reason=f"{signal_name} received; resume with --resume")
+        return "interrupted"
+    except (StageError, OSError, RuntimeError) as error:
+        _stop_quietly(rig, log)
+        log.error("failed: %s", error)
+        session.update(status="failed", reason=f"{type(error).__name__}: {error}")
+        return "failed"
+    session.update(status="complete", reason=None)
+    log.info("complete: %d frames", len(steps))
+    return "complete"
+
+
+def _stop_quietly(rig: Rig, log: logging.Logger) -> None:
+    """Stop the stage on the way out; a stage that cannot even stop is logged, not raised,
+    so the session status is still written."""
+    try:
+        rig.stage.stop()
+    except Exception as error:  # noqa: BLE001 - the original failure is what the user needs
+        log.error("stop after the failure also failed: %s", error)
