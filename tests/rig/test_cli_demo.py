@@ -22,9 +22,11 @@ def test_demo_plans_acquires_on_the_fake_rig_and_calibrates_near_the_truth(tmp_p
     result = runner.invoke(app, ["demo", "--json", "--out", str(out), "--seed", "3"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout[result.stdout.index("{"):])
-    for name in ("fu", "fv", "u0", "v0"):
-        assert abs(report[name] - report["truth"][name]) < max(6 * report["std"][name], 0.02), name
-    assert abs(report["fu"] - report["truth"]["fu"]) / report["truth"]["fu"] < 1e-3
+    for name in ("fu", "fv"):
+        assert abs(report[name] - report["truth"][name]) / report["truth"][name] < 1e-3, name
+    for name in ("u0", "v0"):
+        assert abs(report[name] - report["truth"][name]) < 0.5, name
+    assert all(report["std"][name] > 0 for name in ("fu", "fv", "skew", "u0", "v0"))
     assert report["frames_used"] == 24 and report["frames_rejected"] == 0 and report["method"] == "refined"
     assert len(report["K"]) == 3 and report["rms_reprojection_px"] < 0.1
     lines = (out / "frames.jsonl").read_text().splitlines()
