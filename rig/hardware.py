@@ -24,6 +24,7 @@ class Rig:
     camera: Camera
     world: object | None  # fakes.World when simulated
     simulated: bool
+    simulator: object | None = None  # the stage simulator, for fault injection in tests
 
 
 def _world(config: RigConfig):
@@ -44,7 +45,11 @@ def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
     simulated = dry_run or config.stage.driver == "fake-grbl"
     with contextlib.ExitStack() as stack:
         world = _world(config) if simulated or config.camera.driver == "fake" else None
-        stage = stack.enter_context(_open_stage(config, world, stack) if simulated else _open_real_stage(config))
+        simulator = None
+        if simulated:
+            stage, simulator = stack.enter_context(_open_stage(config, world, stack))
+        else:
+            stage = stack.enter_context(_open_real_stage(config))
         if simulated or config.camera.driver == "fake":
             from fakes.camera import FakeCamera
 
@@ -54,7 +59,7 @@ def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
 
             cam = config.camera
             camera = stack.enter_context(OpenCVCamera(cam.source, cam.width_px, cam.height_px, cam.exposure))
-        yield Rig(stage=stage, camera=camera, world=world, simulated=simulated)
+        yield Rig(stage=stage, camera=camera, world=world, simulated=simulated, simulator=simulator)
 
 
 def _grbl(config: RigConfig, port: str):
@@ -98,7 +103,8 @@ def _open_real_stage(config: RigConfig):
 
 @contextlib.contextmanager
 def _open_stage(config: RigConfig, world, stack: contextlib.ExitStack):
-    """The simulator of the configured stage, linked to the world, and the real driver on it."""
+    """(driver, simulator): the simulator of the configured stage, linked to the world, and
+    the real driver on it."""
     from fakes.world_link import WorldLink
 
     s, fake = config.stage, config.fake
@@ -126,7 +132,7 @@ def _open_stage(config: RigConfig, world, stack: contextlib.ExitStack):
 
         channel = f"dry-run-{id(world)}"
         units = np.array([a.units_per_mm for a in axes])
-        stack.enter_context(Cia402Simulator(channel, node_ids=[a.node_id for a in axes], listener=WorldLink(world, 1.0 / units)))
+        sim = stack.enter_context(Cia402Simulator(channel, node_ids=[a.node_id for a in axes], listener=WorldLink(world, 1.0 / units)))
         stage = _cia402(config, {"interface": "virtual", "channel": channel})
     with stage:
-        yield stage
+        yield stage, sim

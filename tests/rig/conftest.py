@@ -1,0 +1,15 @@
+import pytest
+
+from fakes.world import CameraModel, default_world
+
+
+@pytest.fixture
+def small_rig_config(tmp_path):
+    """A config whose fake world has a 640x512 camera: the whole pipeline, quickly."""
+    world = default_world(5)
+    world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
+    world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
+    world.save(tmp_path / "world.json")
+    config = tmp_path / "rig.toml"
+    config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n')
+    return config

@@ -1,0 +1,150 @@
+"""Acquisition sessions as a user runs them: the CLI in a subprocess, Ctrl-C, resume,
+faults, and the files a session leaves."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from typer.testing import CliRunner
+
+from rig.cli import app
+from rig.config import load_config
+from rig.hardware import open_rig
+from rig.plan import load_plan
+from rig.session import SessionDirectory, acquire, create_session
+
+runner = CliRunner()
+
+
+def rig_command(*arguments):
+    return [sys.executable, "-c", "from rig.cli import app; app()", *arguments]
+
+
+def plan_file(tmp_path, config):
+    path = tmp_path / "plan.json"
+    result = runner.invoke(app, ["plan", "selfcal", "--out", str(path), "--config", str(config), "--seed", "2"])
+    assert result.exit_code == 0, result.output
+    return path
+
+
+def check_complete(out, expected):
+    session = SessionDirectory(out)
+    records = session.records()
+    assert [r["index"] for r in records] == list(range(expected))
+    for record in records:
+        assert hashlib.sha256((out / record["image"]).read_bytes()).hexdigest() == record["sha256"]
+    assert sorted(p.name for p in (out / "images").iterdir()) == [f"frame_{i:05d}.png" for i in range(expected)]
+    assert session.read()["status"] == "complete"
+
+
+def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
+    plan = plan_file(tmp_path, small_rig_config)
+    out = tmp_path / "session"
+    result = runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 0, result.output
+    check_complete(out, 18)
+    first = json.loads((out / "frames.jsonl").read_text().splitlines()[0])
+    assert set(first) >= {"index", "step", "group", "role", "commanded_mm", "readback_mm", "camera_id", "timestamp", "image", "sha256"}
+    assert first["commanded_mm"] == pytest.approx(first["readback_mm"], abs=1e-3)
+    result = runner.invoke(app, ["calibrate", str(out), "--json", "--out", str(tmp_path / "camera.yaml")])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert abs(report["fu"] - 640.0) < 0.64 and abs(report["u0"] - 319.5) < 1.0
+    assert report["frames_used"] == 18 and set(report["std"]) == {"fu", "fv", "skew", "u0", "v0"}
+    assert json.loads((out / "calibration.json").read_text())["K"] == report["K"]
+    import cv2
+
+    storage = cv2.FileStorage(str(tmp_path / "camera.yaml"), cv2.FILE_STORAGE_READ)
+    assert storage.getNode("camera_matrix").mat().tolist() == report["K"]
+    assert storage.getNode("distortion_coefficients").mat().shape == (1, 5)
+
+
+def test_ctrl_c_mid_session_then_resume_gives_every_frame_once(tmp_path, small_rig_config):
+    plan = plan_file(tmp_path, small_rig_config)
+    out = tmp_path / "session"
+    process = subprocess.Popen(
+        rig_command("acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    frames = out / "frames.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if frames.exists() and len(frames.read_text().splitlines()) >= 5:
+            break
+        time.sleep(0.02)
+    else:
+        process.kill()
+        pytest.fail("the acquisition never reached frame 5")
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert "interrupted" in stderr and "--resume" in stderr and "Traceback" not in stderr
+    session = SessionDirectory(out)
+    assert session.read()["status"] == "interrupted"
+    kept = len(session.records())
+    assert 5 <= kept < 18
+    result = subprocess.run(rig_command("acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"),
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    check_complete(out, 18)
+    assert "resumed at frame" in (out / "session.log").read_text()
+
+
+def test_resume_refuses_a_damaged_frame_and_a_changed_config(tmp_path, small_rig_config):
+    plan = plan_file(tmp_path, small_rig_config)
+    out = tmp_path / "session"
+    config = load_config(small_rig_config)
+    session = create_session(out, config, load_plan(plan, config.stage.axes), dry_run=True)
+    with open_rig(config, dry_run=True) as rig:
+        def interrupt(done, total, record):
+            if done == 3:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+        assert acquire(session, load_plan(plan, config.stage.axes), rig, [], interrupt) == "interrupted"
+    image = out / "images" / "frame_00001.png"
+    original = image.read_bytes()
+    image.write_bytes(original[:-10])
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 1
+    assert "frame 1 (images/frame_00001.png) is missing or does not match its sha256" in result.output
+    image.write_bytes(original)
+    changed = tmp_path / "changed.toml"
+    changed.write_text(small_rig_config.read_text() + "\n[camera]\ndriver = \"opencv\"\nsource = 0\n")
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(changed), "--dry-run"])
+    assert result.exit_code == 1 and "differ from those the session started with" in result.output
+
+
+def test_a_stage_fault_ends_the_session_failed_with_every_earlier_frame_kept(tmp_path, small_rig_config):
+    config = load_config(small_rig_config)
+    plan = load_plan(plan_file(tmp_path, small_rig_config), config.stage.axes)
+    out = tmp_path / "session"
+    session = create_session(out, config, plan, dry_run=True)
+    with open_rig(config, dry_run=True) as rig:
+        def fault(done, total, record):
+            if done == 4:
+                rig.simulator.inject("alarm_mid_move", code=1, at=0.5)
+
+        status = acquire(session, plan, rig, [], fault)
+        assert status == "failed"
+        assert rig.simulator.segment is None and rig.simulator.state == "Alarm"
+    data = session.read()
+    assert data["status"] == "failed" and "alarm 1: Hard limit triggered" in data["reason"]
+    records = session.records()
+    assert [r["index"] for r in records] == [0, 1, 2, 3]
+    for record in records:
+        assert hashlib.sha256((out / record["image"]).read_bytes()).hexdigest() == record["sha256"]
+
+
+def test_an_existing_session_is_never_overwritten(tmp_path, small_rig_config):
+    plan = plan_file(tmp_path, small_rig_config)
+    out = tmp_path / "session"
+    out.mkdir()
+    (out / "something").write_text("keep me")
+    result = runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 1 and "exists and is not empty" in result.output
+    assert (out / "something").read_text() == "keep me"
