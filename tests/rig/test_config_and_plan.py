@@ -1,0 +1,98 @@
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from calib import observability
+from rig.cli import app
+from rig.config import AxisConfig, PlanDefaults, RigConfig
+from rig.plan import Plan, PlanError, check_plan, plan_selfcal
+
+runner = CliRunner()
+
+
+def test_config_check_prints_every_problem_with_its_field_path(tmp_path):
+    path = tmp_path / "rig.toml"
+    path.write_text('[stage]\ndriver = "grbl"\nspeed = 3\n\n[[stage.axes]]\nname = "X"\nminimum_mm = 5\nmaximum_mm = 1\n\n[camera]\ndriver = "usb"\n')
+    result = runner.invoke(app, ["config", "check", str(path)])
+    assert result.exit_code == 1
+    lines = result.output.strip().splitlines()
+    assert f"{path}: stage.axes.0: minimum_mm (5.0) must be below maximum_mm (1.0)" in lines
+    assert any(line.startswith(f"{path}: stage.speed: Extra inputs are not permitted (remove it") for line in lines)
+    assert any(line.startswith(f"{path}: camera.driver: Input should be 'fake' or 'opencv'") for line in lines)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('[stage]\ndriver = "grbl"\n', "stage: the grbl driver needs 'port' (for example /dev/ttyUSB0)"),
+        ('[stage\n', "syntax:"),
+        ('[stage]\ndriver = "cia402"\ncan_channel = "can0"\n', "cia402 axes need node_id and units_per_mm: missing on X, Y, Z"),
+    ],
+)
+def test_config_check_names_semantic_and_syntax_problems(tmp_path, text, message):
+    path = tmp_path / "rig.toml"
+    path.write_text(text)
+    result = runner.invoke(app, ["config", "check", str(path)])
+    assert result.exit_code == 1 and message in result.output
+
+
+def test_a_good_config_passes_and_a_missing_one_is_one_line(tmp_path):
+    path = tmp_path / "rig.toml"
+    path.write_text('[stage]\ndriver = "fake-grbl"\nsettle_s = 0.1\n')
+    assert runner.invoke(app, ["config", "check", str(path)]).exit_code == 0
+    result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path / "p.json"), "--config", str(tmp_path / "none.toml")])
+    assert result.exit_code == 1 and "none.toml: file: not found" in result.output
+
+
+def test_the_planner_fits_the_limits_and_is_observable():
+    config = RigConfig()
+    plan = plan_selfcal(config.stage.axes, config.plan, groups=8, seed=4)
+    assert len(plan.groups) == 8 and plan.observability > 0.3
+    for group in plan.groups:
+        for position in group.positions():
+            assert np.all(position >= -300 + 5 - 1e-6) and np.all(position <= -5 + 1e-6)
+        a, b = (np.asarray(m) for m in group.moves_mm)
+        assert abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b)) < 1e-4
+        assert min(np.linalg.norm(a), np.linalg.norm(b)) >= config.plan.min_move_mm
+    assert observability([np.asarray(g.moves_mm) for g in plan.groups]).figure == pytest.approx(plan.observability, abs=1e-3)
+
+
+def test_the_planner_refuses_a_stage_that_moves_in_one_plane():
+    axes = [AxisConfig(name="X", minimum_mm=0, maximum_mm=300), AxisConfig(name="Y", minimum_mm=0, maximum_mm=300),
+            AxisConfig(name="Z", minimum_mm=0, maximum_mm=20)]
+    with pytest.raises(PlanError, match=r"only axes \['X', 'Y'\] have 80 mm of travel.*confined to a plane"):
+        plan_selfcal(axes, PlanDefaults())
+
+
+def test_a_hand_written_plan_is_checked_like_a_planned_one(tmp_path):
+    axes = RigConfig().stage.axes
+    good = plan_selfcal(axes, PlanDefaults(), seed=1)
+    data = json.loads(good.model_dump_json())
+    data["groups"][2]["moves_mm"][1] = [v + 5.0 for v in data["groups"][2]["moves_mm"][1]]
+    with pytest.raises(PlanError, match="group 3 are .* degrees from orthogonal"):
+        check_plan(Plan.model_validate(data), axes)
+    data = json.loads(good.model_dump_json())
+    data["groups"][0]["base_mm"][0] = 10.0
+    with pytest.raises(PlanError, match=r"group 1: X=10.000 mm is outside the soft limits \[-300, 0\] mm"):
+        check_plan(Plan.model_validate(data), axes)
+    axis_only = {"axes": ["X", "Y", "Z"], "groups": [
+        {"base_mm": [-150, -150, -150], "moves_mm": m} for m in ([[50, 0, 0], [0, 50, 0]], [[0, 50, 0], [0, 0, 50]], [[0, 0, 50], [50, 0, 0]])] * 2}
+    with pytest.raises(PlanError, match="constrain only 3 of the 5"):
+        check_plan(Plan.model_validate(axis_only), axes)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps({"axes": ["X", "Y", "Z"], "groups": [], "schema_version": 1}))
+    result = runner.invoke(app, ["acquire", str(path), "--out", str(tmp_path / "s"), "--dry-run"])
+    assert result.exit_code == 1 and "groups" in result.output and "Traceback" not in result.output
+
+
+def test_manual_stage_and_camera_commands_on_the_fake_rig(tmp_path):
+    result = runner.invoke(app, ["stage", "position"])
+    assert result.exit_code == 0 and "not homed" in result.output
+    result = runner.invoke(app, ["stage", "move", "--", "-10", "-10", "-10"])
+    assert result.exit_code == 1 and "not homed; run 'rig stage home' first" in result.output
+    assert runner.invoke(app, ["stage", "home"]).exit_code == 0
+    result = runner.invoke(app, ["camera", "snap", "--out", str(tmp_path / "frame.png")])
+    assert result.exit_code == 0 and "1024x1024 8-bit frame" in result.output
+    assert (tmp_path / "frame.png").stat().st_size > 10000
