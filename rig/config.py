@@ -113,8 +113,8 @@ class FakeRigConfig(_Model):
 
     world: str | None = Field(None, description="a world file (fakes.World JSON); the default world when omitted")
     seed: int = 0
-    stage_speed_mm_s: float = Field(1000.0, gt=0)
-    stage_acceleration_mm_s2: float = Field(5000.0, gt=0)
+    stage_speed_mm_s: float = Field(2000.0, gt=0)
+    stage_acceleration_mm_s2: float = Field(20000.0, gt=0)
 
 
 class RigConfig(_Model):

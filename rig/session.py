@@ -12,7 +12,9 @@ import contextlib
 import datetime as dt
 import json
 import logging
+import queue
 import signal
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -139,6 +141,45 @@ def _signals_raise_interrupted():
             signal.signal(s, h)
 
 
+class FrameWriter:
+    """Writes frames on a worker thread, in order, so PNG encoding (10-35 ms a frame here)
+    overlaps the next move. A frame's record is appended only after its image is durable;
+    ``close()`` waits for every queued frame, so nothing grabbed is lost on an interrupt or
+    a fault. A write error is re-raised in the acquisition loop."""
+
+    def __init__(self, session: SessionDirectory, depth: int = 4) -> None:
+        self._session = session
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="frame-writer", daemon=True)
+        self._thread.start()
+
+    def submit(self, image: np.ndarray, record: dict) -> None:
+        if self.error is not None:
+            raise self.error
+        self._queue.put((image, record))
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self.error is not None:
+                continue
+            image, record = item
+            try:
+                record["sha256"] = write_png_atomic(self._session.root / record["image"], image)
+                append_line_durably(self._session.frames_jsonl, record)
+            except BaseException as error:  # noqa: BLE001 - handed to the acquisition loop
+                self.error = error
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        if self.error is not None:
+            raise self.error
+
+
 def _logger(session: SessionDirectory) -> logging.Logger:
     logger = logging.getLogger(f"rig.session.{session.root.resolve()}")
     logger.setLevel(logging.INFO)
@@ -160,30 +201,35 @@ def acquire(
     done = len(records or [])
     session.update(status="running", reason=None)
     log.info("acquisition %s at frame %d of %d", "resumed" if done else "started", done, len(steps))
+    writer = FrameWriter(session)
+    index = done
     try:
         with _signals_raise_interrupted():
-            if not rig.stage.status().homed:
-                log.info("homing the stage")
-                rig.stage.home()
-            for index in range(done, len(steps)):
-                step = steps[index]
-                started = time.monotonic()
-                read_back = rig.stage.move_to(step["target_mm"])
-                frame = rig.camera.grab()
-                name = f"images/frame_{index:05d}.png"
-                digest = write_png_atomic(session.root / name, frame.image)
-                record = {
-                    "index": index, "step": index, "group": step["group"], "role": step["role"], "move": step["move"],
-                    "commanded_mm": step["target_mm"], "readback_mm": np.asarray(read_back, float).round(6).tolist(),
-                    "camera_id": frame.metadata.get("camera_id"), "timestamp": frame.timestamp_s, "image": name, "sha256": digest,
-                }
-                append_line_durably(session.frames_jsonl, record)
-                log.info("frame %d group %d %s at %s mm (%.3f s)", index, step["group"], step["role"], record["readback_mm"], time.monotonic() - started)
-                if on_frame is not None:
-                    on_frame(index + 1, len(steps), record)
+            try:
+                if not rig.stage.status().homed:
+                    log.info("homing the stage")
+                    rig.stage.home()
+                for index in range(done, len(steps)):
+                    step = steps[index]
+                    started = time.monotonic()
+                    read_back = rig.stage.move_to(step["target_mm"])
+                    frame = rig.camera.grab()
+                    record = {
+                        "index": index, "step": index, "group": step["group"], "role": step["role"], "move": step["move"],
+                        "commanded_mm": step["target_mm"], "readback_mm": np.asarray(read_back, float).round(6).tolist(),
+                        "camera_id": frame.metadata.get("camera_id"), "timestamp": frame.timestamp_s,
+                        "image": f"images/frame_{index:05d}.png", "sha256": None,
+                    }
+                    writer.submit(frame.image, record)
+                    log.info("frame %d group %d %s at %s mm (%.3f s)", index, step["group"], step["role"], record["readback_mm"], time.monotonic() - started)
+                    if on_frame is not None:
+                        on_frame(index + 1, len(steps), record)
+            finally:
+                # Every frame grabbed so far reaches the disk before the status is written.
+                writer.close()
     except Interrupted as signal_name:
         _stop_quietly(rig, log)
-        log.warning("interrupted by %s at frame %d", signal_name, index if "index" in locals() else done)
+        log.warning("interrupted by %s at frame %d", signal_name, index)
         session.update(status="interrupted", reason=f"{signal_name} received; resume with --resume")
         return "interrupted"
     except (StageError, OSError, RuntimeError) as error:
