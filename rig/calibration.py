@@ -16,6 +16,8 @@ from rig.storage import sha256_of, write_bytes_atomic, write_json_atomic
 def load_frames(session: SessionDirectory) -> list[CapturedFrame]:
     frames = []
     for record in session.records():
+        if record["role"] not in ("base", "move"):
+            continue  # frames a script grabbed outside self-calibration groups
         path = session.root / record["image"]
         if not path.exists() or sha256_of(path) != record["sha256"]:
             raise SessionError(f"{session.root}: frame {record['index']} ({record['image']}) is missing or damaged")

@@ -131,6 +131,26 @@ def acquire(
     _report_status(status, out)
 
 
+@app.command("run")
+def run_command(
+    script: Path = typer.Argument(..., help="A session script (TOML; see docs/user-guide.md)."),
+    out: Path = typer.Option(..., "--out", help="Session directory."),
+    config: Optional[Path] = CONFIG_OPTION,
+    dry_run: bool = typer.Option(False, "--dry-run", help="Replace the configured hardware by its simulators."),
+) -> None:
+    """Run a scripted session: your own moves, waits and grabs."""
+    from rig.scripting import load_script, run_script
+
+    rig_config = _config(config)
+    try:
+        status = run_script(load_script(script), out, rig_config, dry_run)
+    except USER_ERRORS as error:
+        fail(str(error))
+    if status == "interrupted":
+        fail(f"interrupted; the frames grabbed so far are kept in {out}", code=130)
+    _report_status(status, out)
+
+
 # -- calibration ---------------------------------------------------------------------
 
 

@@ -89,7 +89,8 @@ class SessionDirectory:
         return data
 
 
-def create_session(root: str | Path, config: RigConfig, plan: Plan, dry_run: bool) -> SessionDirectory:
+def create_session(root: str | Path, config: RigConfig, plan: Plan | None, dry_run: bool, script: dict | None = None) -> SessionDirectory:
+    """A new session directory (refusing a non-empty one) for a plan or a script."""
     session = SessionDirectory(root)
     if session.root.exists() and any(session.root.iterdir()):
         raise SessionError(f"{session.root} exists and is not empty; choose a new --out, or add --resume to continue it")
@@ -97,7 +98,8 @@ def create_session(root: str | Path, config: RigConfig, plan: Plan, dry_run: boo
     write_json_atomic(session.session_json, {
         "schema_version": SESSION_SCHEMA_VERSION, "software_version": __version__, "created": _now(), "updated": _now(),
         "dry_run": dry_run, "config": config.model_dump(mode="json"), "hardware_digest": hardware_digest(config),
-        "plan": plan.model_dump(mode="json"), "frames_planned": len(plan.steps()), "status": "running", "reason": None,
+        "plan": plan.model_dump(mode="json") if plan else None, "script": script,
+        "frames_planned": len(plan.steps()) if plan else None, "status": "running", "reason": None,
     })
     session.frames_jsonl.touch()
     return session
@@ -110,6 +112,8 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
     data = session.read()
     if data.get("schema_version") != SESSION_SCHEMA_VERSION:
         raise SessionError(f"{session.root}: session format {data.get('schema_version')} is not supported by this version")
+    if data.get("plan") is None:
+        raise SessionError(f"{session.root} was a scripted session; scripts are not resumable, run the script again with a new --out")
     if data["status"] not in RESUMABLE:
         raise SessionError(f"{session.root} is {data['status']}; only an interrupted or failed session can be resumed")
     if data["hardware_digest"] != hardware_digest(config):
@@ -128,7 +132,7 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
 
 
 @contextlib.contextmanager
-def _signals_raise_interrupted():
+def signals_raise_interrupted():
     """SIGTERM (and SIGINT) raise Interrupted in the main thread for the duration."""
     def handler(signum, frame):
         raise Interrupted(signal.Signals(signum).name)
@@ -139,6 +143,16 @@ def _signals_raise_interrupted():
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+def frame_record(index: int, step: int, group: int | None, role: str, move: int | None, commanded_mm, read_back_mm, frame) -> dict:
+    """One line of frames.jsonl (its sha256 is filled in by the writer)."""
+    return {
+        "index": index, "step": step, "group": group, "role": role, "move": move,
+        "commanded_mm": [float(v) for v in commanded_mm], "readback_mm": np.asarray(read_back_mm, float).round(6).tolist(),
+        "camera_id": frame.metadata.get("camera_id"), "timestamp": frame.timestamp_s,
+        "image": f"images/frame_{index:05d}.png", "sha256": None,
+    }
 
 
 class FrameWriter:
@@ -180,7 +194,7 @@ class FrameWriter:
             raise self.error
 
 
-def _logger(session: SessionDirectory) -> logging.Logger:
+def session_logger(session: SessionDirectory) -> logging.Logger:
     logger = logging.getLogger(f"rig.session.{session.root.resolve()}")
     logger.setLevel(logging.INFO)
     if not logger.handlers:
@@ -196,7 +210,7 @@ def acquire(
 ) -> str:
     """Visit every remaining plan step: move, verify, settle, grab, store. Returns the final
     status ('complete', 'interrupted' or 'failed') written to session.json."""
-    log = _logger(session)
+    log = session_logger(session)
     steps = plan.steps()
     done = len(records or [])
     session.update(status="running", reason=None)
@@ -204,7 +218,7 @@ def acquire(
     writer = FrameWriter(session)
     index = done
     try:
-        with _signals_raise_interrupted():
+        with signals_raise_interrupted():
             try:
                 if not rig.stage.status().homed:
                     log.info("homing the stage")
@@ -214,12 +228,7 @@ def acquire(
                     started = time.monotonic()
                     read_back = rig.stage.move_to(step["target_mm"])
                     frame = rig.camera.grab()
-                    record = {
-                        "index": index, "step": index, "group": step["group"], "role": step["role"], "move": step["move"],
-                        "commanded_mm": step["target_mm"], "readback_mm": np.asarray(read_back, float).round(6).tolist(),
-                        "camera_id": frame.metadata.get("camera_id"), "timestamp": frame.timestamp_s,
-                        "image": f"images/frame_{index:05d}.png", "sha256": None,
-                    }
+                    record = frame_record(index, index, step["group"], step["role"], step["move"], step["target_mm"], read_back, frame)
                     writer.submit(frame.image, record)
                     log.info("frame %d group %d %s at %s mm (%.3f s)", index, step["group"], step["role"], record["readback_mm"], time.monotonic() - started)
                     if on_frame is not None:
@@ -228,12 +237,12 @@ def acquire(
                 # Every frame grabbed so far reaches the disk before the status is written.
                 writer.close()
     except Interrupted as signal_name:
-        _stop_quietly(rig, log)
+        stop_quietly(rig, log)
         log.warning("interrupted by %s at frame %d", signal_name, index)
         session.update(status="interrupted", reason=f"{signal_name} received; resume with --resume")
         return "interrupted"
     except (StageError, OSError, RuntimeError) as error:
-        _stop_quietly(rig, log)
+        stop_quietly(rig, log)
         log.error("failed: %s", error)
         session.update(status="failed", reason=f"{type(error).__name__}: {error}")
         return "failed"
@@ -242,7 +251,7 @@ def acquire(
     return "complete"
 
 
-def _stop_quietly(rig: Rig, log: logging.Logger) -> None:
+def stop_quietly(rig: Rig, log: logging.Logger) -> None:
     """Stop the stage on the way out; a stage that cannot even stop is logged, not raised,
     so the session status is still written."""
     try:

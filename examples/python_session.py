@@ -1,0 +1,35 @@
+"""A scripted session from Python: home, six planned groups of orthogonal moves, then
+calibrate. Runs on the built-in fake rig unless you pass a config.
+
+    python examples/python_session.py --out my-session [--config rig.toml] [--real]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from rig import Session
+from rig.calibration import calibrate_session
+from rig.config import load_config
+from rig.plan import plan_selfcal
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", required=True, help="a new session directory")
+    parser.add_argument("--config", default=None, help="rig.toml (the built-in fake rig when omitted)")
+    parser.add_argument("--real", action="store_true", help="use the configured hardware, not its simulators")
+    arguments = parser.parse_args()
+    config = load_config(arguments.config)
+    plan = plan_selfcal(config.stage.axes, config.plan, groups=6, seed=1)
+    with Session(arguments.out, config, dry_run=not arguments.real) as session:
+        session.home()
+        for group in plan.groups:
+            session.selfcal_group(group.base_mm, group.moves_mm)
+    report, _ = calibrate_session(arguments.out)
+    print(f"fu={report['fu']:.3f} fv={report['fv']:.3f} u0={report['u0']:.3f} v0={report['v0']:.3f} "
+          f"(1-sigma fu {report['std']['fu']:.4f}) from {report['frames_used']} frames")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,216 @@
+"""Scripted sessions: your own sequence of moves and grabs, as a script file (``rig run``)
+or in Python (``rig.Session``). Sessions land on disk in the same format as ``rig acquire``'s
+and calibrate the same way; frames grabbed inside ``selfcal_group`` steps are the ones
+``rig calibrate`` uses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from drivers.stage import StageError
+from rig.config import RigConfig
+from rig.hardware import open_rig
+from rig.session import (
+    FrameWriter, Interrupted, SessionError, create_session, frame_record, session_logger, signals_raise_interrupted, stop_quietly,
+)
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class Session:
+    """A scripted acquisition as a context manager::
+
+        with Session("out/session", dry_run=True) as session:
+            session.home()
+            session.selfcal_group([-150, -150, -150], [[120, 0, 60], [-30, 100, 50]])
+
+    On a clean exit the session is ``complete``; on Ctrl-C, SIGTERM or an error the stage is
+    stopped, every grabbed frame is kept, and the status says why.
+    """
+
+    def __init__(self, out: str | Path, config: RigConfig | None = None, dry_run: bool = False, script: dict | None = None) -> None:
+        self.config = config or RigConfig()
+        self.out, self.dry_run, self.script = Path(out), dry_run, script
+        self._stack = contextlib.ExitStack()
+        self._index = 0
+        self._step = 0
+        self._group = 0
+
+    def __enter__(self) -> Session:
+        self.directory = create_session(self.out, self.config, None, self.dry_run, script=self.script or {"python": True})
+        self.log = session_logger(self.directory)
+        try:
+            self.rig = self._stack.enter_context(open_rig(self.config, dry_run=self.dry_run))
+            self._stack.enter_context(signals_raise_interrupted())
+        except BaseException:
+            self._stack.close()
+            raise
+        self._writer = FrameWriter(self.directory)
+        self.log.info("scripted session started")
+        return self
+
+    def __exit__(self, kind, error, traceback) -> bool:
+        try:
+            self._writer.close()
+        except OSError as write_error:
+            kind, error = type(write_error), write_error
+        if kind is None:
+            self.directory.update(status="complete", reason=None)
+            self.log.info("complete: %d frames", self._index)
+        else:
+            stop_quietly(self.rig, self.log)
+            status = "interrupted" if kind in (Interrupted, KeyboardInterrupt) else "failed"
+            self.directory.update(status=status, reason=f"{kind.__name__}: {error}")
+            self.log.error("%s: %s", status, error)
+        self._stack.close()
+        return False
+
+    # -- steps ------------------------------------------------------------------------
+
+    def home(self) -> np.ndarray:
+        self._step += 1
+        self.rig.stage.home()
+        return self.rig.stage.position()
+
+    def move_to(self, position_mm: Sequence[float]) -> np.ndarray:
+        self._step += 1
+        self._last_target = np.asarray(position_mm, float)
+        self._last_read_back = self.rig.stage.move_to(self._last_target)
+        return self._last_read_back
+
+    def move_by(self, delta_mm: Sequence[float]) -> np.ndarray:
+        return self.move_to(self.rig.stage.position() + np.asarray(delta_mm, float))
+
+    def wait(self, seconds: float) -> None:
+        self._step += 1
+        time.sleep(seconds)
+
+    def grab(self, group: int | None = None, role: str = "extra", move: int | None = None) -> dict:
+        """Grab at the current position and store the frame; returns its record."""
+        self._step += 1
+        frame = self.rig.camera.grab()
+        status = self.rig.stage.status()
+        commanded = getattr(self, "_last_target", status.position_mm)
+        record = frame_record(self._index, self._step, group, role, move, commanded, status.position_mm, frame)
+        self._writer.submit(frame.image, record)
+        self._index += 1
+        return record
+
+    def selfcal_group(self, base_mm: Sequence[float], moves_mm: Sequence[Sequence[float]]) -> None:
+        """A base frame and one frame after each (mutually orthogonal) move from the base."""
+        self._group += 1
+        base = np.asarray(base_mm, float)
+        self.move_to(base)
+        self.grab(self._group, "base", 0)
+        for number, move in enumerate(moves_mm, start=1):
+            self.move_to(base + np.asarray(move, float))
+            self.grab(self._group, "move", number)
+
+
+# -- script files -------------------------------------------------------------------
+
+
+class _Step(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class HomeStep(_Step):
+    type: Literal["home"]
+
+
+class MoveToStep(_Step):
+    type: Literal["move_to"]
+    position_mm: list[float]
+
+
+class MoveByStep(_Step):
+    type: Literal["move_by"]
+    delta_mm: list[float]
+
+
+class WaitStep(_Step):
+    type: Literal["wait"]
+    seconds: float = Field(ge=0, le=3600)
+
+
+class GrabStep(_Step):
+    type: Literal["grab"]
+
+
+class SelfcalGroupStep(_Step):
+    type: Literal["selfcal_group"]
+    base_mm: list[float]
+    moves_mm: list[list[float]] = Field(min_length=2, max_length=3)
+
+
+class RepeatStep(_Step):
+    type: Literal["repeat"]
+    count: int = Field(ge=1, le=10000)
+    steps: list[Step]
+
+
+Step = Annotated[Union[HomeStep, MoveToStep, MoveByStep, WaitStep, GrabStep, SelfcalGroupStep, RepeatStep], Field(discriminator="type")]
+RepeatStep.model_rebuild()
+
+
+class Script(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = "script"
+    steps: list[Step] = Field(min_length=1)
+
+
+def load_script(path: str | Path) -> Script:
+    path = Path(path)
+    try:
+        return Script.model_validate(tomllib.loads(path.read_text()))
+    except FileNotFoundError:
+        raise SessionError(f"{path}: not found; check the path") from None
+    except tomllib.TOMLDecodeError as error:
+        raise SessionError(f"{path}: {error}; fix the TOML") from None
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise SessionError(f"{path}: {where}: {first['msg']} (step types: home, move_to, move_by, wait, grab, repeat, selfcal_group)") from None
+
+
+def run_steps(session: Session, steps: list) -> None:
+    for step in steps:
+        if step.type == "home":
+            session.home()
+        elif step.type == "move_to":
+            session.move_to(step.position_mm)
+        elif step.type == "move_by":
+            session.move_by(step.delta_mm)
+        elif step.type == "wait":
+            session.wait(step.seconds)
+        elif step.type == "grab":
+            session.grab()
+        elif step.type == "selfcal_group":
+            session.selfcal_group(step.base_mm, step.moves_mm)
+        elif step.type == "repeat":
+            for _ in range(step.count):
+                run_steps(session, step.steps)
+
+
+def run_script(script: Script, out: str | Path, config: RigConfig, dry_run: bool) -> str:
+    """Run a script into a new session; returns its final status."""
+    try:
+        with Session(out, config, dry_run, script=script.model_dump(mode="json")) as session:
+            run_steps(session, script.steps)
+    except (Interrupted, KeyboardInterrupt):
+        return "interrupted"
+    except StageError:
+        return "failed"
+    return "complete"
