@@ -72,7 +72,7 @@ def main() -> int:
         if result.returncode != 0:
             print(result.stderr)
             return 1
-        report = json.loads(result.stdout[result.stdout.index("{"):])
+        report = json.loads(result.stdout)
         error = [abs(report[n] - report["truth"][n]) / report["truth"][n] for n in ("fu", "fv")]
         overhead = overhead_per_frame_ms(seed)
         walls.append(wall)

@@ -72,6 +72,7 @@ class SequenceCalibration(TranslationCalibration):
     frames: list[FrameReport] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
     groups_used: list[int] = field(default_factory=list)
+    image_size: tuple[int, int] = (0, 0)
 
     @property
     def frames_used(self) -> int:
@@ -183,7 +184,8 @@ def calibrate_sequence(
         messages.insert(0, summary)
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
     return SequenceCalibration(
-        linear=linear, refined=refined, frames=list(reports.values()), messages=messages, groups_used=list(accepted)
+        linear=linear, refined=refined, frames=list(reports.values()), messages=messages, groups_used=list(accepted),
+        image_size=image_size,
     )
 
 

@@ -77,8 +77,9 @@ def plan_selfcal_command(
 
 
 def _progress() -> Progress:
+    # Progress is for the person watching, on stderr, so stdout stays data (--json).
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[group]}"),
-                    TimeRemainingColumn(), console=console, transient=False)
+                    TimeRemainingColumn(), console=errors, transient=False)
 
 
 def run_acquisition(config: RigConfig, plan, out: Path, dry_run: bool, resume: bool) -> str:
@@ -183,12 +184,7 @@ def calibrate(
     try:
         report, result = calibrate_session(session, method)
         if out is not None:
-            first = result.frames[0]
-            del first
-            import cv2
-
-            image = cv2.imread(str(next((session / "images").glob("*.png"))), cv2.IMREAD_UNCHANGED)
-            export_opencv_yaml(report, out, (image.shape[1], image.shape[0]))
+            export_opencv_yaml(report, out, result.image_size)
     except USER_ERRORS as error:
         fail(str(error))
     if as_json:

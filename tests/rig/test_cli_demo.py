@@ -21,7 +21,7 @@ def test_demo_plans_acquires_on_the_fake_rig_and_calibrates_near_the_truth(tmp_p
     out = tmp_path / "demo"
     result = runner.invoke(app, ["demo", "--json", "--out", str(out), "--seed", "3"])
     assert result.exit_code == 0, result.output
-    report = json.loads(result.stdout[result.stdout.index("{"):])
+    report = json.loads(result.stdout)
     for name in ("fu", "fv"):
         assert abs(report[name] - report["truth"][name]) / report["truth"][name] < 1e-3, name
     for name in ("u0", "v0"):
