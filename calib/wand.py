@@ -117,6 +117,9 @@ def pose_from_essential(E: np.ndarray, K_left, K_right, left, right) -> tuple[np
         Vt = -Vt
     Z = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     best, best_count = None, -1
+    # A spread sample of points decides the sign ambiguity as well as all of them would.
+    sample = np.linspace(0, len(left) - 1, min(len(left), 24)).astype(int)
+    left, right = np.asarray(left)[sample], np.asarray(right)[sample]
     for R in (U @ Z @ Vt, U @ Z.T @ Vt):
         for T in (U[:, 2], -U[:, 2]):
             points = triangulate(K_left, K_right, R, T, left, right)

@@ -95,3 +95,17 @@ def test_a_symmetric_rig_is_sturms_singular_case_and_is_named():
     F = np.linalg.inv(K).T @ _skew(T) @ R @ np.linalg.inv(K)
     with pytest.raises(SingularConfigurationError, match="Sturm's singular case"):
         focal_from_semi_calibrated(semi_calibrated(F, K[:2, 2], K[:2, 2]))
+
+
+def test_the_evolution_strategy_is_reproducible_and_lowers_the_cost():
+    from calib.wand_es import EvolutionSettings, evolve_principal_points
+
+    K_left, K_right, R, T = stereo_rig()
+    left, right = wand_views(K_left, K_right, R, T, count=80)
+    settings = EvolutionSettings(seed=3, generations=40)
+    first = evolve_principal_points(left, right, BAR_MM, (512, 512), (512, 512), settings)
+    again = evolve_principal_points(left, right, BAR_MM, (512, 512), (512, 512), settings)
+    np.testing.assert_array_equal(first.principal_left, again.principal_left)  # seeded: reproducible
+    assert first.history[-1] < first.history[0]
+    assert np.all(np.abs(np.concatenate([first.principal_left, first.principal_right]) - 256) <= 2 * settings.max_offset_px + 20)
+    assert first.solution.K_left[0, 0] == pytest.approx(F_PX, rel=0.05)
