@@ -109,3 +109,47 @@ def test_the_evolution_strategy_is_reproducible_and_lowers_the_cost():
     assert first.history[-1] < first.history[0]
     assert np.all(np.abs(np.concatenate([first.principal_left, first.principal_right]) - 256) <= 2 * settings.max_offset_px + 20)
     assert first.solution.K_left[0, 0] == pytest.approx(F_PX, rel=0.05)
+
+
+def test_the_bundle_adjustment_recovers_the_rig_from_a_rough_start_under_noise():
+    from calib.wand import WandSolution
+    from calib.wand_ba import adjust
+
+    K_left, K_right, R, T = stereo_rig()
+    left, right = wand_views(K_left, K_right, R, T, count=120, seed=5)
+    rng = np.random.default_rng(6)
+    noisy_left = left + rng.normal(0, 0.1, left.shape)
+    noisy_right = right + rng.normal(0, 0.1, right.shape)
+    rough = WandSolution(
+        K_left + np.array([[8, 0, 4], [0, 8, -3], [0, 0, 0]]), K_right + np.array([[8, 0, -5], [0, 8, 2], [0, 0, 0]]),
+        Rotation.from_rotvec([0.003, -0.002, 0.001]).as_matrix() @ R, T * 1.004, 1.0, np.array([]), 0.0,
+    )
+    result = adjust(noisy_left, noisy_right, BAR_MM, rough)
+    for estimate, truth, name in ((result.K_left, K_left, "left"), (result.K_right, K_right, "right")):
+        error = np.array([estimate[0, 0] - truth[0, 0], estimate[1, 1] - truth[1, 1], estimate[0, 2] - truth[0, 2], estimate[1, 2] - truth[1, 2]])
+        std = np.array([result.std[f"{name}.{n}"] for n in ("fu", "fv", "u0", "v0")])
+        assert np.all(np.abs(error) < 5 * std + 1e-9), (name, error, std)
+    np.testing.assert_allclose(result.T, T, rtol=2e-3)
+    assert result.b_fraction == pytest.approx(2 / 3, abs=1e-3)
+    assert 0.08 < result.rms_px < 0.16
+
+
+def test_the_public_calibrate_gives_the_rig_and_an_honest_wand_score():
+    from calib.wand import calibrate
+
+    K_left, K_right, R, T = stereo_rig()
+    left, right = wand_views(K_left, K_right, R, T, count=100, seed=8)
+    rng = np.random.default_rng(9)
+    left, right = left + rng.normal(0, 0.05, left.shape), right + rng.normal(0, 0.05, right.shape)
+    left[3, 1] = np.nan  # a dropped marker: the frame still serves the bundle adjustment
+    result = calibrate(left, right, BAR_MM, seed=1)
+    assert result.method == "ba" and result.frames_used == 100
+    np.testing.assert_allclose(result.K_left[0, 0], F_PX, rtol=1e-3)
+    # With a 24-degree field of view the principal points and T are the loosest parameters:
+    # judge them by their own reported 1-sigma.
+    t_std = np.array([result.std[n] for n in ("tx", "ty", "tz")])
+    assert np.all(np.abs(result.T - T) < 5 * t_std)
+    assert np.abs(result.K_left[:2, 2] - K_left[:2, 2]).max() < 5 * max(result.std["left.u0"], result.std["left.v0"])
+    assert 0 < result.wand_score < 0.05
+    with pytest.raises(ValueError, match="must both be"):
+        calibrate(left[:, :2], right, BAR_MM)
