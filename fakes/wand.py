@@ -1,0 +1,143 @@
+"""A simulated stereo rig watching a three-marker wand (paper 002, section 5).
+
+Two 512 x 512 cameras (10 um pixels, 12 mm lenses: f = 1200 px) about 2.6 m apart,
+converging but not symmetrically (a symmetric rig is Sturm's singular case), and a wand
+with markers A, B, C (AB = 2 BC, |AC| = 750.6 mm by default) waved on a seeded, smooth
+free trajectory through the common field of view. Frames are IR-style: bright
+anti-aliased discs on a dark, noisy background, with dropped markers, partial occlusion
+and stray reflections now and then.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+BAR_LENGTH_MM = 750.6
+B_FRACTION = 2.0 / 3.0
+
+
+def _look_at(centre: np.ndarray, target: np.ndarray) -> np.ndarray:
+    z = target - centre
+    z = z / np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x = x / np.linalg.norm(x)
+    return np.array([x, np.cross(z, x), z])
+
+
+@dataclass(frozen=True)
+class StereoCamera:
+    K: np.ndarray
+    R: np.ndarray  # world -> camera
+    centre_mm: np.ndarray
+    size_px: tuple[int, int] = (512, 512)
+
+    def project(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pixels (..., 2), depth (...,)) of world points."""
+        camera = (np.asarray(points_mm) - self.centre_mm) @ self.R.T
+        pixels = camera @ self.K.T
+        return pixels[..., :2] / pixels[..., 2:3], camera[..., 2]
+
+
+@dataclass(frozen=True)
+class StereoRig:
+    """Left camera at the world origin, so world = left camera frame: X_right = R X + T."""
+
+    left: StereoCamera
+    right: StereoCamera
+
+    @property
+    def R(self) -> np.ndarray:
+        return self.right.R @ self.left.R.T
+
+    @property
+    def T(self) -> np.ndarray:
+        return -self.right.R @ self.right.centre_mm
+
+
+def paper_rig(baseline_mm: float = 2600.0, distance_mm: float = 3500.0) -> StereoRig:
+    K_left = np.array([[1200.0, 0.0, 250.3], [0.0, 1200.0, 260.1], [0.0, 0.0, 1.0]])
+    K_right = np.array([[1200.0, 0.0, 262.7], [0.0, 1200.0, 249.4], [0.0, 0.0, 1.0]])
+    left = StereoCamera(K_left, np.eye(3), np.zeros(3))
+    right_centre = np.array([baseline_mm, 120.0, 300.0])
+    right = StereoCamera(K_right, _look_at(right_centre, np.array([300.0, 150.0, distance_mm])), right_centre)
+    return StereoRig(left, right)
+
+
+def wand_trajectory(count: int, seed: int = 0, centre_mm=(250.0, 0.0, 3600.0), spread_mm=(500.0, 300.0, 500.0),
+                    bar_length_mm: float = BAR_LENGTH_MM, rotate: bool = True) -> np.ndarray:
+    """(count, 3, 3) world positions of A, B, C: a smooth random walk (sums of sinusoids)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, count)
+    centre = np.array(centre_mm) + sum(
+        np.outer(np.sin(2 * np.pi * (k + 1) * t + rng.uniform(0, 2 * np.pi)), rng.normal(size=3) * np.array(spread_mm) / (k + 1.5))
+        for k in range(3)
+    )
+    if rotate:
+        rotvecs = sum(np.outer(np.sin(2 * np.pi * (k + 0.7) * t + rng.uniform(0, 2 * np.pi)), rng.normal(size=3) * 1.2) for k in range(3))
+        directions = Rotation.from_rotvec(rotvecs).apply(np.tile([1.0, 0.3, 0.2], (count, 1)) / np.linalg.norm([1.0, 0.3, 0.2]))
+    else:
+        directions = np.tile(np.array([1.0, 0.3, 0.2]) / np.linalg.norm([1.0, 0.3, 0.2]), (count, 1))
+    offsets = (np.array([0.0, B_FRACTION, 1.0]) - 0.5) * bar_length_mm
+    return centre[:, None, :] + offsets[None, :, None] * directions[:, None, :]
+
+
+@dataclass(frozen=True)
+class WandImaging:
+    marker_diameter_mm: float = 12.7
+    brightness: float = 220.0
+    background: float = 12.0
+    noise: float = 2.0
+    drop_probability: float = 0.02
+    occlusion_probability: float = 0.02
+    stray_probability: float = 0.03
+    seed: int = 0
+
+
+@dataclass
+class WandFrames:
+    left: list[np.ndarray] = field(default_factory=list)
+    right: list[np.ndarray] = field(default_factory=list)
+    true_left: list[np.ndarray] = field(default_factory=list)
+    true_right: list[np.ndarray] = field(default_factory=list)
+
+
+def _draw_disc(image: np.ndarray, centre: np.ndarray, radius: float, brightness: float, cut: np.ndarray | None) -> None:
+    """An anti-aliased disc: each pixel gets the disc's coverage (1-px linear edge)."""
+    x0, y0 = int(np.floor(centre[0] - radius - 2)), int(np.floor(centre[1] - radius - 2))
+    x1, y1 = int(np.ceil(centre[0] + radius + 2)), int(np.ceil(centre[1] + radius + 2))
+    height, width = image.shape
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width - 1), min(y1, height - 1)
+    if x1 < x0 or y1 < y0:
+        return
+    ys, xs = np.mgrid[y0 : y1 + 1, x0 : x1 + 1]
+    distance = np.hypot(xs - centre[0], ys - centre[1])
+    coverage = np.clip(radius + 0.5 - distance, 0.0, 1.0)
+    if cut is not None:  # partial occlusion: a straight edge hides part of the disc
+        coverage *= np.clip((xs - centre[0]) * cut[0] + (ys - centre[1]) * cut[1] + 0.5, 0.0, 1.0)
+    image[y0 : y1 + 1, x0 : x1 + 1] += brightness * coverage
+
+
+def render_wand(rig: StereoRig, markers_mm: np.ndarray, imaging: WandImaging = WandImaging()) -> WandFrames:
+    """Left and right 8-bit frames for every wand pose, with the true marker pixels."""
+    rng = np.random.default_rng(imaging.seed)
+    frames = WandFrames()
+    for pose in markers_mm:
+        for camera, images, truths in ((rig.left, frames.left, frames.true_left), (rig.right, frames.right, frames.true_right)):
+            width, height = camera.size_px
+            image = np.full((height, width), imaging.background, np.float64)
+            pixels, depth = camera.project(pose)
+            for pixel, z in zip(pixels, depth):
+                if z <= 0 or rng.random() < imaging.drop_probability:
+                    continue
+                cut = rng.normal(size=2) if rng.random() < imaging.occlusion_probability else None
+                radius = camera.K[0, 0] * imaging.marker_diameter_mm / 2.0 / z
+                _draw_disc(image, pixel, radius, imaging.brightness, cut)
+            if rng.random() < imaging.stray_probability:
+                _draw_disc(image, rng.uniform([0, 0], [width, height]), rng.uniform(1.0, 4.0), imaging.brightness * 0.8, None)
+            image += rng.normal(0.0, imaging.noise, image.shape)
+            images.append(np.clip(np.round(image), 0, 255).astype(np.uint8))
+            truths.append(pixels)
+    return frames
