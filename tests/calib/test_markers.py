@@ -31,3 +31,47 @@ def test_missing_stray_and_ambiguous_markers_are_named():
     _, reason = label_markers(np.array([A, B, C, twin, twin + (B - A), twin + (C - A)]))
     assert reason.startswith("ambiguous")
     assert label_markers(np.array([A, (A + C) / 2, C]))[1] == "no collinear triple with AB:BC near 2"
+
+
+def observations(rig, poses, seed=0):
+    from calib.markers import detect_blobs, label_markers
+
+    frames = render_wand(rig, poses, WandImaging(seed=seed))
+    views = []
+    for images in (frames.left, frames.right):
+        labelled = [label_markers(detect_blobs(image))[0] for image in images]
+        views.append(np.array([l if l is not None else np.full((3, 2), np.nan) for l in labelled]))
+    return views
+
+
+def test_rendered_wand_frames_calibrate_the_stereo_rig():
+    from calib.wand import calibrate
+
+    rig = paper_rig()
+    left, right = observations(rig, wand_trajectory(160, seed=4, spread_mm=(350.0, 200.0, 400.0)))
+    result = calibrate(left, right, 750.6, seed=2)
+    assert abs(result.K_left[0, 0] - 1200.0) / 1200.0 < 5e-3
+    assert abs(result.K_right[0, 0] - 1200.0) / 1200.0 < 5e-3
+    np.testing.assert_allclose(result.R, rig.R, atol=3e-3)
+    assert np.linalg.norm(result.T - rig.T) / np.linalg.norm(rig.T) < 5e-3
+    assert result.wand_score < 0.2
+
+
+def test_degenerate_wand_motions_are_named():
+    import pytest
+
+    from calib import DegenerateMotionError
+    from calib.wand import calibrate
+
+    rig = paper_rig()
+    left, right = observations(rig, wand_trajectory(80, seed=5, spread_mm=(350.0, 200.0, 400.0), rotate=False))
+    with pytest.raises(DegenerateMotionError, match="only translated"):
+        calibrate(left, right, 750.6)
+    baseline = rig.right.centre_mm / np.linalg.norm(rig.right.centre_mm)
+    poses = wand_trajectory(80, seed=6, spread_mm=(300.0, 200.0, 400.0), rotate=False)
+    centres = poses.mean(axis=1)
+    offsets = (np.array([0.0, 2.0 / 3.0, 1.0]) - 0.5) * 750.6
+    parallel = centres[:, None, :] + offsets[None, :, None] * baseline
+    left, right = observations(rig, parallel)
+    with pytest.raises(DegenerateMotionError, match="parallel to the baseline"):
+        calibrate(left, right, 750.6)
