@@ -25,10 +25,12 @@ plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True)
 stage_app = typer.Typer(help="Manual stage control.", no_args_is_help=True)
 camera_app = typer.Typer(help="Manual camera control.", no_args_is_help=True)
 config_app = typer.Typer(help="Check configuration files.", no_args_is_help=True)
+wand_app = typer.Typer(help="Two-camera calibration from a moving three-marker wand.", no_args_is_help=True)
 app.add_typer(plan_app, name="plan")
 app.add_typer(stage_app, name="stage")
 app.add_typer(camera_app, name="camera")
 app.add_typer(config_app, name="config")
+app.add_typer(wand_app, name="wand")
 console = Console()
 errors = Console(stderr=True)
 USER_ERRORS = (ConfigError, PlanError, SessionError, StageError, CalibrationError, CameraError, ValueError, OSError)
@@ -313,3 +315,51 @@ def config_check(path: Path = typer.Argument(..., help="rig.toml to check.")) ->
             errors.print(f"{error.path}: {where}: {what}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(code=1)
     console.print(f"{path}: ok")
+
+
+@wand_app.command("acquire")
+def wand_acquire(
+    out: Path = typer.Option(..., "--out", help="Session directory."),
+    frames: int = typer.Option(300, min=20, help="Frame pairs to record."),
+    seed: int = typer.Option(0, help="Seed of the simulated wand motion and noise."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Record the simulated stereo rig."),
+) -> None:
+    """Record frame pairs of a waved wand (the simulated stereo rig with --dry-run)."""
+    from rig.wand import acquire_fake_wand
+
+    if not dry_run:
+        fail("recording a real camera pair is not available yet; use --dry-run for the simulated stereo rig")
+    try:
+        with _progress() as progress:
+            task = progress.add_task("frame pairs", total=frames, group="")
+            acquire_fake_wand(out, frames, seed, on_frame=lambda done, total: progress.update(task, completed=done))
+    except USER_ERRORS as error:
+        fail(str(error))
+    console.print(f"wand session complete: {frames} frame pairs in {out}")
+
+
+@wand_app.command("calibrate")
+def wand_calibrate(
+    session: Path = typer.Argument(..., help="A wand session."),
+    method: str = typer.Option("ba", help="es (paper 002's evolution strategy) or ba (bundle adjustment)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Also write K1 D1 K2 D2 R T as OpenCV FileStorage YAML."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Calibrate both cameras, their relative pose and the scale from a wand session."""
+    from rig.wand import calibrate_wand_session
+
+    if method not in ("es", "ba"):
+        fail(f"--method must be es or ba, got {method!r}")
+    try:
+        report = calibrate_wand_session(session, method, out)
+    except USER_ERRORS as error:
+        fail(str(error))
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+        return
+    for side in ("left", "right"):
+        K = np.asarray(report[f"K_{side}"])
+        std = report["std"]
+        sigma = (lambda name: f" +- {std[f'{side}.{name}']:.3f}") if std else (lambda name: "")
+        console.print(f"{side}: fu {K[0, 0]:.3f}{sigma('fu')}  fv {K[1, 1]:.3f}{sigma('fv')}  u0 {K[0, 2]:.3f}{sigma('u0')}  v0 {K[1, 2]:.3f}{sigma('v0')}")
+    console.print(f"T {np.round(report['T_mm'], 3).tolist()} mm; wand score {report['wand_score']:.4f}; {report['frames_used']} of {report['frames']} frames used")

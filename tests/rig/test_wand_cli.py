@@ -1,0 +1,33 @@
+import json
+
+import cv2
+import numpy as np
+from typer.testing import CliRunner
+
+from rig.cli import app
+
+runner = CliRunner()
+
+
+def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path):
+    out = tmp_path / "wand"
+    result = runner.invoke(app, ["wand", "acquire", "--out", str(out), "--frames", "150", "--seed", "4", "--dry-run"])
+    assert result.exit_code == 0, result.output
+    assert len((out / "frames.jsonl").read_text().splitlines()) == 150
+    result = runner.invoke(app, ["wand", "calibrate", str(out), "--json", "--out", str(tmp_path / "stereo.yaml")])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert abs(report["K_left"][0][0] - 1200.0) / 1200.0 < 5e-3
+    assert report["wand_score"] < 0.2 and report["frames"] == 150 and report["std"]["left.fu"] > 0
+    storage = cv2.FileStorage(str(tmp_path / "stereo.yaml"), cv2.FILE_STORAGE_READ)
+    np.testing.assert_allclose(storage.getNode("K1").mat(), report["K_left"])
+    np.testing.assert_allclose(storage.getNode("T").mat().ravel(), report["T_mm"])
+    assert storage.getNode("D2").mat().shape == (1, 5)
+    assert json.loads((out / "wand_calibration.json").read_text())["R"] == report["R"]
+
+
+def test_wand_commands_refuse_what_they_cannot_do(tmp_path):
+    result = runner.invoke(app, ["wand", "acquire", "--out", str(tmp_path / "w")])
+    assert result.exit_code == 1 and "use --dry-run" in result.output
+    result = runner.invoke(app, ["wand", "calibrate", str(tmp_path), "--method", "magic"])
+    assert result.exit_code == 1 and "--method must be es or ba" in result.output
