@@ -1,0 +1,135 @@
+#!/usr/bin/env python
+"""Paper 002's setup: stereo calibration from a waved wand, then a 301.44 mm bar measured.
+
+Rig (paper 002 section 5): 512x512 cameras, 10 um pixels, 12 mm lenses (f = 1200 px), 2.6 m
+baseline, converging (not symmetric); wand |AC| = 750.6 mm, AB = 2 BC; 300 wand poses on a
+seeded free trajectory; marker centroids perturbed by Gaussian noise of 0.05, 0.1 and 0.3
+px (the detector itself measures 0.08 px RMS on rendered frames, benchmarks nothing here).
+The check bar (301.44 mm) is measured static (one pose, 500 noisy frames) and moving (500
+poses), with the ES calibration, the bundle-adjusted one, and the TRUE calibration at the
+same noise: the floor no calibration can beat. Printed beside the paper's Table 3.
+
+Targets (exit code 1 when missed), medians over the seeds (default 10):
+  at 0.1 px: bundle adjustment moving-bar std <= 1.05x the floor and |mean - 301.44| < 0.05 mm;
+  ES moving-bar std <= 1.3x the floor; the ES under 10 s on one core.
+Not yet here: the OpenCV stereoCalibrate-on-a-checkerboard column (issue 6 is open).
+Run: python benchmarks/wand_paper.py [--seeds 10] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import _common  # noqa: F401
+
+import argparse
+import multiprocessing
+import sys
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from calib.wand import calibrate, triangulate
+from fakes.wand import BAR_LENGTH_MM, paper_rig, wand_trajectory
+
+CHECK_BAR_MM = 301.44
+NOISE_LEVELS = (0.05, 0.1, 0.3)
+PAPER_TABLE3 = {"static mean": 302.2171, "static std": 0.0419, "moving mean": 301.5894, "moving std": 0.0813}
+
+
+def project(rig, points):
+    left, _ = rig.left.project(points)
+    right, _ = rig.right.project(points)
+    return left, right
+
+
+def bar_lengths(K_left, K_right, R, T, left, right):
+    A = triangulate(K_left, K_right, R, T, left[:, 0], right[:, 0])
+    C = triangulate(K_left, K_right, R, T, left[:, 1], right[:, 1])
+    return np.linalg.norm(A - C, axis=1)
+
+
+def check_bar(rng, count, moving):
+    centre = np.array([250.0, 0.0, 3600.0])
+    if moving:
+        centres = centre + rng.uniform(-250, 250, size=(count, 3))
+        directions = Rotation.random(count, random_state=rng.integers(2**32)).apply([1.0, 0.0, 0.0])
+    else:
+        centres = np.tile(centre, (count, 1))
+        directions = np.tile(np.array([0.9, 0.3, 0.3]) / np.linalg.norm([0.9, 0.3, 0.3]), (count, 1))
+    return np.stack([centres - directions * CHECK_BAR_MM / 2, centres + directions * CHECK_BAR_MM / 2], axis=1)
+
+
+def trial(job):
+    noise, seed = job
+    rng = np.random.default_rng(seed)
+    rig = paper_rig()
+    wand = wand_trajectory(300, seed=seed, spread_mm=(350.0, 200.0, 400.0))
+    left, right = project(rig, wand)
+    left, right = left + rng.normal(0, noise, left.shape), right + rng.normal(0, noise, right.shape)
+    inside = np.all((left > 0) & (left < 511) & (right > 0) & (right < 511), axis=(1, 2))
+    left[~inside], right[~inside] = np.nan, np.nan
+    start = time.perf_counter()
+    es = calibrate(left, right, BAR_LENGTH_MM, method="es", seed=seed)
+    es_seconds = time.perf_counter() - start
+    ba = calibrate(left, right, BAR_LENGTH_MM, method="ba", seed=seed)
+    truth = (rig.left.K, rig.right.K, rig.R, rig.T)
+    record = {"noise": noise, "seed": seed, "es_seconds": es_seconds}
+    for motion in ("static", "moving"):
+        bars = check_bar(rng, 500, motion == "moving")
+        bar_left, bar_right = project(rig, bars)
+        bar_left = bar_left + rng.normal(0, noise, bar_left.shape)
+        bar_right = bar_right + rng.normal(0, noise, bar_right.shape)
+        for name, calibration in (("es", (es.K_left, es.K_right, es.R, es.T)), ("ba", (ba.K_left, ba.K_right, ba.R, ba.T)), ("truth", truth)):
+            lengths = bar_lengths(*calibration, bar_left, bar_right)
+            record[f"{motion}.{name}"] = (lengths.mean(), lengths.std(), lengths.min(), lengths.max())
+    for name, result in (("es", es), ("ba", ba)):
+        record[f"{name}.f_error"] = (result.K_left[0, 0] - 1200.0, result.K_right[0, 0] - 1200.0)
+        record[f"{name}.pp_error"] = (np.linalg.norm(result.K_left[:2, 2] - rig.left.K[:2, 2]), np.linalg.norm(result.K_right[:2, 2] - rig.right.K[:2, 2]))
+    return record
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=2)
+    arguments = parser.parse_args()
+    print(__doc__.split("\n")[0])
+    print(f"versions: {_common.versions()}; {arguments.seeds} seeds per noise level")
+    jobs = [(noise, seed) for noise in NOISE_LEVELS for seed in range(arguments.seeds)]
+    started = time.perf_counter()
+    with multiprocessing.get_context("fork").Pool(arguments.workers) as pool:
+        records = pool.map(trial, jobs, chunksize=1)
+    print(f"({time.perf_counter() - started:.0f} s)")
+    targets = []
+    print(f"\npaper Table 3 (real data): static mean {PAPER_TABLE3['static mean']} std {PAPER_TABLE3['static std']};"
+          f" moving mean {PAPER_TABLE3['moving mean']} std {PAPER_TABLE3['moving std']} mm")
+    for noise in NOISE_LEVELS:
+        cell = [r for r in records if r["noise"] == noise]
+        print(f"\nnoise {noise} px: check bar {CHECK_BAR_MM} mm, medians over {len(cell)} seeds (mean, std, min, max in mm)")
+        for motion in ("static", "moving"):
+            for name in ("es", "ba", "truth"):
+                values = np.median([r[f"{motion}.{name}"] for r in cell], axis=0)
+                print(f"  {motion:<7}{name:<7}" + "".join(f"{v:>12.4f}" for v in values))
+        floor = np.median([r["moving.truth"][1] for r in cell])
+        ba_std = np.median([r["moving.ba"][1] for r in cell])
+        es_std = np.median([r["moving.es"][1] for r in cell])
+        ba_mean = np.median([r["moving.ba"][0] for r in cell])
+        for name in ("es", "ba"):
+            f_error = np.median(np.abs([r[f"{name}.f_error"] for r in cell]), axis=0)
+            pp_error = np.median([r[f"{name}.pp_error"] for r in cell], axis=0)
+            print(f"  {name}: |f error| left/right {f_error[0]:.2f}/{f_error[1]:.2f} px; principal point error {pp_error[0]:.2f}/{pp_error[1]:.2f} px")
+        print(f"  moving std / floor: ES {es_std / floor:.3f}, BA {ba_std / floor:.3f}")
+        if noise == 0.1:
+            targets.append((f"BA moving std {ba_std:.4f} <= 1.05x floor {floor:.4f}", ba_std <= 1.05 * floor))
+            targets.append((f"BA moving |mean - {CHECK_BAR_MM}| = {abs(ba_mean - CHECK_BAR_MM):.4f} < 0.05 mm", abs(ba_mean - CHECK_BAR_MM) < 0.05))
+            targets.append((f"ES moving std {es_std:.4f} <= 1.3x floor", es_std <= 1.3 * floor))
+    es_time = float(np.median([r["es_seconds"] for r in records]))
+    targets.append((f"ES median {es_time:.1f} s < 10 s (one core per worker)", es_time < 10.0))
+    print("\nTargets")
+    for label, ok in targets:
+        print(f"  {_common.verdict(ok)}  {label}")
+    return 0 if all(ok for _, ok in targets) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
