@@ -12,7 +12,9 @@ same noise: the floor no calibration can beat. Printed beside the paper's Table 
 Targets (exit code 1 when missed), medians over the seeds (default 10):
   at 0.1 px: bundle adjustment moving-bar std <= 1.05x the floor and |mean - 301.44| < 0.05 mm;
   ES moving-bar std <= 1.3x the floor; the ES under 10 s on one core.
-Not yet here: the OpenCV stereoCalibrate-on-a-checkerboard column (issue 6 is open).
+Beside them, the tool a user would otherwise pick: OpenCV's stereoCalibrate on 20 rendered
+views of a 9x6-corner checkerboard (100 mm squares) seen by both cameras, same rig, 1% read
+noise, corners by findChessboardCorners + cornerSubPix.
 Run: python benchmarks/wand_paper.py [--seeds 10] [--workers 2]
 """
 
@@ -59,6 +61,53 @@ def check_bar(rng, count, moving):
     return np.stack([centres - directions * CHECK_BAR_MM / 2, centres + directions * CHECK_BAR_MM / 2], axis=1)
 
 
+def checkerboard_stereo(rig, rng):
+    """(K_left, K_right, R, T) from cv2.stereoCalibrate on rendered board views, or None."""
+    import cv2
+
+    from fakes.render import Renderer
+    from fakes.world import CameraModel, CheckerboardTexture, Mount, Photometry, Plane, World
+
+    board = CheckerboardTexture(square_mm=100.0, columns=10, rows=7)
+    pattern = (board.columns - 1, board.rows - 1)
+    worlds = []
+    for camera in (rig.left, rig.right):
+        model = CameraModel(width_px=512, height_px=512, fu=camera.K[0, 0], fv=camera.K[1, 1], u0=camera.K[0, 2], v0=camera.K[1, 2])
+        mount = Mount(rotation_deg=tuple(np.degrees(Rotation.from_matrix(camera.R).as_rotvec())), offset_mm=tuple(camera.centre_mm))
+        plane = Plane(name="board", center_mm=(250.0, 0.0, 3600.0), size_mm=(1200.0, 900.0), texture=board)
+        worlds.append(World(seed=int(rng.integers(1000)), camera=model, mount=mount, planes=[plane], photometry=Photometry(read_noise=0.01)))
+    renderers = [Renderer(w) for w in worlds]
+    object_points = np.zeros((pattern[0] * pattern[1], 3), np.float32)
+    object_points[:, :2] = board.inner_corners_mm()
+    objects, seen_left, seen_right = [], [], []
+    attempts = 0
+    while len(objects) < 20 and attempts < 200:
+        attempts += 1
+        axis = rng.normal(size=3) * [1, 1, 0.3]
+        rotation = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(rng.uniform(10, 40)))
+        centre = np.array([250.0, 0.0, 3600.0]) + rng.uniform([-250, -150, -300], [250, 150, 300])
+        corners = []
+        for world, renderer in zip(worlds, renderers):
+            world.planes = [world.planes[0].model_copy(update={"center_mm": tuple(centre), "rotation_deg": tuple(np.degrees(rotation.as_rotvec()))})]
+            image = renderer.render(world)
+            found, points = cv2.findChessboardCorners(image, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            if not found:
+                break
+            corners.append(cv2.cornerSubPix(image, points, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)))
+        if len(corners) == 2:
+            objects.append(object_points)
+            seen_left.append(corners[0])
+            seen_right.append(corners[1])
+    if len(objects) < 8:
+        return None
+    flags = cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
+    _, K_left, d_left, _, _ = cv2.calibrateCamera(objects, seen_left, (512, 512), None, None, flags=flags)
+    _, K_right, d_right, _, _ = cv2.calibrateCamera(objects, seen_right, (512, 512), None, None, flags=flags)
+    result = cv2.stereoCalibrate(objects, seen_left, seen_right, K_left, d_left, K_right, d_right, (512, 512),
+                                 flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS)
+    return result[1], result[3], result[5], result[6].ravel()
+
+
 def trial(job):
     noise, seed = job
     rng = np.random.default_rng(seed)
@@ -73,18 +122,23 @@ def trial(job):
     es_seconds = time.perf_counter() - start
     ba = calibrate(left, right, BAR_LENGTH_MM, method="ba", seed=seed)
     truth = (rig.left.K, rig.right.K, rig.R, rig.T)
+    board = checkerboard_stereo(rig, rng)
     record = {"noise": noise, "seed": seed, "es_seconds": es_seconds}
     for motion in ("static", "moving"):
         bars = check_bar(rng, 500, motion == "moving")
         bar_left, bar_right = project(rig, bars)
         bar_left = bar_left + rng.normal(0, noise, bar_left.shape)
         bar_right = bar_right + rng.normal(0, noise, bar_right.shape)
-        for name, calibration in (("es", (es.K_left, es.K_right, es.R, es.T)), ("ba", (ba.K_left, ba.K_right, ba.R, ba.T)), ("truth", truth)):
+        candidates = [("es", (es.K_left, es.K_right, es.R, es.T)), ("ba", (ba.K_left, ba.K_right, ba.R, ba.T)), ("truth", truth)]
+        if board is not None:
+            candidates.append(("board", board))
+        for name, calibration in candidates:
             lengths = bar_lengths(*calibration, bar_left, bar_right)
             record[f"{motion}.{name}"] = (lengths.mean(), lengths.std(), lengths.min(), lengths.max())
-    for name, result in (("es", es), ("ba", ba)):
-        record[f"{name}.f_error"] = (result.K_left[0, 0] - 1200.0, result.K_right[0, 0] - 1200.0)
-        record[f"{name}.pp_error"] = (np.linalg.norm(result.K_left[:2, 2] - rig.left.K[:2, 2]), np.linalg.norm(result.K_right[:2, 2] - rig.right.K[:2, 2]))
+    estimates = [("es", es.K_left, es.K_right), ("ba", ba.K_left, ba.K_right)] + ([("board", board[0], board[1])] if board is not None else [])
+    for name, K_left, K_right in estimates:
+        record[f"{name}.f_error"] = (K_left[0, 0] - 1200.0, K_right[0, 0] - 1200.0)
+        record[f"{name}.pp_error"] = (np.linalg.norm(K_left[:2, 2] - rig.left.K[:2, 2]), np.linalg.norm(K_right[:2, 2] - rig.right.K[:2, 2]))
     return record
 
 
@@ -101,22 +155,27 @@ def main() -> int:
         records = pool.map(trial, jobs, chunksize=1)
     print(f"({time.perf_counter() - started:.0f} s)")
     targets = []
+    print("rows: es = paper 002's evolution strategy, ba = bundle adjustment, board = OpenCV stereoCalibrate on a"
+          " rendered checkerboard, truth = the true calibration (the floor)")
     print(f"\npaper Table 3 (real data): static mean {PAPER_TABLE3['static mean']} std {PAPER_TABLE3['static std']};"
           f" moving mean {PAPER_TABLE3['moving mean']} std {PAPER_TABLE3['moving std']} mm")
     for noise in NOISE_LEVELS:
         cell = [r for r in records if r["noise"] == noise]
         print(f"\nnoise {noise} px: check bar {CHECK_BAR_MM} mm, medians over {len(cell)} seeds (mean, std, min, max in mm)")
         for motion in ("static", "moving"):
-            for name in ("es", "ba", "truth"):
-                values = np.median([r[f"{motion}.{name}"] for r in cell], axis=0)
-                print(f"  {motion:<7}{name:<7}" + "".join(f"{v:>12.4f}" for v in values))
+            for name in ("es", "ba", "board", "truth"):
+                values = [r[f"{motion}.{name}"] for r in cell if f"{motion}.{name}" in r]
+                if values:
+                    print(f"  {motion:<7}{name:<7}" + "".join(f"{v:>12.4f}" for v in np.median(values, axis=0)))
         floor = np.median([r["moving.truth"][1] for r in cell])
         ba_std = np.median([r["moving.ba"][1] for r in cell])
         es_std = np.median([r["moving.es"][1] for r in cell])
         ba_mean = np.median([r["moving.ba"][0] for r in cell])
-        for name in ("es", "ba"):
-            f_error = np.median(np.abs([r[f"{name}.f_error"] for r in cell]), axis=0)
-            pp_error = np.median([r[f"{name}.pp_error"] for r in cell], axis=0)
+        for name in ("es", "ba", "board"):
+            if not any(f"{name}.f_error" in r for r in cell):
+                continue
+            f_error = np.median(np.abs([r[f"{name}.f_error"] for r in cell if f"{name}.f_error" in r]), axis=0)
+            pp_error = np.median([r[f"{name}.pp_error"] for r in cell if f"{name}.pp_error" in r], axis=0)
             print(f"  {name}: |f error| left/right {f_error[0]:.2f}/{f_error[1]:.2f} px; principal point error {pp_error[0]:.2f}/{pp_error[1]:.2f} px")
         print(f"  moving std / floor: ES {es_std / floor:.3f}, BA {ba_std / floor:.3f}")
         if noise == 0.1:
