@@ -141,3 +141,14 @@ def render_wand(rig: StereoRig, markers_mm: np.ndarray, imaging: WandImaging = W
             images.append(np.clip(np.round(image), 0, 255).astype(np.uint8))
             truths.append(pixels)
     return frames
+
+
+def stage_carried_wand(positions_mm: np.ndarray, direction=(1.0, 0.3, 0.2), origin_mm=(250.0, 0.0, 3600.0),
+                       bar_length_mm: float = BAR_LENGTH_MM) -> np.ndarray:
+    """(N, 3, 3) markers of a wand fixed to a translation stage moved through ``positions_mm``
+    (N, 3): the bar keeps its direction, which is a degenerate motion for the calibration
+    (it reports it); a rotary axis would be needed to make a stage-carried wand useful."""
+    direction = np.asarray(direction, float) / np.linalg.norm(direction)
+    offsets = (np.array([0.0, B_FRACTION, 1.0]) - 0.5) * bar_length_mm
+    centres = np.asarray(origin_mm, float) + np.asarray(positions_mm, float)
+    return centres[:, None, :] + offsets[None, :, None] * direction

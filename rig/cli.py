@@ -322,17 +322,24 @@ def wand_acquire(
     out: Path = typer.Option(..., "--out", help="Session directory."),
     frames: int = typer.Option(300, min=20, help="Frame pairs to record."),
     seed: int = typer.Option(0, help="Seed of the simulated wand motion and noise."),
-    dry_run: bool = typer.Option(False, "--dry-run", help="Record the simulated stereo rig."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Record the simulated stereo rig instead of the configured cameras."),
+    config: Optional[Path] = CONFIG_OPTION,
 ) -> None:
-    """Record frame pairs of a waved wand (the simulated stereo rig with --dry-run)."""
-    from rig.wand import acquire_fake_wand
+    """Record frame pairs of a waved wand: the [wand] cameras of the config, or the
+    simulated stereo rig with --dry-run."""
+    from rig.wand import acquire_camera_pair, acquire_fake_wand
 
-    if not dry_run:
-        fail("recording a real camera pair is not available yet; use --dry-run for the simulated stereo rig")
+    rig_config = _config(config)
+    if not dry_run and rig_config.wand is None:
+        fail("no camera pair configured: add a [wand] section with left and right cameras (docs/config.md), or use --dry-run")
     try:
         with _progress() as progress:
             task = progress.add_task("frame pairs", total=frames, group="")
-            acquire_fake_wand(out, frames, seed, on_frame=lambda done, total: progress.update(task, completed=done))
+            report = lambda done, total: progress.update(task, completed=done)  # noqa: E731
+            if dry_run:
+                acquire_fake_wand(out, frames, seed, on_frame=report)
+            else:
+                acquire_camera_pair(out, rig_config, frames, on_frame=report)
     except USER_ERRORS as error:
         fail(str(error))
     console.print(f"wand session complete: {frames} frame pairs in {out}")

@@ -117,12 +117,21 @@ class FakeRigConfig(_Model):
     stage_acceleration_mm_s2: float = Field(20000.0, gt=0)
 
 
+class WandConfig(_Model):
+    """A camera pair for ``rig wand acquire`` (without --dry-run) and the wand's length."""
+
+    left: CameraConfig
+    right: CameraConfig
+    bar_length_mm: float = Field(750.6, gt=0)
+
+
 class RigConfig(_Model):
     schema_version: Literal[1] = 1
     stage: StageConfig = Field(default_factory=StageConfig)
     camera: CameraConfig = Field(default_factory=CameraConfig)
     plan: PlanDefaults = Field(default_factory=PlanDefaults)
     fake: FakeRigConfig = Field(default_factory=FakeRigConfig)
+    wand: WandConfig | None = None
 
     def digest(self) -> str:
         """sha256 of the canonical JSON: a session records it to detect a changed config."""

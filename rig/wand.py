@@ -15,28 +15,64 @@ from rig.session import SESSION_SCHEMA_VERSION, SessionDirectory, SessionError, 
 from rig.storage import append_line_durably, sha256_of, write_bytes_atomic, write_json_atomic, write_png_atomic
 
 
-def acquire_fake_wand(out: str | Path, frames: int = 300, seed: int = 0, bar_length_mm: float = 750.6, on_frame=None) -> SessionDirectory:
-    """Record the simulated stereo rig of paper 002 watching a waved wand."""
-    from fakes.wand import WandImaging, paper_rig, render_wand, wand_trajectory
-
+def _new_wand_session(out: str | Path, frames: int, seed: int, bar_length_mm: float, dry_run: bool) -> SessionDirectory:
     session = SessionDirectory(out)
     if session.root.exists() and any(session.root.iterdir()):
         raise SessionError(f"{session.root} exists and is not empty; choose a new --out")
     session.images.mkdir(parents=True, exist_ok=True)
     write_json_atomic(session.session_json, {
         "schema_version": SESSION_SCHEMA_VERSION, "software_version": __version__, "created": _now(), "updated": _now(),
-        "kind": "wand", "dry_run": True, "bar_length_mm": bar_length_mm, "seed": seed, "frames_planned": frames,
+        "kind": "wand", "dry_run": dry_run, "bar_length_mm": bar_length_mm, "seed": seed, "frames_planned": frames,
         "status": "running", "reason": None, "plan": None,
     })
     session.frames_jsonl.touch()
+    return session
+
+
+def _store_pair(session: SessionDirectory, index: int, left: np.ndarray, right: np.ndarray) -> None:
+    record = {"index": index, "role": "wand"}
+    for side, image in (("left", left), ("right", right)):
+        name = f"images/{side}_{index:05d}.png"
+        record[f"{side}_image"], record[f"{side}_sha256"] = name, write_png_atomic(session.root / name, image)
+    append_line_durably(session.frames_jsonl, record)
+
+
+def acquire_camera_pair(out: str | Path, config, frames: int, on_frame=None) -> SessionDirectory:
+    """Grab ``frames`` pairs from the two cameras of ``config.wand`` while someone waves the
+    wand. A camera that stops delivering ends the session as failed, frames kept."""
+    from drivers.camera import CameraError
+    from drivers.opencv_camera import OpenCVCamera
+
+    if config.wand is None:
+        raise SessionError("the config has no [wand] section with the left and right cameras; see docs/config.md")
+    session = _new_wand_session(out, frames, 0, config.wand.bar_length_mm, dry_run=False)
+    cameras = []
+    try:
+        for camera in (config.wand.left, config.wand.right):
+            cameras.append(OpenCVCamera(camera.source, camera.width_px, camera.height_px, camera.exposure))
+        for index in range(frames):
+            _store_pair(session, index, cameras[0].grab().image, cameras[1].grab().image)
+            if on_frame is not None:
+                on_frame(index + 1, frames)
+    except CameraError as error:
+        session.update(status="failed", reason=f"CameraError: {error}")
+        raise
+    finally:
+        for camera in cameras:
+            camera.close()
+    session.update(status="complete", reason=None)
+    return session
+
+
+def acquire_fake_wand(out: str | Path, frames: int = 300, seed: int = 0, bar_length_mm: float = 750.6, on_frame=None) -> SessionDirectory:
+    """Record the simulated stereo rig of paper 002 watching a waved wand."""
+    from fakes.wand import WandImaging, paper_rig, render_wand, wand_trajectory
+
+    session = _new_wand_session(out, frames, seed, bar_length_mm, dry_run=True)
     rig = paper_rig()
     rendered = render_wand(rig, wand_trajectory(frames, seed=seed, spread_mm=(350.0, 200.0, 400.0)), WandImaging(seed=seed))
     for index, (left, right) in enumerate(zip(rendered.left, rendered.right)):
-        record = {"index": index, "role": "wand"}
-        for side, image in (("left", left), ("right", right)):
-            name = f"images/{side}_{index:05d}.png"
-            record[f"{side}_image"], record[f"{side}_sha256"] = name, write_png_atomic(session.root / name, image)
-        append_line_durably(session.frames_jsonl, record)
+        _store_pair(session, index, left, right)
         if on_frame is not None:
             on_frame(index + 1, frames)
     session.update(status="complete", reason=None)

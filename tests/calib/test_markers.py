@@ -75,3 +75,18 @@ def test_degenerate_wand_motions_are_named():
     left, right = observations(rig, parallel)
     with pytest.raises(DegenerateMotionError, match="parallel to the baseline"):
         calibrate(left, right, 750.6)
+
+
+
+def test_a_wand_carried_by_the_translation_stage_is_reported_as_only_translated():
+    import pytest
+
+    from calib import DegenerateMotionError
+    from calib.wand import calibrate
+    from fakes.wand import stage_carried_wand
+
+    rng = np.random.default_rng(3)
+    positions = rng.uniform([-300, -200, -300], [300, 200, 300], size=(60, 3))
+    left, right = observations(paper_rig(), stage_carried_wand(positions))
+    with pytest.raises(DegenerateMotionError, match="only translated"):
+        calibrate(left, right, 750.6)
