@@ -35,3 +35,11 @@ def rms(values) -> np.ndarray:
 
 def verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
+
+
+def report_targets(targets: list[tuple[str, bool]], heading: str = "Targets") -> int:
+    """Print each target with PASS/FAIL; the exit code: 0 when all hold, else 1."""
+    print(f"\n{heading}")
+    for label, ok in targets:
+        print(f"  {verdict(ok)}  {label}")
+    return 0 if all(ok for _, ok in targets) else 1

@@ -85,10 +85,7 @@ def main() -> int:
         (f"refined fu, fv median errors {100 * error[0]:.5f}%, {100 * error[1]:.5f}% <= 0.1%", bool(np.all(error <= 1e-3))),
         (f"controller overhead median {overhead:.2f} ms/frame < 10 ms", overhead < 10.0),
     ]
-    print("\nTargets")
-    for label, ok in targets:
-        print(f"  {_common.verdict(ok)}  {label}")
-    return 0 if all(ok for _, ok in targets) else 1
+    return _common.report_targets(targets, "Targets")
 
 
 if __name__ == "__main__":

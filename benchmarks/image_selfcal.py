@@ -202,10 +202,7 @@ def main() -> int:
     speed = render_speed()
     print(f"\nrender, 1024x1024 default world, one core: median {speed:.1f} ms")
     targets.append(("render 1024x1024 <= 60 ms on one core", speed <= 60.0))
-    print(f"\nTargets ({elapsed:.0f} s on {arguments.workers} workers)")
-    for label, ok in targets:
-        print(f"  {_common.verdict(ok)}  {label}")
-    return 0 if all(ok for _, ok in targets) else 1
+    return _common.report_targets(targets, f"Targets ({elapsed:.0f} s on {arguments.workers} workers)")
 
 
 if __name__ == "__main__":

@@ -247,10 +247,7 @@ def main() -> int:
     targets.append(("linear solve median < 1 ms", linear_ms < 1.0))
     targets.append(("refinement median < 0.5 s", refine_s < 0.5))
 
-    print(f"\nTargets ({elapsed:.0f} s of trials on {arguments.workers} workers)")
-    for label, ok in targets:
-        print(f"  {_common.verdict(ok)}  {label}")
-    return 0 if all(ok for _, ok in targets) else 1
+    return _common.report_targets(targets, f"Targets ({elapsed:.0f} s of trials on {arguments.workers} workers)")
 
 
 if __name__ == "__main__":

@@ -184,10 +184,7 @@ def main() -> int:
             targets.append((f"ES moving std {es_std:.4f} <= 1.3x floor", es_std <= 1.3 * floor))
     es_time = float(np.median([r["es_seconds"] for r in records]))
     targets.append((f"ES median {es_time:.1f} s < 10 s (one core per worker)", es_time < 10.0))
-    print("\nTargets")
-    for label, ok in targets:
-        print(f"  {_common.verdict(ok)}  {label}")
-    return 0 if all(ok for _, ok in targets) else 1
+    return _common.report_targets(targets, "Targets")
 
 
 if __name__ == "__main__":

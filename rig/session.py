@@ -82,6 +82,16 @@ class SessionDirectory:
                 raise SessionError(f"{self.frames_jsonl} line {number} is damaged; the session cannot be trusted") from None
         return records
 
+    def create(self, resume_hint: str = "", **fields) -> None:
+        """Make a new session here (refusing a non-empty directory): the images folder, an
+        empty frames.jsonl and a session.json with the common header and ``fields``."""
+        if self.root.exists() and any(self.root.iterdir()):
+            raise SessionError(f"{self.root} exists and is not empty; choose a new --out{resume_hint}")
+        self.images.mkdir(parents=True, exist_ok=True)
+        header = {"schema_version": SESSION_SCHEMA_VERSION, "software_version": __version__, "created": _now(), "updated": _now()}
+        write_json_atomic(self.session_json, {**header, **fields, "status": "running", "reason": None})
+        self.frames_jsonl.touch()
+
     def update(self, **fields) -> dict:
         data = self.read()
         data.update(fields, updated=_now())
@@ -92,16 +102,11 @@ class SessionDirectory:
 def create_session(root: str | Path, config: RigConfig, plan: Plan | None, dry_run: bool, script: dict | None = None) -> SessionDirectory:
     """A new session directory (refusing a non-empty one) for a plan or a script."""
     session = SessionDirectory(root)
-    if session.root.exists() and any(session.root.iterdir()):
-        raise SessionError(f"{session.root} exists and is not empty; choose a new --out, or add --resume to continue it")
-    session.images.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(session.session_json, {
-        "schema_version": SESSION_SCHEMA_VERSION, "software_version": __version__, "created": _now(), "updated": _now(),
-        "dry_run": dry_run, "config": config.model_dump(mode="json"), "hardware_digest": hardware_digest(config),
-        "plan": plan.model_dump(mode="json") if plan else None, "script": script,
-        "frames_planned": len(plan.steps()) if plan else None, "status": "running", "reason": None,
-    })
-    session.frames_jsonl.touch()
+    session.create(
+        ", or add --resume to continue it", dry_run=dry_run, config=config.model_dump(mode="json"),
+        hardware_digest=hardware_digest(config), plan=plan.model_dump(mode="json") if plan else None, script=script,
+        frames_planned=len(plan.steps()) if plan else None,
+    )
     return session
 
 

@@ -10,22 +10,13 @@ import numpy as np
 
 from calib.markers import detect_blobs, label_markers
 from calib.wand import calibrate
-from rig import __version__
-from rig.session import SESSION_SCHEMA_VERSION, SessionDirectory, SessionError, _now
+from rig.session import SessionDirectory, SessionError
 from rig.storage import append_line_durably, sha256_of, write_bytes_atomic, write_json_atomic, write_png_atomic
 
 
 def _new_wand_session(out: str | Path, frames: int, seed: int, bar_length_mm: float, dry_run: bool) -> SessionDirectory:
     session = SessionDirectory(out)
-    if session.root.exists() and any(session.root.iterdir()):
-        raise SessionError(f"{session.root} exists and is not empty; choose a new --out")
-    session.images.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(session.session_json, {
-        "schema_version": SESSION_SCHEMA_VERSION, "software_version": __version__, "created": _now(), "updated": _now(),
-        "kind": "wand", "dry_run": dry_run, "bar_length_mm": bar_length_mm, "seed": seed, "frames_planned": frames,
-        "status": "running", "reason": None, "plan": None,
-    })
-    session.frames_jsonl.touch()
+    session.create(kind="wand", dry_run=dry_run, bar_length_mm=bar_length_mm, seed=seed, frames_planned=frames, plan=None)
     return session
 
 
