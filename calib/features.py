@@ -118,8 +118,6 @@ def track(
     H, tentative, coarse_inliers = coarse_homography(base, moved)
     height, width = base.gray.shape
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    good = np.zeros(len(corners), bool)
-    moved_points = np.full((len(corners), 2), np.nan)
     for _ in range(2):
         warped = cv2.warpPerspective(moved.gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=2, criteria=LK_CRITERIA)

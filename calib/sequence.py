@@ -169,7 +169,7 @@ def calibrate_sequence(
             raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
         observations = [t.observations() for t in accepted.values()]
         refined = refine(observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()])
-        if not _reject_inconsistent_frames(refined, accepted, groups, reports):
+        if not _reject_inconsistent_frames(refined, accepted, reports):
             break
     # Second pass: track again through the refined model of each move, which removes the
     # bias homography-guided tracking leaves where the lens bends lines (measured on the
@@ -299,7 +299,7 @@ def _model_map(solution, group_index: int, move_mm: np.ndarray, image_size: tupl
     return np.ascontiguousarray(fine[..., 0]), np.ascontiguousarray(fine[..., 1])
 
 
-def _reject_inconsistent_frames(refined, accepted: dict[int, _GroupTracks], groups, reports) -> bool:
+def _reject_inconsistent_frames(refined, accepted: dict[int, _GroupTracks], reports) -> bool:
     """Reject the frames whose reprojection error marks them as not a pure translation by
     their recorded move; True when any was rejected (the solve is then repeated)."""
     per_frame = [(group, position, rms) for group, values in zip(accepted, refined.frame_rms_px) for position, rms in enumerate(values)]

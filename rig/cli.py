@@ -223,9 +223,9 @@ def demo(
         report, _ = calibrate_session(out)
     except USER_ERRORS as error:
         fail(str(error))
-    from rig.hardware import _world
+    from rig.hardware import simulated_world
 
-    camera = _world(config).camera
+    camera = simulated_world(config).camera
     truth = {"fu": camera.fu, "fv": camera.fv, "skew": camera.skew, "u0": camera.u0, "v0": camera.v0}
     if as_json:
         typer.echo(json.dumps({**report, "truth": {"K": camera.K.tolist(), **truth}, "session": str(out)}, indent=2))

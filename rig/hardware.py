@@ -27,7 +27,9 @@ class Rig:
     simulator: object | None = None  # the stage simulator, for fault injection in tests
 
 
-def _world(config: RigConfig):
+def simulated_world(config: RigConfig):
+    """The fakes.World behind the fake drivers: the config's world file, or the default
+    world centred on the middle of the stage's travel."""
     from fakes.world import Mount, World, default_world
 
     world = World.load(config.fake.world) if config.fake.world else default_world(config.fake.seed)
@@ -44,7 +46,7 @@ def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
     ``dry_run``), closed on exit."""
     simulated = dry_run or config.stage.driver == "fake-grbl"
     with contextlib.ExitStack() as stack:
-        world = _world(config) if simulated or config.camera.driver == "fake" else None
+        world = simulated_world(config) if simulated or config.camera.driver == "fake" else None
         simulator = None
         if simulated:
             stage, simulator = stack.enter_context(_open_stage(config, world, stack))
