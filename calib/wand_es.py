@@ -98,7 +98,7 @@ def evolve_principal_points(
     population = np.vstack([seeded, random_part])
     costs = np.array([evaluator.cost(pair) for pair in population])
     sigma = 1.0
-    best_history = [int(np.argmin(costs))]
+    previous_leader = population[np.argmin(costs)].copy()
     best_pair, best_cost = population[np.argmin(costs)].copy(), float(np.min(costs))
     history, stale = [best_cost], 0
     generation = 0
@@ -132,10 +132,10 @@ def evolve_principal_points(
         population = np.where(keep_child[:, None], children, population)
         costs = np.where(keep_child, child_costs, costs)
         # Equation (21): follow the best with the search hypercube when it moved.
-        leader = population[np.argmin(costs)]
-        if np.linalg.norm(leader - population[best_history[-1]] if len(best_history) else 0) > settings.shift_threshold_px:
+        leader = population[np.argmin(costs)].copy()
+        if np.linalg.norm(leader - previous_leader) > settings.shift_threshold_px:
             box_centre = leader.copy()
-        best_history.append(int(np.argmin(costs)))
+        previous_leader = leader
         # Track the best on the full frame set so generations compare fairly.
         evaluator.use(np.arange(len(left)))
         full_cost = evaluator.cost(leader)
