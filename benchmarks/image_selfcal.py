@@ -33,11 +33,11 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calib.sequence import calibrate_sequence
+from calib.selfcal.sequence import calibrate_sequence
 from fakes.point_scene import project
 from fakes.render import Renderer
 from fakes.world import CameraModel, CheckerboardTexture, Mount, Photometry, Plane, World, default_world
-from rig.synthetic import random_translation_groups, render_sequence
+from fakes.sequences import random_translation_groups, render_sequence
 
 CAMERAS = {
     "paper": CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),

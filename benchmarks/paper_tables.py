@@ -32,7 +32,7 @@ import time
 import numpy as np
 
 from calib import DegenerateMotionError, NotPositiveDefiniteError, PARAMETER_NAMES, camera_matrix, linear_intrinsics
-from calib.refine import cramer_rao_covariance, fit_group_homographies, refine
+from calib.selfcal.refine import cramer_rao_covariance, fit_group_homographies, refine
 from fakes.point_scene import simulate_motion_set
 
 TRUTH = np.array([1000.0, 1000.0, 0.2, 0.0, 0.0])

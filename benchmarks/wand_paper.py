@@ -30,7 +30,9 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calib.wand import calibrate, triangulate
+from calib.wand.calibration import calibrate
+
+from calib.geometry.two_view import triangulate
 from fakes.wand import BAR_LENGTH_MM, paper_rig, wand_trajectory
 
 CHECK_BAR_MM = 301.44
@@ -118,9 +120,9 @@ def trial(job):
     inside = np.all((left > 0) & (left < 511) & (right > 0) & (right < 511), axis=(1, 2))
     left[~inside], right[~inside] = np.nan, np.nan
     start = time.perf_counter()
-    es = calibrate(left, right, BAR_LENGTH_MM, method="es", seed=seed)
+    es = calibrate(left, right, BAR_LENGTH_MM, rig.left.size_px, rig.right.size_px, method="es", seed=seed)
     es_seconds = time.perf_counter() - start
-    ba = calibrate(left, right, BAR_LENGTH_MM, method="ba", seed=seed)
+    ba = calibrate(left, right, BAR_LENGTH_MM, rig.left.size_px, rig.right.size_px, method="ba", seed=seed)
     truth = (rig.left.K, rig.right.K, rig.R, rig.T)
     board = checkerboard_stereo(rig, rng)
     record = {"noise": noise, "seed": seed, "es_seconds": es_seconds}

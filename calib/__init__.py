@@ -1,23 +1,40 @@
-"""The calibration core: pure math on points and homographies, no I/O, no hardware."""
+"""The calibration core: pure math on points and images, no I/O, no hardware.
 
-from calib.errors import CalibrationError, DegenerateMotionError, NotPositiveDefiniteError
-from calib.intrinsics import PARAMETER_NAMES, Intrinsics, camera_matrix
-from calib.observability import Observability, observability
-from calib.pipeline import TranslationCalibration, calibrate_translation_groups
-from calib.refine import RefinedSolution
-from calib.selfcal import LinearSolution, linear_intrinsics, sigma_from_eigenvalues, sigma_from_minors
+Two methods: ``calib.selfcal`` (paper 000, the intrinsics from orthogonal stage
+translations) and ``calib.wand`` (paper 002, a camera pair from a moving wand); the geometry
+they share is ``calib.geometry``, the camera and its lens model ``calib.camera``.
+"""
+
+from calib.camera import PARAMETER_NAMES, Intrinsics, camera_matrix
+from calib.errors import CalibrationError, DegenerateMotionError, NotPositiveDefiniteError, SingularConfigurationError
+from calib.methods import SelfcalMethod, WandMethod
+from calib.selfcal.linear import LinearSolution, linear_intrinsics, sigma_from_eigenvalues, sigma_from_minors
+from calib.selfcal.observability import Observability, observability
+from calib.selfcal.pipeline import TranslationCalibration, calibrate_translation_groups
+from calib.selfcal.refine import RefinedSolution
+from calib.selfcal.sequence import CapturedFrame, SequenceCalibration, calibrate_sequence
+from calib.wand.calibration import WandCalibration
+from calib.wand.calibration import calibrate as calibrate_wand
 
 __all__ = [
     "PARAMETER_NAMES",
     "CalibrationError",
+    "CapturedFrame",
     "DegenerateMotionError",
     "Intrinsics",
     "LinearSolution",
     "NotPositiveDefiniteError",
     "Observability",
     "RefinedSolution",
+    "SelfcalMethod",
+    "SequenceCalibration",
+    "SingularConfigurationError",
     "TranslationCalibration",
+    "WandCalibration",
+    "WandMethod",
+    "calibrate_sequence",
     "calibrate_translation_groups",
+    "calibrate_wand",
     "camera_matrix",
     "linear_intrinsics",
     "observability",

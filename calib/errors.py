@@ -25,3 +25,8 @@ class NotPositiveDefiniteError(CalibrationError):
     This happens with too much noise for the motion set: the linear system was solvable but
     its solution is not the image of any real camera, so Cholesky cannot factor it.
     """
+
+
+class SingularConfigurationError(CalibrationError):
+    """The rig makes the equal-focal solution from F undefined (Sturm's singular case: the
+    optical axes meet at a point equidistant from both cameras, or are parallel)."""

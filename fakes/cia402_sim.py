@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import threading
 import time
-from pathlib import Path
 
 import canopen
 import numpy as np
 
+from drivers.stage.cia402 import generic_eds
 from fakes.motion_profile import StraightMove
-
-EDS = Path(__file__).resolve().parent.parent / "drivers" / "stage" / "data" / "cia402_axis.eds"
 
 # Statusword state bits (CiA 402 table "state coding"), bit 4 (voltage enabled) added where on.
 _STATE_BITS = {
@@ -221,13 +219,14 @@ class Cia402Simulator:
         self.network = canopen.Network()
         self.network.connect(interface="virtual", channel=channel, receive_own_messages=False)
         self.axes: dict[int, _Axis] = {}
-        for node_id in node_ids:
-            node = canopen.LocalNode(node_id, str(EDS))
-            self.network.add_node(node)
-            self.axes[node_id] = _Axis(self, node, travel_counts)
-            node.nmt.state = "PRE-OPERATIONAL"
-            if heartbeat_ms:
-                node.nmt.start_heartbeat(heartbeat_ms)
+        with generic_eds() as eds:
+            for node_id in node_ids:
+                node = canopen.LocalNode(node_id, str(eds))
+                self.network.add_node(node)
+                self.axes[node_id] = _Axis(self, node, travel_counts)
+                node.nmt.state = "PRE-OPERATIONAL"
+                if heartbeat_ms:
+                    node.nmt.start_heartbeat(heartbeat_ms)
         self._ticker_stop = threading.Event()
         self._ticker = threading.Thread(target=self._tick, daemon=True, name="cia402-sim")
         self._ticker.start()

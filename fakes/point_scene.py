@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from calib.camera import project
+
 
 @dataclass(frozen=True)
 class SimulatedGroup:
@@ -87,29 +89,6 @@ def random_plane(
     tilt = np.radians(rng.uniform(0.0, max_tilt_deg))
     normal = Rotation.from_rotvec(axis * tilt).apply([0.0, 0.0, 1.0])
     return normal, float(rng.uniform(*distance_range_mm))
-
-
-def distort(normalised: np.ndarray, coefficients: np.ndarray | None) -> np.ndarray:
-    """OpenCV's radial-tangential model, (k1, k2, p1, p2[, k3]), on (..., 2) points z = 1."""
-    if coefficients is None:
-        return normalised
-    k1, k2, p1, p2, k3 = (list(coefficients) + [0.0])[:5]
-    x, y = normalised[..., 0], normalised[..., 1]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    return np.stack(
-        [
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        ],
-        axis=-1,
-    )
-
-
-def project(K: np.ndarray, points: np.ndarray, distortion: np.ndarray | None = None) -> np.ndarray:
-    """(..., 3) camera-frame points -> (..., 2) pixels through the distortion, then K."""
-    normalised = distort(points[..., :2] / points[..., 2:3], distortion)
-    return normalised @ K[:2, :2].T + K[:2, 2]
 
 
 def _visible(pixels: np.ndarray, depth: np.ndarray, bounds: tuple[float, float, float, float]) -> np.ndarray:

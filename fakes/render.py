@@ -13,6 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from calib.camera import ideal_coordinates
 from fakes.texture import NoisePyramid, checkerboard_albedo
 from fakes.world import CameraModel, CheckerboardTexture, Plane, World
 
@@ -22,25 +23,12 @@ _FOOTPRINT_PITCH = 16
 
 
 def ideal_rays(camera: CameraModel) -> np.ndarray:
-    """(H, W, 2) float32 ideal normalised coordinates (x / z, y / z) of every pixel centre.
-
-    OpenCV's undistortion ignores skew, so K is inverted here and only the distortion is
-    handed to OpenCV's iterative undistortion (to 1e-12 in normalised units).
-    """
+    """(H, W, 2) float32 ideal normalised coordinates (x / z, y / z) of every pixel centre,
+    through the calibration core's own lens model (``calib.camera``)."""
     v, u = np.mgrid[0 : camera.height_px, 0 : camera.width_px].astype(np.float64)
-    y_distorted = (v - camera.v0) / camera.fv
-    x_distorted = (u - camera.u0 - camera.skew * y_distorted) / camera.fu
-    distorted = np.stack([x_distorted, y_distorted], axis=-1)
-    if not camera.has_distortion:
-        return distorted.astype(np.float32)
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    points = distorted.reshape(-1, 1, 2)
-    coefficients = np.asarray(camera.distortion, np.float64)
-    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
-        ideal = cv2.undistortPointsIter(points, np.eye(3), coefficients, None, None, criteria)
-    else:  # OpenCV 5 folded the iteration criteria into undistortPoints
-        ideal = cv2.undistortPoints(points, np.eye(3), coefficients, R=None, P=None, criteria=criteria)
-    return ideal.reshape(camera.height_px, camera.width_px, 2).astype(np.float32)
+    pixels = np.stack([u, v], axis=-1)
+    distortion = camera.distortion if camera.has_distortion else None
+    return ideal_coordinates(pixels, camera.K, distortion).astype(np.float32)
 
 
 def plane_map(plane: Plane, rotation: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, float]:

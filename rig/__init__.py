@@ -1,6 +1,8 @@
 """Orchestration of the calibration rig: plans, sessions, reports and the `rig` CLI."""
 
-__version__ = "0.1.0"
+from rig.version import __version__
+
+__all__ = ["Session", "__version__"]
 
 
 def __getattr__(name):

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from calib import PARAMETER_NAMES
-from calib.sequence import CapturedFrame, SequenceCalibration, calibrate_sequence
+from calib.selfcal.sequence import CapturedFrame, SequenceCalibration, calibrate_sequence
 from rig.session import SessionDirectory, SessionError
 from rig.storage import sha256_of, write_bytes_atomic, write_json_atomic
 

@@ -83,11 +83,11 @@ def _zaber(config: RigConfig, port: str):
 
 
 def _cia402(config: RigConfig, bus: dict):
-    from drivers.stage.cia402 import GENERIC_EDS, Cia402Axis, Cia402Stage
+    from drivers.stage.cia402 import Cia402Axis, Cia402Stage
 
     s = config.stage
     axes = [Cia402Axis(a.name, a.node_id, a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2) for a in s.axes]
-    return Cia402Stage(bus, axes, eds=s.eds or GENERIC_EDS, settle_s=s.settle_s, tolerance_mm=s.tolerance_mm)
+    return Cia402Stage(bus, axes, eds=s.eds, settle_s=s.settle_s, tolerance_mm=s.tolerance_mm)
 
 
 @contextlib.contextmanager

@@ -1,7 +1,7 @@
 """Motion plans as data: groups of mutually orthogonal stage translations.
 
 ``plan_selfcal`` chooses the groups: directions that maximise the observability figure of
-paper 000's Proposition 2 (``calib.observability``), within the soft limits, ordered to
+paper 000's Proposition 2 (``calib.selfcal.observability``), within the soft limits, ordered to
 keep travel short. A hand-written plan goes through the same checks on load.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from calib import DegenerateMotionError, observability
-from calib.observability import DEFAULT_MIN_FIGURE
+from calib.selfcal.observability import DEFAULT_MIN_FIGURE
 from rig.config import AxisConfig, PlanDefaults
 
 PLAN_SCHEMA_VERSION = 1

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.stage import StageError
-from rig import __version__
+from rig.version import __version__
 from rig.config import RigConfig
 from rig.hardware import Rig
 from rig.plan import Plan

@@ -8,8 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calib.markers import detect_blobs, label_markers
-from calib.wand import calibrate
+from calib.wand.markers import detect_blobs, label_markers
+from calib.wand.calibration import calibrate
 from rig.session import SessionDirectory, SessionError
 from rig.storage import append_line_durably, sha256_of, write_bytes_atomic, write_json_atomic, write_png_atomic
 

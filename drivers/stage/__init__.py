@@ -1,6 +1,6 @@
 """Stage drivers: the Stage protocol and its errors; drivers in ``grbl``, ``cia402``, ``zaber``."""
 
-from drivers.stage.base import AxisLimits, Stage, StageStatus
+from drivers.stage.base import AxisLimits, Stage, StageBase, StageStatus
 from drivers.stage.errors import (
     CommandRejected,
     DeviceAlarm,
@@ -22,6 +22,7 @@ __all__ = [
     "NotHomedError",
     "ReplyTimeout",
     "Stage",
+    "StageBase",
     "StageError",
     "StageStatus",
 ]

@@ -1,16 +1,19 @@
-"""The stage interface, soft limits and motion-time estimates shared by every driver."""
+"""The stage contract, the base class every driver extends, soft limits and motion-time estimates."""
 
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
+from drivers.stage.errors import LimitViolation, MotionIncomplete, NotHomedError, ReplyTimeout
 
-from drivers.stage.errors import LimitViolation, MotionIncomplete, ReplyTimeout
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 
 @dataclass(frozen=True)
@@ -75,29 +78,6 @@ def move_timeout_s(expected_s: float, margin_s: float = 1.0, factor: float = 1.5
     return factor * expected_s + margin_s
 
 
-def complete_move(stage, target_mm: np.ndarray, timeout_s: float, device: str) -> np.ndarray:
-    """What "done" means for every driver: the device at rest within ``timeout_s`` (else
-    the stage is stopped and ReplyTimeout raised), the read-back within the stage's
-    ``tolerance_mm`` of the target (else MotionIncomplete), then its ``settle_s``.
-    Returns the read-back (mm)."""
-    try:
-        stage.wait_idle(timeout_s)
-    except ReplyTimeout:
-        stage.stop()
-        raise ReplyTimeout(
-            f"{device}: the move to {target_mm.tolist()} mm did not finish within {timeout_s:.1f} s; the stage was stopped"
-        ) from None
-    read_back = stage.position()
-    error = float(np.max(np.abs(read_back - target_mm)))
-    if error > stage.tolerance_mm:
-        raise MotionIncomplete(
-            f"{device}: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target"
-            f" {target_mm.tolist()} mm (tolerance {stage.tolerance_mm} mm)"
-        )
-    time.sleep(stage.settle_s)
-    return read_back
-
-
 @dataclass(frozen=True)
 class StageStatus:
     """A device-independent snapshot: ``state`` is the device's own word (e.g. GRBL's
@@ -113,15 +93,24 @@ class StageStatus:
 
 @runtime_checkable
 class Stage(Protocol):
-    """A motorised translation stage; millimetres at this boundary, always."""
+    """A motorised translation stage: the whole contract every caller may use.
+
+    Millimetres at this boundary, always. ``limits`` are the soft limits, checked before any
+    byte of a move is sent; a move is done when the device is at rest, its read-back is within
+    ``tolerance_mm`` of the target, and ``settle_s`` has passed. ``clear_alarm`` is only ever
+    called on a user's explicit request.
+    """
 
     axes: tuple[str, ...]
+    limits: list[AxisLimits]
+    tolerance_mm: float
+    settle_s: float
 
     def home(self) -> None: ...
 
-    def move_to(self, position_mm: Sequence[float]) -> np.ndarray: ...
+    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray: ...
 
-    def move_by(self, delta_mm: Sequence[float]) -> np.ndarray: ...
+    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray: ...
 
     def position(self) -> np.ndarray: ...
 
@@ -131,8 +120,122 @@ class Stage(Protocol):
 
     def status(self) -> StageStatus: ...
 
+    def clear_alarm(self) -> None: ...
+
     def close(self) -> None: ...
 
     def __enter__(self) -> Stage: ...
 
-    def __exit__(self, *exc_info) -> None: ...
+    def __exit__(self, *exc_info: object) -> None: ...
+
+
+class StageBase(ABC):
+    """What every driver shares, written once: soft-limit and homed checks before anything
+    is sent, relative moves as absolute targets (a retried command cannot move twice), the
+    definition of done, bounded waits, and the context manager.
+
+    A driver sets ``device``, ``axes``, ``limits``, ``tolerance_mm``, ``settle_s`` and
+    ``poll_interval_s`` and fills the hooks: ``_move_reference`` (homed, start position),
+    ``_move_time_s``, ``_send_target``, ``_at_rest`` (raising the device's alarm), and the
+    public ``home``, ``position``, ``status``, ``stop``, ``clear_alarm``, ``close``.
+    """
+
+    device: str
+    axes: tuple[str, ...]
+    limits: list[AxisLimits]
+    tolerance_mm: float
+    settle_s: float
+    poll_interval_s: float
+    not_homed_detail: str = ""
+
+    # -- hooks ------------------------------------------------------------------------
+
+    @abstractmethod
+    def _move_reference(self) -> tuple[bool, np.ndarray | None]:
+        """(homed, the position a move starts from, mm); the start may be None when not homed."""
+
+    @abstractmethod
+    def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
+        """The expected duration of the move from ``start_mm`` to ``target_mm``."""
+
+    @abstractmethod
+    def _send_target(self, target_mm: np.ndarray) -> None:
+        """Command the absolute move (the target is inside the limits and the stage homed)."""
+
+    @abstractmethod
+    def _at_rest(self) -> bool:
+        """One poll: True when every axis is at rest; raises DeviceAlarm on an alarm or fault."""
+
+    @abstractmethod
+    def home(self) -> None: ...
+
+    @abstractmethod
+    def position(self) -> np.ndarray: ...
+
+    @abstractmethod
+    def status(self) -> StageStatus: ...
+
+    @abstractmethod
+    def stop(self) -> None: ...
+
+    @abstractmethod
+    def clear_alarm(self) -> None: ...
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    # -- what every driver shares -----------------------------------------------------
+
+    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        """Move to an absolute position (mm); returns the read-back once done (the target
+        itself when ``wait`` is False)."""
+        target = np.asarray(position_mm, dtype=float)
+        check_limits(target, self.limits)
+        homed, start = self._move_reference()
+        if not homed or start is None:
+            raise NotHomedError(f"{self.device}: the stage is not homed{self.not_homed_detail}; home it before moving")
+        expected_s = self._move_time_s(start, target)
+        self._send_target(target)
+        if not wait:
+            return target
+        return self._complete_move(target, move_timeout_s(expected_s))
+
+    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+        """Move relative to the current read-back, sent as an absolute target."""
+        return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
+
+    def wait_idle(self, timeout_s: float) -> None:
+        """Poll until at rest; DeviceAlarm on an alarm, ReplyTimeout at the deadline."""
+        deadline = time.monotonic() + timeout_s
+        while not self._at_rest():
+            if time.monotonic() > deadline:
+                raise ReplyTimeout(f"{self.device}: still moving after {timeout_s:.1f} s")
+            if self.poll_interval_s:
+                time.sleep(self.poll_interval_s)
+
+    def _complete_move(self, target_mm: np.ndarray, timeout_s: float) -> np.ndarray:
+        """What "done" means for every driver: the device at rest within ``timeout_s`` (else
+        the stage is stopped and ReplyTimeout raised), the read-back within
+        ``tolerance_mm`` of the target (else MotionIncomplete), then ``settle_s``."""
+        try:
+            self.wait_idle(timeout_s)
+        except ReplyTimeout:
+            self.stop()
+            raise ReplyTimeout(
+                f"{self.device}: the move to {target_mm.tolist()} mm did not finish within {timeout_s:.1f} s; the stage was stopped"
+            ) from None
+        read_back = self.position()
+        error = float(np.max(np.abs(read_back - target_mm)))
+        if error > self.tolerance_mm:
+            raise MotionIncomplete(
+                f"{self.device}: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target"
+                f" {target_mm.tolist()} mm (tolerance {self.tolerance_mm} mm)"
+            )
+        time.sleep(self.settle_s)
+        return read_back
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()

@@ -10,11 +10,14 @@ Objects are accessed by SDO, which every drive supports whatever its PDO mapping
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from collections.abc import Iterator
+from importlib import resources
 from pathlib import Path
 
 import can
@@ -22,10 +25,9 @@ import canopen
 import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
-from drivers.stage.base import AxisLimits, StageStatus, check_limits, complete_move, move_timeout_s, trapezoid_time_s
-from drivers.stage.errors import DeviceAlarm, Disconnected, NotHomedError, ReplyTimeout, StageError
+from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s
+from drivers.stage.errors import DeviceAlarm, Disconnected, ReplyTimeout, StageError
 
-GENERIC_EDS = Path(__file__).resolve().parent / "data" / "cia402_axis.eds"
 CW_ENABLE = 0x000F
 CW_NEW_SETPOINT = 0x0010
 CW_CHANGE_IMMEDIATELY = 0x0020
@@ -33,6 +35,14 @@ CW_HALT = 0x0100
 SW_FAULT = 0x0008
 SW_TARGET_REACHED = 0x0400
 SW_SETPOINT_ACK = 0x1000
+
+
+@contextlib.contextmanager
+def generic_eds() -> Iterator[Path]:
+    """The path of the generic CiA 402 axis EDS shipped in this package, for as long as the
+    context lasts (a zipped install extracts it to a temporary file)."""
+    with resources.as_file(resources.files("drivers.stage") / "data" / "cia402_axis.eds") as path:
+        yield path
 
 
 class _NoSdoFallbackWarnings(logging.Filter):
@@ -68,15 +78,17 @@ class Cia402Axis:
                 )
 
 
-class Cia402Stage:
+class Cia402Stage(StageBase):
     """``bus`` is a python-can bus or the keyword arguments for one (e.g.
-    ``{"interface": "socketcan", "channel": "can0"}``)."""
+    ``{"interface": "socketcan", "channel": "can0"}``); ``eds`` the drives' EDS file, the
+    generic one shipped here when None."""
 
     def __init__(
-        self, bus: can.BusABC | dict, axes: Sequence[Cia402Axis], eds: str | Path = GENERIC_EDS,
+        self, bus: can.BusABC | dict, axes: Sequence[Cia402Axis], eds: str | Path | None = None,
         heartbeat_ms: int = 50, settle_s: float = 0.05, tolerance_mm: float = 0.002, sdo_timeout_s: float = 0.3,
         poll_interval_s: float = 0.0,
     ) -> None:
+        self.device = "CiA 402"
         self.cia_axes = list(axes)
         self.axes = tuple(a.name for a in self.cia_axes)
         self.limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in self.cia_axes]
@@ -98,13 +110,15 @@ class Cia402Stage:
         self._controlword: dict[int, int | None] = {}
         self._last_read_back: np.ndarray | None = None
         self.nodes: dict[str, BaseNode402] = {}
-        for axis in self.cia_axes:
-            node = BaseNode402(axis.node_id, str(eds))
-            node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
-            self.network.add_node(node)
-            node.emcy.add_callback(lambda error, node_id=axis.node_id: self._on_emcy(node_id, error))
-            node.nmt.add_heartbeat_callback(lambda state, node_id=axis.node_id: self._on_heartbeat(node_id))
-            self.nodes[axis.name] = node
+        with contextlib.ExitStack() as files:
+            eds_path = str(eds) if eds is not None else str(files.enter_context(generic_eds()))
+            for axis in self.cia_axes:
+                node = BaseNode402(axis.node_id, eds_path)
+                node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
+                self.network.add_node(node)
+                node.emcy.add_callback(lambda error, node_id=axis.node_id: self._on_emcy(node_id, error))
+                node.nmt.add_heartbeat_callback(lambda state, node_id=axis.node_id: self._on_heartbeat(node_id))
+                self.nodes[axis.name] = node
         self._sdo(self._configure)
         self.homed = False
 
@@ -217,21 +231,24 @@ class Cia402Stage:
         with self._lock:
             self._emcy.clear()
 
-    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
-        target = np.asarray(position_mm, dtype=float)
-        check_limits(target, self.limits)
+    def _move_reference(self) -> tuple[bool, np.ndarray | None]:
         if not self.homed:
-            raise NotHomedError("CiA 402: the stage is not homed; home it before moving")
+            return False, None
         self._check_bus()
-        # The last read-back serves to estimate the move's duration; only the first move reads.
+        # The last verified read-back serves to estimate the move's duration; only the first
+        # move after homing or a stop reads the position.
         start = self._last_read_back if self._last_read_back is not None else self.position()
         self._last_read_back = None  # unknown again until this move is verified
-        counts = [int(round(t * a.counts_per_mm)) for t, a in zip(target, self.cia_axes)]
-        self._sdo(self._start_moves, counts)
-        if not wait:
-            return target
-        expected = max(trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target, start, self.cia_axes))
-        self._last_read_back = complete_move(self, target, move_timeout_s(expected), "CiA 402")
+        return True, start
+
+    def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
+        return max(trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.cia_axes))
+
+    def _send_target(self, target_mm: np.ndarray) -> None:
+        self._sdo(self._start_moves, [int(round(t * a.counts_per_mm)) for t, a in zip(target_mm, self.cia_axes)])
+
+    def _complete_move(self, target_mm: np.ndarray, timeout_s: float) -> np.ndarray:
+        self._last_read_back = super()._complete_move(target_mm, timeout_s)
         return self._last_read_back
 
     def _start_moves(self, counts: list[int]) -> None:
@@ -252,24 +269,14 @@ class Cia402Stage:
             node.sdo[0x6040].raw = CW_ENABLE
             self._controlword[axis.node_id] = CW_ENABLE
 
-    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
-        return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
-
-    def wait_idle(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            self._check_bus()
-            words = self._sdo(lambda: [self.nodes[a.name].sdo[0x6041].raw for a in self.cia_axes])
-            for axis, word in zip(self.cia_axes, words):
-                if word & SW_FAULT:
-                    code = self._sdo(lambda n=self.nodes[axis.name]: n.sdo[0x603F].raw)
-                    raise DeviceAlarm(f"0x{code:04X}", "drive fault", f"CiA 402 node {axis.node_id}")
-            if all(word & SW_TARGET_REACHED for word in words):
-                return
-            if time.monotonic() > deadline:
-                raise ReplyTimeout(f"CiA 402: still moving after {timeout_s:.1f} s")
-            if self.poll_interval_s:
-                time.sleep(self.poll_interval_s)
+    def _at_rest(self) -> bool:
+        self._check_bus()
+        words = self._sdo(lambda: [self.nodes[a.name].sdo[0x6041].raw for a in self.cia_axes])
+        for axis, word in zip(self.cia_axes, words):
+            if word & SW_FAULT:
+                code = self._sdo(lambda n=self.nodes[axis.name]: n.sdo[0x603F].raw)
+                raise DeviceAlarm(f"0x{code:04X}", "drive fault", f"CiA 402 node {axis.node_id}")
+        return all(word & SW_TARGET_REACHED for word in words)
 
     def stop(self) -> None:
         """Halt (bit 8): every drive decelerates on its profile and holds position."""
@@ -285,9 +292,3 @@ class Cia402Stage:
 
     def close(self) -> None:
         self.network.disconnect()
-
-    def __enter__(self) -> Cia402Stage:
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.close()

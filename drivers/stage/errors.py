@@ -1,4 +1,9 @@
-"""Stage errors a caller can act on, one class per kind of failure."""
+"""Stage errors a caller can act on, one class per kind of failure.
+
+Each also inherits the built-in exception it is (as python-can's do), so code that knows
+nothing of stages still handles them: a ReplyTimeout is a TimeoutError, a lost connection a
+ConnectionError, a target outside the soft limits a ValueError.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ class StageError(Exception):
     """Base class of everything a stage driver raises."""
 
 
-class LimitViolation(StageError):
+class LimitViolation(StageError, ValueError):
     """A target is outside the soft limits; nothing was sent to the device."""
 
 
@@ -35,11 +40,11 @@ class CommandRejected(StageError):
         super().__init__(f"command {command!r} rejected with error {code}: {text}")
 
 
-class ReplyTimeout(StageError):
+class ReplyTimeout(StageError, TimeoutError):
     """The device did not answer within the time allowed."""
 
 
-class Disconnected(StageError):
+class Disconnected(StageError, ConnectionError):
     """The connection to the device was lost."""
 
 

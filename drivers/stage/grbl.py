@@ -17,14 +17,14 @@ import numpy as np
 import serial
 
 from drivers.stage import grbl_codec as codec
-from drivers.stage.base import AxisLimits, StageStatus, check_limits, complete_move, move_timeout_s, straight_move_time_s
-from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, NotHomedError, ReplyTimeout
+from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, straight_move_time_s
+from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, ReplyTimeout
 from drivers.stage.lines import LineLink
 
 WELCOME_PREFIX = "Grbl "
 
 
-class GrblStage:
+class GrblStage(StageBase):
     """A GRBL-controlled stage on ``url`` (a device path or any ``serial_for_url`` URL).
 
     ``limits`` default to GRBL's own travel from ``$$`` ([-$13x, 0] per axis, its machine
@@ -43,6 +43,7 @@ class GrblStage:
         poll_interval_s: float = 0.01,
         baudrate: int = 115200,
     ) -> None:
+        self.device = "GRBL"
         self.axes = tuple(axes)
         self.settle_s = settle_s
         self.tolerance_mm = tolerance_mm
@@ -155,41 +156,22 @@ class GrblStage:
         self._command(b"$X\n")
         self._alarm = None
 
-    def _check_ready(self, target: np.ndarray) -> None:
-        check_limits(target, self.limits)
-        if not self.homed:
-            raise NotHomedError("GRBL: the stage is not homed; home it before moving (its position is not trusted)")
+    def _move_reference(self) -> tuple[bool, np.ndarray | None]:
+        return (True, self.position()) if self.homed else (False, None)
 
-    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
-        """Move to an absolute position (mm); returns the read-back once done."""
-        target = np.asarray(position_mm, dtype=float)
-        self._check_ready(target)
-        start = self.position()
-        expected_s = straight_move_time_s(
-            start, target, self.settings.max_rate_mm_min / 60.0, self.settings.acceleration_mm_s2, self.feed_mm_min / 60.0
+    def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
+        return straight_move_time_s(
+            start_mm, target_mm, self.settings.max_rate_mm_min / 60.0, self.settings.acceleration_mm_s2, self.feed_mm_min / 60.0
         )
-        self._command(codec.move_line(target, "".join(self.axes), self.feed_mm_min))
-        if not wait:
-            return target
-        return complete_move(self, target, move_timeout_s(expected_s), "GRBL")
 
-    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
-        """Move relative to the current read-back, sent as an absolute target."""
-        target = self.position() + np.asarray(delta_mm, dtype=float)
-        return self.move_to(target, wait=wait)
+    def _send_target(self, target_mm: np.ndarray) -> None:
+        self._command(codec.move_line(target_mm, "".join(self.axes), self.feed_mm_min))
 
-    def wait_idle(self, timeout_s: float) -> None:
-        """Poll the status until Idle; DeviceAlarm on an alarm, ReplyTimeout at the deadline."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            report = self._query_status()
-            if report.state == "Idle":
-                return
-            if report.state == "Alarm":
-                raise self._alarm or DeviceAlarm("lock", "GRBL entered its alarm state", "GRBL")
-            if time.monotonic() > deadline:
-                raise ReplyTimeout(f"GRBL: still {report.state} after {timeout_s:.1f} s")
-            time.sleep(self.poll_interval_s)
+    def _at_rest(self) -> bool:
+        report = self._query_status()
+        if report.state == "Alarm":
+            raise self._alarm or DeviceAlarm("lock", "GRBL entered its alarm state", "GRBL")
+        return report.state == "Idle"
 
     def stop(self) -> None:
         """Feed hold (a controlled deceleration that keeps the position), then a soft reset
@@ -210,9 +192,3 @@ class GrblStage:
 
     def close(self) -> None:
         self._link.close()
-
-    def __enter__(self) -> GrblStage:
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.close()

@@ -51,13 +51,5 @@ class LineLink:
                 raise Disconnected(f"{self._device}: connection lost ({error}); check the cable and power") from error
             self._buffer += chunk
 
-    def drain(self) -> None:
-        """Forget anything received but not yet read."""
-        self._buffer.clear()
-        try:
-            self._port.reset_input_buffer()
-        except (serial.SerialException, OSError) as error:
-            raise Disconnected(f"{self._device}: connection lost ({error})") from error
-
     def close(self) -> None:
         self._port.close()

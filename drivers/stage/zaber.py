@@ -16,8 +16,8 @@ import numpy as np
 import serial
 
 from drivers.stage import zaber_codec as codec
-from drivers.stage.base import AxisLimits, StageStatus, check_limits, complete_move, move_timeout_s, trapezoid_time_s
-from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, NotHomedError, ReplyTimeout
+from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s
+from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, ReplyTimeout
 from drivers.stage.lines import LineLink
 
 
@@ -36,11 +36,14 @@ class ZaberAxis:
     acceleration_mm_s2: float = 200.0
 
 
-class ZaberStage:
+class ZaberStage(StageBase):
+    not_homed_detail = " (no reference position: WR/WH)"
+
     def __init__(
         self, url: str, axes: Sequence[ZaberAxis], settle_s: float = 0.05, tolerance_mm: float = 0.002,
         reply_timeout_s: float = 1.0, poll_interval_s: float = 0.01, baudrate: int = 115200, alerts: bool = False,
     ) -> None:
+        self.device = "Zaber"
         self.zaber_axes = list(axes)
         self.axes = tuple(a.name for a in self.zaber_axes)
         self.limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in self.zaber_axes]
@@ -117,34 +120,21 @@ class ZaberStage:
             while (reply := codec.parse_reply(self._link.readline(deadline))) is None or reply.device != device:
                 pass
 
-    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
-        target = np.asarray(position_mm, dtype=float)
-        check_limits(target, self.limits)
+    def _move_reference(self) -> tuple[bool, np.ndarray | None]:
         status = self.status()
-        if not status.homed:
-            raise NotHomedError("Zaber: the stage has no reference position (WR/WH); home it before moving")
-        start = status.position_mm
-        expected = max(
-            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target, start, self.zaber_axes)
+        return status.homed, status.position_mm
+
+    def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
+        return max(
+            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.zaber_axes)
         )
-        steps = [int(round(t / a.microstep_mm)) for t, a in zip(target, self.zaber_axes)]
-        for axis, step in zip(self.zaber_axes, steps):
-            self._ask(axis, f"move abs {step}")
-        if not wait:
-            return target
-        return complete_move(self, target, move_timeout_s(expected), "Zaber")
 
-    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
-        return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
+    def _send_target(self, target_mm: np.ndarray) -> None:
+        for axis, target in zip(self.zaber_axes, target_mm):
+            self._ask(axis, f"move abs {int(round(target / axis.microstep_mm))}")
 
-    def wait_idle(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            if not any(r.busy for r in self._poll()):
-                return
-            if time.monotonic() > deadline:
-                raise ReplyTimeout(f"Zaber: still moving after {timeout_s:.1f} s")
-            time.sleep(self.poll_interval_s)
+    def _at_rest(self) -> bool:
+        return not any(r.busy for r in self._poll())
 
     def stop(self) -> None:
         """``stop`` on every axis (a controlled deceleration), then wait for rest."""
@@ -159,9 +149,3 @@ class ZaberStage:
 
     def close(self) -> None:
         self._link.close()
-
-    def __enter__(self) -> ZaberStage:
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.close()

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from calib import CalibrationError
-from calib.homography import fit_homography, transfer
+from calib.geometry.homography import fit_homography, transfer
 
 
 def random_homography(rng):

@@ -1,6 +1,6 @@
 import numpy as np
 
-from calib.markers import detect_blobs, label_markers
+from calib.wand.markers import detect_blobs, label_markers
 from fakes.wand import WandImaging, paper_rig, render_wand, wand_trajectory
 
 
@@ -34,7 +34,7 @@ def test_missing_stray_and_ambiguous_markers_are_named():
 
 
 def observations(rig, poses, seed=0):
-    from calib.markers import detect_blobs, label_markers
+    from calib.wand.markers import detect_blobs, label_markers
 
     frames = render_wand(rig, poses, WandImaging(seed=seed))
     views = []
@@ -45,11 +45,11 @@ def observations(rig, poses, seed=0):
 
 
 def test_rendered_wand_frames_calibrate_the_stereo_rig():
-    from calib.wand import calibrate
+    from calib.wand.calibration import calibrate
 
     rig = paper_rig()
     left, right = observations(rig, wand_trajectory(160, seed=4, spread_mm=(350.0, 200.0, 400.0)))
-    result = calibrate(left, right, 750.6, seed=2)
+    result = calibrate(left, right, 750.6, rig.left.size_px, rig.right.size_px, seed=2)
     assert abs(result.K_left[0, 0] - 1200.0) / 1200.0 < 5e-3
     assert abs(result.K_right[0, 0] - 1200.0) / 1200.0 < 5e-3
     np.testing.assert_allclose(result.R, rig.R, atol=3e-3)
@@ -61,12 +61,12 @@ def test_degenerate_wand_motions_are_named():
     import pytest
 
     from calib import DegenerateMotionError
-    from calib.wand import calibrate
+    from calib.wand.calibration import calibrate
 
     rig = paper_rig()
     left, right = observations(rig, wand_trajectory(80, seed=5, spread_mm=(350.0, 200.0, 400.0), rotate=False))
     with pytest.raises(DegenerateMotionError, match="only translated"):
-        calibrate(left, right, 750.6)
+        calibrate(left, right, 750.6, (512, 512), (512, 512))
     baseline = rig.right.centre_mm / np.linalg.norm(rig.right.centre_mm)
     poses = wand_trajectory(80, seed=6, spread_mm=(300.0, 200.0, 400.0), rotate=False)
     centres = poses.mean(axis=1)
@@ -74,7 +74,7 @@ def test_degenerate_wand_motions_are_named():
     parallel = centres[:, None, :] + offsets[None, :, None] * baseline
     left, right = observations(rig, parallel)
     with pytest.raises(DegenerateMotionError, match="parallel to the baseline"):
-        calibrate(left, right, 750.6)
+        calibrate(left, right, 750.6, (512, 512), (512, 512))
 
 
 
@@ -82,11 +82,11 @@ def test_a_wand_carried_by_the_translation_stage_is_reported_as_only_translated(
     import pytest
 
     from calib import DegenerateMotionError
-    from calib.wand import calibrate
+    from calib.wand.calibration import calibrate
     from fakes.wand import stage_carried_wand
 
     rng = np.random.default_rng(3)
     positions = rng.uniform([-300, -200, -300], [300, 200, 300], size=(60, 3))
     left, right = observations(paper_rig(), stage_carried_wand(positions))
     with pytest.raises(DegenerateMotionError, match="only translated"):
-        calibrate(left, right, 750.6)
+        calibrate(left, right, 750.6, (512, 512), (512, 512))

@@ -3,8 +3,8 @@ import pytest
 from scipy.optimize._numdiff import approx_derivative
 
 from calib import calibrate_translation_groups, camera_matrix
-from calib import refine as refine_module
-from calib.refine import refine
+from calib.selfcal import refine as refine_module
+from calib.selfcal.refine import refine
 from fakes.point_scene import simulate_motion_set
 
 PAPER_BOUNDS = (-512.0, -512.0, 512.0, 512.0)

@@ -4,7 +4,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from calib import DegenerateMotionError, camera_matrix, linear_intrinsics, observability, sigma_from_eigenvalues, sigma_from_minors
-from calib.selfcal import focus_of_expansion, translation_homography
+from calib.selfcal.linear import focus_of_expansion, translation_homography
 from fakes.point_scene import random_orthogonal_directions, random_plane
 
 IMAGE_SIZE = (1280, 1024)

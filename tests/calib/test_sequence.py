@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from calib import DegenerateMotionError
-from calib.sequence import calibrate_sequence
+from calib.selfcal.sequence import calibrate_sequence
 from fakes.camera import FakeCamera
 from fakes.world import CameraModel, default_world
-from rig.synthetic import random_translation_groups, render_sequence
+from fakes.sequences import random_translation_groups, render_sequence
 
 TRUTH = np.array([640.0, 640.0, 0.2, 319.5, 255.5])
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.wand import (
-    SingularConfigurationError, _skew, focal_from_semi_calibrated, semi_calibrated, solve_for_principal_points,
-)
+from calib.errors import SingularConfigurationError
+from calib.geometry.two_view import skew_matrix
+from calib.wand.closed_form import focal_from_semi_calibrated, semi_calibrated, solve_for_principal_points
 
 BAR_MM = 750.6
 F_PX = 1200.0  # 12 mm lens, 10 um pixels (paper 002, section 5)
@@ -54,7 +54,7 @@ def test_focal_length_from_the_semi_calibrated_fundamental_matrix_matches_the_tr
         R = Rotation.from_rotvec(rng.normal(size=3) * 0.4).as_matrix()
         T = rng.normal(size=3)
         K = np.diag([f, f, 1.0])
-        F = np.linalg.inv(K).T @ _skew(T) @ R @ np.linalg.inv(K)
+        F = np.linalg.inv(K).T @ skew_matrix(T) @ R @ np.linalg.inv(K)
         assert focal_from_semi_calibrated(semi_calibrated(F, (0, 0), (0, 0))) == pytest.approx(f, rel=1e-8)
 
 
@@ -92,13 +92,13 @@ def test_a_symmetric_rig_is_sturms_singular_case_and_is_named():
     R = look_at(np.array([2600.0, 0.0, 0.0]), meeting) @ look_at(np.zeros(3), meeting).T
     left_rotation = look_at(np.zeros(3), meeting)
     T = -R @ (left_rotation @ np.array([2600.0, 0.0, 0.0]))
-    F = np.linalg.inv(K).T @ _skew(T) @ R @ np.linalg.inv(K)
+    F = np.linalg.inv(K).T @ skew_matrix(T) @ R @ np.linalg.inv(K)
     with pytest.raises(SingularConfigurationError, match="Sturm's singular case"):
         focal_from_semi_calibrated(semi_calibrated(F, K[:2, 2], K[:2, 2]))
 
 
 def test_the_evolution_strategy_is_reproducible_and_lowers_the_cost():
-    from calib.wand_es import EvolutionSettings, evolve_principal_points
+    from calib.wand.evolution import EvolutionSettings, evolve_principal_points
 
     K_left, K_right, R, T = stereo_rig()
     left, right = wand_views(K_left, K_right, R, T, count=80)
@@ -112,8 +112,8 @@ def test_the_evolution_strategy_is_reproducible_and_lowers_the_cost():
 
 
 def test_the_bundle_adjustment_recovers_the_rig_from_a_rough_start_under_noise():
-    from calib.wand import WandSolution
-    from calib.wand_ba import adjust
+    from calib.wand.closed_form import WandSolution
+    from calib.wand.adjust import adjust
 
     K_left, K_right, R, T = stereo_rig()
     left, right = wand_views(K_left, K_right, R, T, count=120, seed=5)
@@ -135,14 +135,14 @@ def test_the_bundle_adjustment_recovers_the_rig_from_a_rough_start_under_noise()
 
 
 def test_the_public_calibrate_gives_the_rig_and_an_honest_wand_score():
-    from calib.wand import calibrate
+    from calib.wand.calibration import calibrate
 
     K_left, K_right, R, T = stereo_rig()
     left, right = wand_views(K_left, K_right, R, T, count=100, seed=8)
     rng = np.random.default_rng(9)
     left, right = left + rng.normal(0, 0.05, left.shape), right + rng.normal(0, 0.05, right.shape)
     left[3, 1] = np.nan  # a dropped marker: the frame still serves the bundle adjustment
-    result = calibrate(left, right, BAR_MM, seed=1)
+    result = calibrate(left, right, BAR_MM, (512, 512), (512, 512), seed=1)
     assert result.method == "ba" and result.frames_used == 100
     np.testing.assert_allclose(result.K_left[0, 0], F_PX, rtol=1e-3)
     # With a 24-degree field of view the principal points and T are the loosest parameters:
@@ -152,4 +152,4 @@ def test_the_public_calibrate_gives_the_rig_and_an_honest_wand_score():
     assert np.abs(result.K_left[:2, 2] - K_left[:2, 2]).max() < 5 * max(result.std["left.u0"], result.std["left.v0"])
     assert 0 < result.wand_score < 0.05
     with pytest.raises(ValueError, match="must both be"):
-        calibrate(left[:, :2], right, BAR_MM)
+        calibrate(left[:, :2], right, BAR_MM, (512, 512), (512, 512))

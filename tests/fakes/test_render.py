@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.homography import fit_homography, transfer
-from calib.selfcal import translation_homography
+from calib.geometry.homography import fit_homography, transfer
+from calib.selfcal.linear import translation_homography
 from drivers.camera import Camera
 from fakes.camera import FakeCamera
 from fakes.point_scene import project

@@ -17,9 +17,9 @@ import numpy as np
 import scipy.linalg
 
 from calib.errors import NotPositiveDefiniteError
-from calib.intrinsics import Intrinsics
-from calib.normalization import normalizing_transform
-from calib.observability import (
+from calib.camera import Intrinsics
+from calib.geometry.normalization import normalizing_transform
+from calib.selfcal.observability import (
     REQUIRED_RANK,
     Observability,
     describe_degeneracy,
@@ -167,7 +167,7 @@ def linear_intrinsics(
     the group's base-frame pixels to its moved-frame pixels, for translations that are
     mutually orthogonal (one pair per group of two, three pairs per group of three, the
     paper's 3.2.1). Different groups may view different planes. ``image_size`` (width,
-    height) turns on the normalisation of ``calib.normalization``, which the SVD needs to be
+    height) turns on the normalisation of ``calib.geometry.normalization``, which the SVD needs to be
     accurate; ``image_center`` overrides the centre it uses (e.g. (0, 0) for coordinates
     already centred). ``sigma_method`` "eigenvalues" swaps in ``sigma_from_eigenvalues``
     (for comparison only: see ``sigma_from_minors``).

@@ -16,13 +16,13 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from calib import features
+from calib.selfcal import tracking
 from calib.errors import CalibrationError, DegenerateMotionError
-from calib.normalization import normalizing_transform
-from calib.pipeline import TranslationCalibration
-from calib.quality import blur_problem, exposure_problem, sharpness
-from calib.refine import Observations, refine, transfer_points
-from calib.selfcal import linear_intrinsics, sigma_from_minors
+from calib.geometry.normalization import normalizing_transform
+from calib.selfcal.pipeline import TranslationCalibration
+from calib.selfcal.screening import blur_problem, exposure_problem, sharpness
+from calib.selfcal.refine import Observations, refine, transfer_points
+from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 
 MIN_TRACKS = 30
 # s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
@@ -126,7 +126,7 @@ def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
 
 
 def calibrate_sequence(
-    frames: Sequence[CapturedFrame], with_distortion: bool = True, max_tracks_per_group: int = 800
+    frames: Sequence[CapturedFrame], with_distortion: bool = False, max_tracks_per_group: int = 800
 ) -> SequenceCalibration:
     """Track, check, solve linearly and refine; see the module docstring.
 
@@ -195,13 +195,13 @@ class _GroupTracks:
     the features the second tracking pass needs."""
 
     base_name: str
-    base_features: features.FrameFeatures
+    base_features: tracking.FrameFeatures
     base_points: np.ndarray
     names: list[str]
     moves_mm: np.ndarray
     moved_points: np.ndarray
     homographies: list[np.ndarray]
-    moved_features: list[features.FrameFeatures]
+    moved_features: list[tracking.FrameFeatures]
 
     def subset(self, keep: list[int]) -> _GroupTracks:
         return _GroupTracks(
@@ -213,7 +213,7 @@ class _GroupTracks:
         """Replace the tracks by ones measured through the refined model of each move."""
         for frame, move in enumerate(self.moves_mm):
             map_x, map_y = _model_map(solution, group_index, move, image_size)
-            self.moved_points[frame] = features.track_through_map(
+            self.moved_points[frame] = tracking.track_through_map(
                 self.base_features, self.moved_features[frame], self.base_points, map_x, map_y
             )
 
@@ -226,7 +226,7 @@ def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
     """A report per frame, with the black, saturated, featureless and blurred ones rejected."""
     reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
     for frame in frames:
-        reports[frame.name].sharpness = sharpness(features.to_gray8(frame.image))
+        reports[frame.name].sharpness = sharpness(tracking.to_gray8(frame.image))
         problem = exposure_problem(frame.image)
         if problem:
             _reject(reports[frame.name], problem)
@@ -244,16 +244,16 @@ def _track_group(base, moves, moves_mm, reports, image_size, max_tracks: int) ->
         for move in moves:
             _reject(reports[move.name], f"its group's base frame {base.name} was rejected")
         return None
-    base_features = features.describe(base.image)
-    corners = features.base_corners(base_features, max_corners=max_tracks)
+    base_features = tracking.describe(base.image)
+    corners = tracking.base_corners(base_features, max_corners=max_tracks)
     kept = []
     for index, move in enumerate(moves):
         report = reports[move.name]
         if not report.used:
             continue
         try:
-            move_features = features.describe(move.image)
-            tracked = features.track(base_features, move_features, corners)
+            move_features = tracking.describe(move.image)
+            tracked = tracking.track(base_features, move_features, corners)
         except CalibrationError as error:
             _reject(report, f"not matched to base frame {base.name}: {error}")
             continue

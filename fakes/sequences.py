@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.observability import observability
-from calib.sequence import CapturedFrame
+from calib.selfcal.observability import observability
+from calib.selfcal.sequence import CapturedFrame
 from fakes.camera import FakeCamera
 from fakes.point_scene import random_orthogonal_directions
 from fakes.world import World
@@ -31,7 +31,7 @@ def random_translation_groups(
     min_figure: float = 0.15,
 ) -> list[TranslationGroupPlan]:
     """``count`` groups of mutually orthogonal moves in random directions, redrawn until the
-    observability figure of ``calib.observability`` reaches ``min_figure``."""
+    observability figure of ``calib.selfcal.observability`` reaches ``min_figure``."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     for _ in range(1000):
         directions = [random_orthogonal_directions(rng, group_size) for _ in range(count)]

@@ -18,8 +18,10 @@ import numpy as np
 import scipy.sparse
 from scipy.optimize import least_squares
 
+from calib.camera import project
 from calib.errors import CalibrationError
-from calib.wand import WandSolution, triangulate
+from calib.wand.closed_form import WandSolution
+from calib.geometry.two_view import triangulate
 
 CAMERA_NAMES = ("fu", "fv", "u0", "v0")
 DISTORTION_NAMES = ("k1", "k2")
@@ -46,10 +48,8 @@ def _direction(angles: np.ndarray) -> np.ndarray:
 
 def _project(points: np.ndarray, camera: np.ndarray, distortion: np.ndarray) -> np.ndarray:
     fu, fv, u0, v0 = camera
-    x, y = points[..., 0] / points[..., 2], points[..., 1] / points[..., 2]
-    r2 = x * x + y * y
-    radial = 1.0 + distortion[0] * r2 + distortion[1] * r2 * r2
-    return np.stack([fu * x * radial + u0, fv * y * radial + v0], axis=-1)
+    K = np.array([[fu, 0.0, u0], [0.0, fv, v0], [0.0, 0.0, 1.0]])
+    return project(K, points, distortion)
 
 
 class _Model:

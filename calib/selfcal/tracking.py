@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from calib.errors import CalibrationError
-from calib.homography import fit_homography, transfer
+from calib.geometry.homography import fit_homography, transfer
 
 COARSE_SIDE_PX = 480
 RATIO = 0.75

@@ -21,9 +21,19 @@ import scipy.sparse
 from scipy.optimize import least_squares
 
 from calib.errors import CalibrationError
-from calib.homography import fit_homography
-from calib.intrinsics import PARAMETER_NAMES, Intrinsics, camera_matrix, intrinsic_parameters
-from calib.selfcal import focus_of_expansion, linear_intrinsics, sigma_from_minors
+from calib.geometry.homography import fit_homography
+from calib.camera import (
+    PARAMETER_NAMES,
+    Intrinsics,
+    camera_matrix,
+    distort,
+    distortion_jacobian,
+    ideal_coordinates,
+    intrinsic_parameters,
+    pixels_from_normalised,
+    project,
+)
+from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_from_minors
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 _GLOBAL_INTRINSIC = len(PARAMETER_NAMES)
@@ -131,44 +141,13 @@ def _unpack(x: np.ndarray, layout: _Layout):
     return K, distortion, R, dR.reshape(3, 3, 3), planes, points
 
 
-def _to_pixels(K: np.ndarray, distortion: np.ndarray, x_n: np.ndarray, y_n: np.ndarray):
-    """Pixels of ideal normalised coordinates through (k1, k2, p1, p2) and K, with the
-    intermediate terms the Jacobian reuses."""
-    k1, k2, p1, p2 = distortion
-    r2 = x_n * x_n + y_n * y_n
-    radial = 1.0 + k1 * r2 + k2 * r2 * r2
-    x_d = x_n * radial + 2.0 * p1 * x_n * y_n + p2 * (r2 + 2.0 * x_n * x_n)
-    y_d = y_n * radial + p1 * (r2 + 2.0 * y_n * y_n) + 2.0 * p2 * x_n * y_n
-    pixels = np.column_stack([K[0, 0] * x_d + K[0, 1] * y_d + K[0, 2], K[1, 1] * y_d + K[1, 2]])
-    return pixels, (x_d, y_d, r2, radial)
-
-
-def ideal_coordinates(pixels: np.ndarray, K: np.ndarray, distortion: np.ndarray) -> np.ndarray:
-    """(N, 2) ideal normalised coordinates of (N, 2) pixels: K inverted here (OpenCV's
-    undistortion ignores skew), distortion undone by OpenCV's iteration to 1e-12."""
-    pixels = np.asarray(pixels, float).reshape(-1, 2)
-    y = (pixels[:, 1] - K[1, 2]) / K[1, 1]
-    x = (pixels[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    distorted = np.column_stack([x, y])
-    if not np.any(distortion):
-        return distorted
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-    points = distorted.reshape(-1, 1, 2)
-    coefficients = np.asarray(distortion, float)
-    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
-        ideal = cv2.undistortPointsIter(points, np.eye(3), coefficients, None, None, criteria)
-    else:
-        ideal = cv2.undistortPoints(points, np.eye(3), coefficients, R=None, P=None, criteria=criteria)
-    return ideal.reshape(-1, 2)
-
-
 def transfer_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     """Where base-frame pixels of ``group`` (index into the refined groups) appear after the
     stage move ``move_mm``, by the refined model: lens, plane and stage-to-camera rotation."""
     ideal = ideal_coordinates(base_pixels, solution.K, solution.distortion)
     rays = np.column_stack([ideal, np.ones(len(ideal))])
     points = rays / (rays @ solution.planes[group])[:, None] - solution.stage_to_camera @ np.asarray(move_mm, float)
-    return _to_pixels(solution.K, solution.distortion, points[:, 0] / points[:, 2], points[:, 1] / points[:, 2])[0]
+    return project(solution.K, points, solution.distortion)
 
 
 def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool):
@@ -182,17 +161,14 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool):
     inverse_z = 1.0 / camera_points[:, 2]
     x_n = camera_points[:, 0] * inverse_z
     y_n = camera_points[:, 1] * inverse_z
-    pixels, (x_d, y_d, r2, radial) = _to_pixels(K, distortion, x_n, y_n)
+    normalised = np.column_stack([x_n, y_n])
+    distorted = distort(normalised, distortion)
+    pixels = pixels_from_normalised(K, distorted)
     if not with_jacobian:
         return pixels, None
-    k1, k2, p1, p2 = distortion
     count = len(layout.point)
-    slope = 2.0 * (k1 + 2.0 * k2 * r2)
-    d_distorted = np.empty((count, 2, 2))
-    d_distorted[:, 0, 0] = radial + slope * x_n * x_n + 2.0 * p1 * y_n + 6.0 * p2 * x_n
-    d_distorted[:, 0, 1] = slope * x_n * y_n + 2.0 * p1 * x_n + 2.0 * p2 * y_n
-    d_distorted[:, 1, 0] = slope * x_n * y_n + 2.0 * p1 * x_n + 2.0 * p2 * y_n
-    d_distorted[:, 1, 1] = radial + slope * y_n * y_n + 6.0 * p1 * y_n + 2.0 * p2 * x_n
+    x_d, y_d = distorted[:, 0], distorted[:, 1]
+    d_distorted, d_coefficients = distortion_jacobian(normalised, distortion)
     d_pixel = np.array([[K[0, 0], K[0, 1]], [0.0, K[1, 1]]])
     d_normalised = np.zeros((count, 2, 3))
     d_normalised[:, 0, 0] = inverse_z
@@ -213,9 +189,6 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool):
     blocks[0][:, 1, 1] = y_d
     blocks[0][:, 1, 4] = 1.0
     if layout.with_distortion:
-        d_coefficients = np.empty((count, 2, 4))
-        d_coefficients[:, 0] = np.column_stack([x_n * r2, x_n * r2 * r2, 2 * x_n * y_n, r2 + 2 * x_n * x_n])
-        d_coefficients[:, 1] = np.column_stack([y_n * r2, y_n * r2 * r2, r2 + 2 * y_n * y_n, 2 * x_n * y_n])
         blocks.append(np.einsum("ij,njk->nik", d_pixel, d_coefficients))
     # d(R delta)/d(rotvec_k) = dR_k delta, and the point moves by minus that.
     d_rotation = -np.einsum("kij,nj->nik", dR, layout.moves)
@@ -397,7 +370,7 @@ def refine(
 
     ``seed`` is a K or Intrinsics to start from (a RefinedSolution of the same groups seeds
     every unknown, not only K); omitted, the linear solution of
-    ``calib.selfcal.linear_intrinsics`` on the groups' homographies is used (which needs
+    ``calib.selfcal.linear.linear_intrinsics`` on the groups' homographies is used (which needs
     ``image_size`` for its normalisation). ``homographies`` may pass the base->moved
     homographies already fitted, one list per group.
     """

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.errors import CalibrationError
-from calib.wand import WandSolution, fundamental_matrix, solve_for_principal_points
+from calib.wand.closed_form import WandSolution, solve_for_principal_points
+from calib.geometry.two_view import fundamental_matrix
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ rows sym(t1 t2^T) of all orthogonal pairs, stacked, have rank 5 (the identity, i
 camera at the truth, is always in their null space). This module computes that from the
 stage directions alone, so a planner can judge a motion set before anything moves, and it
 explains a rank-deficient set in words. The same rows, built from focus-of-expansion
-vectors instead of stage directions, are the linear system of ``calib.selfcal``.
+vectors instead of stage directions, are the linear system of ``calib.selfcal.linear``.
 """
 
 from __future__ import annotations

@@ -1,0 +1,144 @@
+"""The camera model: the five-parameter pinhole of paper 000 (section 2.1) and THE lens model.
+
+The lens model is OpenCV's radial-tangential polynomial, coefficients (k1, k2, p1, p2[, k3])
+acting on ideal normalised coordinates (x, y) = (X / Z, Y / Z). It is written here once; the
+refinement, the wand's bundle adjustment and the simulators all call it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+PARAMETER_NAMES = ("fu", "fv", "skew", "u0", "v0")
+
+
+def camera_matrix(fu: float, fv: float, skew: float, u0: float, v0: float) -> np.ndarray:
+    """K = [[fu, s, u0], [0, fv, v0], [0, 0, 1]] as a (3, 3) array."""
+    return np.array([[fu, skew, u0], [0.0, fv, v0], [0.0, 0.0, 1.0]])
+
+
+def intrinsic_parameters(K: np.ndarray) -> np.ndarray:
+    """(fu, fv, skew, u0, v0) of a (3, 3) upper-triangular K with K[2, 2] = 1."""
+    return np.array([K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]])
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Intrinsics as a camera matrix with the named parameters read from it."""
+
+    K: np.ndarray
+
+    @property
+    def fu(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fv(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def skew(self) -> float:
+        return float(self.K[0, 1])
+
+    @property
+    def u0(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def v0(self) -> float:
+        return float(self.K[1, 2])
+
+    def parameters(self) -> np.ndarray:
+        """(5,) array in the order of ``PARAMETER_NAMES``."""
+        return intrinsic_parameters(self.K)
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(zip(PARAMETER_NAMES, (float(p) for p in self.parameters())))
+
+
+def _coefficients(distortion: Sequence[float] | np.ndarray | None) -> tuple[float, float, float, float, float]:
+    values = [] if distortion is None else [float(c) for c in np.ravel(distortion)]
+    if len(values) > 5:
+        raise ValueError(f"the lens model takes up to 5 coefficients (k1, k2, p1, p2, k3), got {len(values)}")
+    k1, k2, p1, p2, k3 = values + [0.0] * (5 - len(values))
+    return k1, k2, p1, p2, k3
+
+
+def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+    """(..., 2) ideal normalised coordinates -> (..., 2) distorted ones (OpenCV's model)."""
+    normalised = np.asarray(normalised, float)
+    if distortion is None or not np.any(distortion):
+        return normalised
+    k1, k2, p1, p2, k3 = _coefficients(distortion)
+    x, y = normalised[..., 0], normalised[..., 1]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return np.stack(
+        [x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y],
+        axis=-1,
+    )
+
+
+def distortion_jacobian(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+    """(N, 2, 2) derivative of ``distort`` with respect to the ideal coordinates, and
+    (N, 2, 4) with respect to (k1, k2, p1, p2), returned as (d_point, d_coefficients)."""
+    k1, k2, p1, p2, k3 = _coefficients(distortion)
+    normalised = np.asarray(normalised, float).reshape(-1, 2)
+    x, y = normalised[:, 0], normalised[:, 1]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    slope = 2.0 * (k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2))  # d radial / d r2, times 2
+    d_point = np.empty((len(x), 2, 2))
+    d_point[:, 0, 0] = radial + slope * x * x + 2.0 * p1 * y + 6.0 * p2 * x
+    d_point[:, 0, 1] = slope * x * y + 2.0 * p1 * x + 2.0 * p2 * y
+    d_point[:, 1, 0] = d_point[:, 0, 1]
+    d_point[:, 1, 1] = radial + slope * y * y + 6.0 * p1 * y + 2.0 * p2 * x
+    d_coefficients = np.empty((len(x), 2, 4))
+    d_coefficients[:, 0] = np.column_stack([x * r2, x * r2 * r2, 2.0 * x * y, r2 + 2.0 * x * x])
+    d_coefficients[:, 1] = np.column_stack([y * r2, y * r2 * r2, r2 + 2.0 * y * y, 2.0 * x * y])
+    return d_point, d_coefficients
+
+
+def undistort(distorted: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+    """(..., 2) distorted normalised coordinates -> ideal ones, by OpenCV's iteration to 1e-12."""
+    distorted = np.asarray(distorted, float)
+    if distortion is None or not np.any(distortion):
+        return distorted
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    points = np.ascontiguousarray(distorted.reshape(-1, 1, 2))
+    coefficients = np.asarray(_coefficients(distortion), float)
+    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
+        ideal = cv2.undistortPointsIter(points, np.eye(3), coefficients, None, None, criteria)
+    else:  # OpenCV 5 folded the iteration criteria into undistortPoints
+        ideal = cv2.undistortPoints(points, np.eye(3), coefficients, R=None, P=None, criteria=criteria)
+    return np.asarray(ideal).reshape(distorted.shape)
+
+
+def pixels_from_normalised(K: np.ndarray, normalised: np.ndarray) -> np.ndarray:
+    """(..., 2) (distorted) normalised coordinates -> (..., 2) pixels through K (with skew)."""
+    normalised = np.asarray(normalised, float)
+    return normalised @ K[:2, :2].T + K[:2, 2]
+
+
+def normalised_from_pixels(K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """(..., 2) pixels -> (..., 2) normalised coordinates by inverting K (skew included;
+    OpenCV's undistortion ignores skew, which is why K is inverted here, not there)."""
+    pixels = np.asarray(pixels, float)
+    y = (pixels[..., 1] - K[1, 2]) / K[1, 1]
+    x = (pixels[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x, y], axis=-1)
+
+
+def project(K: np.ndarray, points: np.ndarray, distortion: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+    """(..., 3) camera-frame points -> (..., 2) pixels: divide by depth, distort, apply K."""
+    points = np.asarray(points, float)
+    return pixels_from_normalised(K, distort(points[..., :2] / points[..., 2:3], distortion))
+
+
+def ideal_coordinates(pixels: np.ndarray, K: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+    """(..., 2) pixels -> (..., 2) ideal normalised coordinates: K inverted, lens undone."""
+    return undistort(normalised_from_pixels(K, pixels), distortion)

@@ -1,0 +1,1 @@
+"""Geometry both methods share: normalisation, homographies, two-view geometry."""

@@ -1,0 +1,82 @@
+"""The wand calibration entry point: labelled markers of both cameras -> the calibrated pair.
+
+Paper 002's evolution strategy over the principal points, optionally refined by the bundle
+adjustment with the bar length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.errors import CalibrationError
+from calib.geometry.two_view import triangulate
+from calib.methods import WandMethod, parse_method
+from calib.wand.adjust import adjust
+from calib.wand.evolution import EvolutionSettings, evolve_principal_points
+from calib.wand.motion import check_wand_motion
+
+
+@dataclass(frozen=True)
+class WandCalibration:
+    """Both cameras, the right camera's pose (X_right = R X_left + T, mm), 1-sigma
+    standard deviations (empty for the ES alone), reprojection residuals (px) and the
+    wand score: 100 x std / mean of the |AC| lengths reconstructed with this calibration."""
+
+    K_left: np.ndarray
+    K_right: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    distortion_left: np.ndarray
+    distortion_right: np.ndarray
+    std: dict[str, float]
+    residuals_px: np.ndarray
+    wand_score: float
+    method: str
+    frames_used: int
+    es_cost: float
+
+
+def wand_score(K_left, K_right, R, T, left, right) -> float:
+    """100 x std / mean of the reconstructed |AC| over frames seeing A and C in both views."""
+    ends = np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))
+    A = triangulate(K_left, K_right, R, T, left[ends, 0], right[ends, 0])
+    C = triangulate(K_left, K_right, R, T, left[ends, 2], right[ends, 2])
+    lengths = np.linalg.norm(A - C, axis=1)
+    return float(100.0 * lengths.std() / lengths.mean())
+
+
+def calibrate(
+    left: np.ndarray,
+    right: np.ndarray,
+    bar_length_mm: float,
+    image_size_left: tuple[int, int],
+    image_size_right: tuple[int, int],
+    method: WandMethod | str = WandMethod.BA,
+    with_distortion: bool = False,
+    seed: int = 0,
+) -> WandCalibration:
+    """Stereo calibration from (N, 3, 2) labelled A, B, C pixels per camera (NaN where
+    missing); image sizes are (width, height) pixels. ``method`` "es" is the paper
+    (evolution strategy over the principal points), "ba" (default) refines its result by
+    bundle adjustment with the bar length."""
+    method = parse_method(WandMethod, method)
+    left, right = np.asarray(left, float), np.asarray(right, float)
+    if left.shape != right.shape or left.ndim != 3 or left.shape[1:] != (3, 2):
+        raise ValueError(f"left and right must both be (N, 3, 2) arrays, got {left.shape} and {right.shape}")
+    complete = np.isfinite(left).all(axis=(1, 2)) & np.isfinite(right).all(axis=(1, 2))
+    if complete.sum() < 8:
+        raise CalibrationError(f"only {int(complete.sum())} frames show all three markers in both cameras; at least 8 are needed")
+    check_wand_motion(left, right, image_size_left, image_size_right)
+    es = evolve_principal_points(left[complete], right[complete], bar_length_mm, image_size_left, image_size_right,
+                                 EvolutionSettings(seed=seed))
+    if method is WandMethod.ES:
+        solution = es.solution
+        return WandCalibration(solution.K_left, solution.K_right, solution.R, solution.T, np.zeros(2), np.zeros(2), {},
+                               np.empty((0, 2)), wand_score(solution.K_left, solution.K_right, solution.R, solution.T, left, right),
+                               method.value, int(complete.sum()), es.cost)
+    refined = adjust(left, right, bar_length_mm, es.solution, with_distortion=with_distortion)
+    return WandCalibration(refined.K_left, refined.K_right, refined.R, refined.T, refined.distortion_left, refined.distortion_right,
+                           refined.std, refined.residuals_px, wand_score(refined.K_left, refined.K_right, refined.R, refined.T, left, right),
+                           method.value, int(len(left)), es.cost)
