@@ -11,8 +11,6 @@ Run: python benchmarks/demo_e2e.py [--seeds 5]
 
 from __future__ import annotations
 
-import _common  # noqa: F401
-
 import argparse
 import json
 import subprocess
@@ -21,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import _common
 import numpy as np
 
 from rig.config import FakeRigConfig, RigConfig

@@ -22,13 +22,12 @@ Run: python benchmarks/image_selfcal.py [--seeds 20] [--workers 2]
 
 from __future__ import annotations
 
-import _common  # noqa: F401  (single-threaded BLAS before numpy loads)
-
 import argparse
 import multiprocessing
 import sys
 import time
 
+import _common
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -36,8 +35,8 @@ from scipy.spatial.transform import Rotation
 from calib.selfcal.sequence import calibrate_sequence
 from fakes.point_scene import project
 from fakes.render import Renderer
-from fakes.world import CameraModel, CheckerboardTexture, Mount, Photometry, Plane, World, default_world
 from fakes.sequences import random_translation_groups, render_sequence
+from fakes.world import CameraModel, CheckerboardTexture, Mount, Photometry, Plane, World, default_world
 
 CAMERAS = {
     "paper": CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),

@@ -22,16 +22,15 @@ Run: python benchmarks/paper_tables.py [--trials 100] [--workers 2]
 
 from __future__ import annotations
 
-import _common  # noqa: F401  (sets single-threaded BLAS before numpy loads)
-
 import argparse
 import multiprocessing
 import sys
 import time
 
+import _common
 import numpy as np
 
-from calib import DegenerateMotionError, NotPositiveDefiniteError, PARAMETER_NAMES, camera_matrix, linear_intrinsics
+from calib import PARAMETER_NAMES, DegenerateMotionError, NotPositiveDefiniteError, camera_matrix, linear_intrinsics
 from calib.selfcal.refine import cramer_rao_covariance, fit_group_homographies, refine
 from fakes.point_scene import simulate_motion_set
 
@@ -230,7 +229,7 @@ def main() -> int:
             linear = _common.rms([r["linear"] for r in cell if r["linear"] is not None])
             refined = _common.rms([r["refined"] for r in cell if "refined" in r])
             paper = PAPER_TABLE3[angles][groups]
-            cells = "".join(f"{p:>8.1f}{l:>8.1f}{f:>8.3f}" for p, l, f in zip(paper, linear, refined))
+            cells = "".join(f"{p:>8.1f}{lin:>8.1f}{f:>8.3f}" for p, lin, f in zip(paper, linear, refined, strict=True))
             print(f"{groups:>3} groups" + cells + f"{sum(1 for r in cell if r['failure']):>8}")
 
     timing_scene = simulate_motion_set(camera_matrix(*TRUTH), BOUNDS, 8, seed=arguments.seed, noise_px=1.0)

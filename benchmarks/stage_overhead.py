@@ -10,12 +10,11 @@ Run: python benchmarks/stage_overhead.py [--cycles 200]
 
 from __future__ import annotations
 
-import _common  # noqa: F401
-
 import argparse
 import sys
 import time
 
+import _common
 import numpy as np
 
 from drivers.stage.cia402 import Cia402Axis, Cia402Stage

@@ -20,19 +20,17 @@ Run: python benchmarks/wand_paper.py [--seeds 10] [--workers 2]
 
 from __future__ import annotations
 
-import _common  # noqa: F401
-
 import argparse
 import multiprocessing
 import sys
 import time
 
+import _common
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calib.wand.calibration import calibrate
-
 from calib.geometry.two_view import triangulate
+from calib.wand.calibration import calibrate
 from fakes.wand import BAR_LENGTH_MM, paper_rig, wand_trajectory
 
 CHECK_BAR_MM = 301.44
@@ -89,7 +87,7 @@ def checkerboard_stereo(rig, rng):
         rotation = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(rng.uniform(10, 40)))
         centre = np.array([250.0, 0.0, 3600.0]) + rng.uniform([-250, -150, -300], [250, 150, 300])
         corners = []
-        for world, renderer in zip(worlds, renderers):
+        for world, renderer in zip(worlds, renderers, strict=True):
             world.planes = [world.planes[0].model_copy(update={"center_mm": tuple(centre), "rotation_deg": tuple(np.degrees(rotation.as_rotvec()))})]
             image = renderer.render(world)
             found, points = cv2.findChessboardCorners(image, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)

@@ -57,7 +57,7 @@ class Intrinsics:
         return intrinsic_parameters(self.K)
 
     def as_dict(self) -> dict[str, float]:
-        return dict(zip(PARAMETER_NAMES, (float(p) for p in self.parameters())))
+        return dict(zip(PARAMETER_NAMES, (float(p) for p in self.parameters()), strict=True))
 
 
 def _coefficients(distortion: Sequence[float] | np.ndarray | None) -> tuple[float, float, float, float, float]:

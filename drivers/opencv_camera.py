@@ -28,7 +28,7 @@ class OpenCVCamera:
         self.camera_id = camera_id or str(source)
         self.gray = gray
         self._index = 0
-        for prop, value, name in ((cv2.CAP_PROP_FRAME_WIDTH, width, "width"), (cv2.CAP_PROP_FRAME_HEIGHT, height, "height")):
+        for prop, value in ((cv2.CAP_PROP_FRAME_WIDTH, width), (cv2.CAP_PROP_FRAME_HEIGHT, height)):
             if value is not None:
                 self._capture.set(prop, value)
         if exposure is not None:

@@ -26,9 +26,10 @@ def main() -> None:
         session.home()
         for group in plan.groups:
             session.selfcal_group(group.base_mm, group.moves_mm)
-    report, _ = calibrate_session(arguments.out)
-    print(f"fu={report['fu']:.3f} fv={report['fv']:.3f} u0={report['u0']:.3f} v0={report['v0']:.3f} "
-          f"(1-sigma fu {report['std']['fu']:.4f}) from {report['frames_used']} frames")
+    result, _ = calibrate_session(arguments.out)
+    sigma_fu = result.std["fu"] if result.std else float("nan")
+    print(f"fu={result.fu:.3f} fv={result.fv:.3f} u0={result.u0:.3f} v0={result.v0:.3f} "
+          f"(1-sigma fu {sigma_fu:.4f}) from {result.frames_used} frames")
 
 
 if __name__ == "__main__":

@@ -68,7 +68,7 @@ class _Axis:
             if index == 0x6041:
                 return self.statusword()
             if index == 0x6064:
-                return int(round(self.current(time.monotonic())))
+                return round(self.current(time.monotonic()))
             if index == 0x6061:
                 return self.mode
             if index == 0x603F:
@@ -136,9 +136,8 @@ class _Axis:
             if state in ("READY TO SWITCH ON", "OPERATION ENABLED"):
                 self.state = "SWITCHED ON"
                 self.halt(now)
-        elif word & 0x8F == 0x0F:  # enable operation
-            if state in ("READY TO SWITCH ON", "SWITCHED ON", "QUICK STOP ACTIVE"):
-                self.state = "OPERATION ENABLED"
+        elif word & 0x8F == 0x0F and state in ("READY TO SWITCH ON", "SWITCHED ON", "QUICK STOP ACTIVE"):  # enable operation
+            self.state = "OPERATION ENABLED"
         if self.state != "OPERATION ENABLED":
             return
         if word & 0x100:

@@ -44,7 +44,7 @@ class StraightMove:
         return self.start + self.direction * self.travelled(t)[0]
 
     def finished(self, t: float) -> bool:
-        distance, speed = self.travelled(t)
+        _, speed = self.travelled(t)
         if self.hold_at is not None:
             return speed <= 1e-9
         return t - self.t0 >= self.duration

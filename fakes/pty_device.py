@@ -3,6 +3,7 @@ as it would open a USB serial port."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import threading
@@ -51,10 +52,8 @@ class PtyDevice:
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
         self.disconnect()
-        try:
+        with contextlib.suppress(OSError):
             os.close(self._slave)
-        except OSError:
-            pass
 
     def __enter__(self):
         return self.start()

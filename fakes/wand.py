@@ -10,10 +10,15 @@ and stray reflections now and then.
 
 from __future__ import annotations
 
+import itertools
+import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from drivers.camera import CameraError, Frame
 
 BAR_LENGTH_MM = 750.6
 B_FRACTION = 2.0 / 3.0
@@ -120,16 +125,19 @@ def _draw_disc(image: np.ndarray, centre: np.ndarray, radius: float, brightness:
     image[y0 : y1 + 1, x0 : x1 + 1] += brightness * coverage
 
 
-def render_wand(rig: StereoRig, markers_mm: np.ndarray, imaging: WandImaging = WandImaging()) -> WandFrames:
-    """Left and right 8-bit frames for every wand pose, with the true marker pixels."""
+def rendered_wand_poses(
+    rig: StereoRig, markers_mm: np.ndarray, imaging: WandImaging = WandImaging()
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """(left, right, true left pixels, true right pixels) of each wand pose in turn: 8-bit
+    frames with drops, partial occlusion, strays and noise drawn from one seeded stream."""
     rng = np.random.default_rng(imaging.seed)
-    frames = WandFrames()
     for pose in markers_mm:
-        for camera, images, truths in ((rig.left, frames.left, frames.true_left), (rig.right, frames.right, frames.true_right)):
+        views = []
+        for camera in (rig.left, rig.right):
             width, height = camera.size_px
             image = np.full((height, width), imaging.background, np.float64)
             pixels, depth = camera.project(pose)
-            for pixel, z in zip(pixels, depth):
+            for pixel, z in zip(pixels, depth, strict=True):
                 if z <= 0 or rng.random() < imaging.drop_probability:
                     continue
                 cut = rng.normal(size=2) if rng.random() < imaging.occlusion_probability else None
@@ -138,9 +146,64 @@ def render_wand(rig: StereoRig, markers_mm: np.ndarray, imaging: WandImaging = W
             if rng.random() < imaging.stray_probability:
                 _draw_disc(image, rng.uniform([0, 0], [width, height]), rng.uniform(1.0, 4.0), imaging.brightness * 0.8, None)
             image += rng.normal(0.0, imaging.noise, image.shape)
-            images.append(np.clip(np.round(image), 0, 255).astype(np.uint8))
-            truths.append(pixels)
+            views.append((np.clip(np.round(image), 0, 255).astype(np.uint8), pixels))
+        (left, true_left), (right, true_right) = views
+        yield left, right, true_left, true_right
+
+
+def render_wand(rig: StereoRig, markers_mm: np.ndarray, imaging: WandImaging = WandImaging()) -> WandFrames:
+    """Left and right 8-bit frames for every wand pose, with the true marker pixels."""
+    frames = WandFrames()
+    for left, right, true_left, true_right in rendered_wand_poses(rig, markers_mm, imaging):
+        frames.left.append(left)
+        frames.right.append(right)
+        frames.true_left.append(true_left)
+        frames.true_right.append(true_right)
     return frames
+
+
+class _WandFeed:
+    """Renders the next pose when either camera asks for a frame it has not had yet, and
+    keeps the other camera's view of it until that camera grabs."""
+
+    def __init__(self, poses: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]) -> None:
+        self._poses = poses
+        self._pending: dict[str, list[np.ndarray]] = {"left": [], "right": []}
+
+    def next_frame(self, side: str) -> np.ndarray:
+        if not self._pending[side]:
+            try:
+                left, right, _, _ = next(self._poses)
+            except StopIteration:
+                raise CameraError(f"the simulated wand rig has no more frames for the {side} camera") from None
+            self._pending["left"].append(left)
+            self._pending["right"].append(right)
+        return self._pending[side].pop(0)
+
+
+class FakeWandCamera:
+    """Implements ``drivers.camera.Camera``: one camera of the simulated stereo rig."""
+
+    def __init__(self, feed: _WandFeed, side: str) -> None:
+        self._feed, self.side, self.camera_id = feed, side, f"fake-wand-{side}"
+        self._counter = itertools.count()
+
+    def grab(self) -> Frame:
+        image = self._feed.next_frame(self.side)
+        return Frame(image=image, timestamp_s=time.monotonic(), metadata={"camera_id": self.camera_id, "frame_index": next(self._counter)})
+
+    def close(self) -> None:
+        pass
+
+
+def fake_wand_cameras(
+    frames: int, seed: int = 0, rig: StereoRig | None = None, spread_mm=(350.0, 200.0, 400.0)
+) -> tuple[FakeWandCamera, FakeWandCamera]:
+    """The left and right cameras of the simulated rig (``paper_rig()`` by default) watching
+    a wand waved through ``frames`` seeded poses."""
+    rig = rig or paper_rig()
+    feed = _WandFeed(rendered_wand_poses(rig, wand_trajectory(frames, seed=seed, spread_mm=spread_mm), WandImaging(seed=seed)))
+    return FakeWandCamera(feed, "left"), FakeWandCamera(feed, "right")
 
 
 def stage_carried_wand(positions_mm: np.ndarray, direction=(1.0, 0.3, 0.2), origin_mm=(250.0, 0.0, 3600.0),

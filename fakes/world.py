@@ -13,9 +13,7 @@ validation, so a scenario can be shared and replayed.
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Literal
 
@@ -164,21 +162,6 @@ class World(_Model):
         """(R, centre): a world point X is R @ (X - centre) in camera coordinates."""
         position = np.asarray(self.stage_position_mm if stage_position_mm is None else stage_position_mm, float)
         return self.mount.stage_to_camera, position + np.asarray(self.mount.offset_mm, float)
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the world as JSON, atomically (a temporary file renamed into place)."""
-        target = Path(path)
-        text = json.dumps(self.model_dump(mode="json"), indent=2) + "\n"
-        handle, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(handle, "w") as stream:
-                stream.write(text)
-                stream.flush()
-                os.fsync(stream.fileno())
-            os.replace(temporary, target)
-        except BaseException:
-            Path(temporary).unlink(missing_ok=True)
-            raise
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> World:

@@ -12,7 +12,8 @@ from fakes.world import World
 class WorldLink:
     """A listener for the simulators: called with the axis positions in device units
     (GRBL mm, Zaber microsteps, CiA 402 counts), it sets ``world.stage_position_mm`` to
-    ``offset_mm + positions * mm_per_unit``, so the fake camera renders from there."""
+    ``offset_mm + positions * mm_per_unit``, so the fake camera renders from there. A stage
+    of fewer than three axes moves the first ones (X, then Y); the rest stay at the offset."""
 
     def __init__(self, world: World, mm_per_unit: Sequence[float] = (1.0, 1.0, 1.0), offset_mm: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         self.world = world
@@ -20,5 +21,8 @@ class WorldLink:
         self.offset_mm = np.asarray(offset_mm, float)
 
     def __call__(self, positions: np.ndarray) -> None:
-        stage = self.offset_mm + np.asarray(positions, float) * self.mm_per_unit
-        self.world.stage_position_mm = tuple(float(v) for v in stage)
+        positions = np.asarray(positions, float)
+        count = len(positions)
+        stage = self.offset_mm.copy()
+        stage[:count] += positions * self.mm_per_unit[:count]
+        self.world.stage_position_mm = (float(stage[0]), float(stage[1]), float(stage[2]))

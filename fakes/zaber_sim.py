@@ -110,7 +110,7 @@ class ZaberSimulator(PtyDevice):
         busy = any(self.axes[k].move is not None for k in keys)
         text = " ".join(rest)
         if text == "get pos":
-            data = " ".join(str(int(round(self.axes[k].current(now)))) for k in keys)
+            data = " ".join(str(round(self.axes[k].current(now))) for k in keys)
             self._reply(address, axis, True, busy, self._flag(keys), data)
         elif text == "home":
             for key in keys:

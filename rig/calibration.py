@@ -3,78 +3,92 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from calib import PARAMETER_NAMES
-from calib.selfcal.sequence import CapturedFrame, SequenceCalibration, calibrate_sequence
-from rig.session import SessionDirectory, SessionError
-from rig.storage import sha256_of, write_bytes_atomic, write_json_atomic
+from calib import PARAMETER_NAMES, CapturedFrame, SelfcalMethod, SequenceCalibration, calibrate_sequence
+from calib.selfcal.refine import DISTORTION_NAMES
+from rig.plan import Plan
+from rig.records import LinearEstimate, SelfcalResult, SessionDirectory, SessionError
+from rig.storage import write_file_storage_atomic
+
+# Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
+ESTIMATE_DISTORTION = True
+
+
+def read_image(path: Path) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise SessionError(f"{path} cannot be read as an image; the session is damaged")
+    return image
 
 
 def load_frames(session: SessionDirectory) -> list[CapturedFrame]:
     frames = []
-    for record in session.records():
-        if record["role"] not in ("base", "move"):
+    for record in session.frames():
+        if record.role == "extra" or record.group is None:
             continue  # frames a script grabbed outside self-calibration groups
-        path = session.root / record["image"]
-        if not path.exists() or sha256_of(path) != record["sha256"]:
-            raise SessionError(f"{session.root}: frame {record['index']} ({record['image']}) is missing or damaged")
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        path = session.verify_image(record.image, record.sha256, f"frame {record.index}")
         frames.append(CapturedFrame(
-            image=image, stage_position_mm=np.asarray(record["readback_mm"], float), group=record["group"],
-            role=record["role"], name=f"frame {record['index']}",
+            image=read_image(path), stage_position_mm=np.asarray(record.readback_mm, float), group=record.group,
+            role=record.role, name=f"frame {record.index}",
         ))
     return frames
 
 
-def calibrate_session(root: str | Path, method: str = "refined", with_distortion: bool = True) -> tuple[dict, SequenceCalibration]:
-    """Calibrate a complete session; write ``calibration.json`` into it; return its content."""
+def calibrate_session(root: str | Path, method: SelfcalMethod | str = SelfcalMethod.REFINED) -> tuple[SelfcalResult, SequenceCalibration]:
+    """Calibrate a complete session; write ``calibration.json`` into it; return the result."""
+    method = SelfcalMethod(method)
     session = SessionDirectory(root)
     data = session.read()
-    if data["status"] != "complete":
-        raise SessionError(f"{session.root} is {data['status']}, not complete; finish it with 'rig acquire ... --resume'")
-    frames = load_frames(session)
-    result = calibrate_sequence(frames, with_distortion=with_distortion)
-    report = calibration_report(result, method)
-    write_json_atomic(session.root / "calibration.json", report)
-    return report, result
+    if data.kind != "selfcal":
+        raise SessionError(f"{session.root} is a {data.kind} session; calibrate it with 'rig {data.kind} calibrate'")
+    if data.status != "complete":
+        raise SessionError(f"{session.root} is {data.status}, not complete; finish it with 'rig acquire ... --resume'")
+    sequence = calibrate_sequence(load_frames(session), with_distortion=ESTIMATE_DISTORTION)
+    result = selfcal_result(sequence, method, plan=data.plan, script=data.script)
+    result.save(session.root / "calibration.json")
+    return result, sequence
 
 
-def calibration_report(result: SequenceCalibration, method: str) -> dict:
-    chosen = result.refined if method == "refined" else result.linear
-    refined = result.refined
-    report = {
-        "method": method,
-        "K": chosen.K.tolist(),
+def selfcal_result(
+    sequence: SequenceCalibration, method: SelfcalMethod, plan: Plan | None = None, script: dict[str, Any] | None = None
+) -> SelfcalResult:
+    """The calibration record of a sequence: the chosen estimate, and the refinement's
+    uncertainty, distortion and residuals where the method is ``refined``."""
+    refined, linear = sequence.refined, sequence.linear
+    chosen = refined if method is SelfcalMethod.REFINED else linear
+    is_refined = method is SelfcalMethod.REFINED
+    return SelfcalResult(
+        method=method,
+        image_size=sequence.image_size,
+        K=chosen.K.tolist(),
         **chosen.as_dict(),
-        "std": {name: refined.std[name] for name in PARAMETER_NAMES} if method == "refined" else None,
-        "distortion": {"k1": refined.distortion[0], "k2": refined.distortion[1], "p1": refined.distortion[2], "p2": refined.distortion[3]}
-        if method == "refined" else None,
-        "rms_reprojection_px": refined.rms_px if method == "refined" else None,
-        "frames_used": result.frames_used,
-        "frames_rejected": result.frames_rejected,
-        "rejected": {f.name: f.reason for f in result.frames if not f.used},
-        "messages": result.messages,
-        "linear": {"K": result.linear.K.tolist(), **result.linear.as_dict(), "condition_number": result.linear.condition_number},
-        "stage_to_camera": refined.stage_to_camera.tolist(),
-    }
-    return report
+        std={name: refined.std[name] for name in PARAMETER_NAMES} if is_refined else None,
+        parameter_names=list(refined.std),  # the covariance's order
+        covariance=np.asarray(refined.covariance).tolist() if is_refined else None,
+        distortion=dict(zip(DISTORTION_NAMES, map(float, refined.distortion), strict=True)) if is_refined else None,
+        rms_reprojection_px=refined.rms_px if is_refined else None,
+        frame_rms_px={f.name: f.residual_rms_px for f in sequence.frames if f.used and np.isfinite(f.residual_rms_px)} if is_refined else {},
+        frames_used=sequence.frames_used,
+        frames_rejected=sequence.frames_rejected,
+        rejected={f.name: f.reason for f in sequence.frames if not f.used},
+        messages=sequence.messages,
+        linear=LinearEstimate(K=linear.K.tolist(), **linear.as_dict(), condition_number=linear.condition_number),
+        stage_to_camera=refined.stage_to_camera.tolist(),
+        plan=plan,
+        script=script,
+    )
 
 
-def export_opencv_yaml(report: dict, path: str | Path, image_size: tuple[int, int]) -> None:
+def export_opencv_yaml(result: SelfcalResult, path: str | Path) -> None:
     """camera_matrix, distortion_coefficients (k1 k2 p1 p2 0) and image size, as
     ``cv2.FileStorage`` writes them, atomically."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.tmp.yaml")
-    storage = cv2.FileStorage(str(temporary), cv2.FILE_STORAGE_WRITE)
-    storage.write("image_width", int(image_size[0]))
-    storage.write("image_height", int(image_size[1]))
-    storage.write("camera_matrix", np.asarray(report["K"], float))
-    distortion = report.get("distortion") or {"k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0}
-    storage.write("distortion_coefficients", np.array([[distortion["k1"], distortion["k2"], distortion["p1"], distortion["p2"], 0.0]]))
-    storage.release()
-    data = temporary.read_bytes()
-    temporary.unlink()
-    write_bytes_atomic(path, data)
+    write_file_storage_atomic(path, {
+        "image_width": int(result.image_size[0]),
+        "image_height": int(result.image_size[1]),
+        "camera_matrix": result.camera_matrix,
+        "distortion_coefficients": result.distortion_coefficients.reshape(1, 5),
+    })

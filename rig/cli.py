@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import tempfile
 from pathlib import Path
-from typing import NoReturn, Optional
+from typing import NoReturn
 
 import numpy as np
 import typer
@@ -13,12 +13,13 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from calib import PARAMETER_NAMES, CalibrationError
+from calib import PARAMETER_NAMES, CalibrationError, SelfcalMethod, WandMethod
+from calib.methods import MethodT, parse_method
 from drivers.camera import CameraError
 from drivers.stage import StageError
-from rig.config import ConfigError, RigConfig, load_config
-from rig.plan import PlanError, load_plan, plan_selfcal
-from rig.session import SessionError
+from rig.config import ConfigError, FakeRigConfig, RigConfig, load_config
+from rig.plan import PlanError, PlanStep, load_plan, plan_selfcal
+from rig.records import SelfcalResult, SessionDirectory, SessionError
 
 app = typer.Typer(help="activecal: drive a camera-calibration rig and calibrate from it.", no_args_is_help=True, add_completion=False)
 plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True)
@@ -43,11 +44,18 @@ def fail(message: str, code: int = 1) -> NoReturn:
     raise typer.Exit(code=code)
 
 
-def _config(path: Optional[Path]) -> RigConfig:
+def _config(path: Path | None) -> RigConfig:
     try:
         return load_config(path)
     except ConfigError as error:
         fail(f"{error.path}: {error.problems[0][0]}: {error.problems[0][1]} (run 'rig config check {error.path}' for all problems)")
+
+
+def _method(enum: type[MethodT], value: str) -> MethodT:
+    try:
+        return parse_method(enum, value)
+    except ValueError as error:
+        fail(f"--{error}")
 
 
 @app.callback()
@@ -61,9 +69,9 @@ def main() -> None:
 @plan_app.command("selfcal")
 def plan_selfcal_command(
     out: Path = typer.Option(..., "--out", help="Where to write the plan (JSON)."),
-    groups: Optional[int] = typer.Option(None, "--groups", help="Groups of orthogonal moves (default from the config: 8)."),
+    groups: int | None = typer.Option(None, "--groups", help="Groups of orthogonal moves (default from the config: 8)."),
     seed: int = typer.Option(0, help="Seed of the planner's search."),
-    config: Optional[Path] = CONFIG_OPTION,
+    config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Choose groups of orthogonal translations that make all five intrinsics observable."""
     rig_config = _config(config)
@@ -96,29 +104,27 @@ def run_acquisition(config: RigConfig, plan, out: Path, dry_run: bool, resume: b
     with _progress() as progress, open_rig(config, dry_run=dry_run) as rig:
         task = progress.add_task("frames", total=total, completed=len(records), group="")
 
-        def on_frame(done, total, record):
-            progress.update(task, completed=done, group=f"group {record['group']} of {len(plan.groups)}")
+        def on_frame(done: int, total: int, step: PlanStep) -> None:
+            progress.update(task, completed=done, group=f"group {step.group} of {len(plan.groups)}")
 
         return acquire(session, plan, rig, records, on_frame)
 
 
 def _report_status(status: str, out: Path) -> None:
-    from rig.session import SessionDirectory
-
     session = SessionDirectory(out)
-    data, kept = session.read(), len(session.records())
+    data, kept = session.read(), session.frame_count()
     if status == "interrupted":
         fail(f"interrupted; {kept} frames kept in {out}; continue with --resume", code=130)
     if status == "failed":
-        fail(f"acquisition failed: {data['reason']}; the stage was stopped and {kept} frames are kept in {out}")
+        fail(f"acquisition failed: {data.reason}; the stage was stopped and {kept} frames are kept in {out}")
     console.print(f"session complete: {kept} frames in {out}")
 
 
 @app.command()
 def acquire(
-    plan: Optional[Path] = typer.Argument(None, help="The plan (JSON); with --resume the session's own plan is used."),
+    plan: Path | None = typer.Argument(None, help="The plan (JSON); with --resume the session's own plan is used."),
     out: Path = typer.Option(..., "--out", help="Session directory."),
-    config: Optional[Path] = CONFIG_OPTION,
+    config: Path | None = CONFIG_OPTION,
     dry_run: bool = typer.Option(False, "--dry-run", help="Replace the configured hardware by its simulators."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted session from its last frame."),
 ) -> None:
@@ -138,7 +144,7 @@ def acquire(
 def run_command(
     script: Path = typer.Argument(..., help="A session script (TOML; see docs/user-guide.md)."),
     out: Path = typer.Option(..., "--out", help="Session directory."),
-    config: Optional[Path] = CONFIG_OPTION,
+    config: Path | None = CONFIG_OPTION,
     dry_run: bool = typer.Option(False, "--dry-run", help="Replace the configured hardware by its simulators."),
 ) -> None:
     """Run a scripted session: your own moves, waits and grabs."""
@@ -157,16 +163,17 @@ def run_command(
 # -- calibration ---------------------------------------------------------------------
 
 
-def _intrinsics_table(title: str, report: dict, truth: dict | None = None) -> Table:
+def _intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] | None = None) -> Table:
     table = Table(title=title)
     columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma"] + (["error"] if truth else [])
     for column in columns:
         table.add_column(column, justify="right")
+    estimate, linear = result.parameters(), result.linear.model_dump()
     for name in PARAMETER_NAMES:
-        row = [name] + ([f"{truth[name]:.3f}"] if truth else []) + [f"{report['linear'][name]:.3f}", f"{report[name]:.3f}"]
-        row.append(f"{report['std'][name]:.4f}" if report.get("std") else "-")
+        row = [name] + ([f"{truth[name]:.3f}"] if truth else []) + [f"{linear[name]:.3f}", f"{estimate[name]:.3f}"]
+        row.append(f"{result.std[name]:.4f}" if result.std else "-")
         if truth:
-            row.append(f"{report[name] - truth[name]:+.4f}")
+            row.append(f"{estimate[name] - truth[name]:+.4f}")
         table.add_row(*row)
     return table
 
@@ -174,29 +181,28 @@ def _intrinsics_table(title: str, report: dict, truth: dict | None = None) -> Ta
 @app.command()
 def calibrate(
     session: Path = typer.Argument(..., help="A complete session directory."),
-    method: str = typer.Option("refined", help="linear (paper 000) or refined (bundle adjustment)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Also write the camera as OpenCV FileStorage YAML."),
+    method: str = typer.Option(SelfcalMethod.REFINED.value, help="linear (paper 000) or refined (bundle adjustment)."),
+    out: Path | None = typer.Option(None, "--out", help="Also write the camera as OpenCV FileStorage YAML."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Calibrate the camera from a session's frames; writes calibration.json into it."""
     from rig.calibration import calibrate_session, export_opencv_yaml
 
-    if method not in ("linear", "refined"):
-        fail(f"--method must be linear or refined, got {method!r}")
+    chosen = _method(SelfcalMethod, method)
     try:
-        report, result = calibrate_session(session, method)
+        result, _ = calibrate_session(session, chosen)
         if out is not None:
-            export_opencv_yaml(report, out, result.image_size)
+            export_opencv_yaml(result, out)
     except USER_ERRORS as error:
         fail(str(error))
     if as_json:
-        typer.echo(json.dumps(report, indent=2))
+        typer.echo(result.model_dump_json(indent=2))
         return
-    console.print(_intrinsics_table(f"Calibration of {session} ({method})", report))
-    for message in report["messages"]:
+    console.print(_intrinsics_table(f"Calibration of {session} ({chosen.value})", result))
+    for message in result.messages:
         console.print(message, markup=False)
-    if report.get("rms_reprojection_px") is not None:
-        console.print(f"RMS reprojection {report['rms_reprojection_px']:.3f} px; {report['frames_used']} frames used, {report['frames_rejected']} rejected")
+    if result.rms_reprojection_px is not None:
+        console.print(f"RMS reprojection {result.rms_reprojection_px:.3f} px; {result.frames_used} frames used, {result.frames_rejected} rejected")
 
 
 # -- the demo ------------------------------------------------------------------------
@@ -204,14 +210,13 @@ def calibrate(
 
 @app.command()
 def demo(
-    out: Optional[Path] = typer.Option(None, "--out", help="Session directory (a new temporary one when omitted)."),
+    out: Path | None = typer.Option(None, "--out", help="Session directory (a new temporary one when omitted)."),
     seed: int = typer.Option(0, help="Seed of the simulated world and the planner."),
     groups: int = typer.Option(8, help="Groups of orthogonal translations."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (calibration and truth)."),
 ) -> None:
     """Plan, acquire on the built-in fake rig, calibrate, and compare with the truth."""
     from rig.calibration import calibrate_session
-    from rig.config import FakeRigConfig
 
     config = RigConfig(fake=FakeRigConfig(seed=seed))
     out = out or Path(tempfile.mkdtemp(prefix="rig-demo-"))
@@ -220,7 +225,7 @@ def demo(
         status = run_acquisition(config, plan, out, dry_run=True, resume=False)
         if status != "complete":
             _report_status(status, out)
-        report, _ = calibrate_session(out)
+        result, _ = calibrate_session(out)
     except USER_ERRORS as error:
         fail(str(error))
     from rig.hardware import simulated_world
@@ -228,16 +233,16 @@ def demo(
     camera = simulated_world(config).camera
     truth = {"fu": camera.fu, "fv": camera.fv, "skew": camera.skew, "u0": camera.u0, "v0": camera.v0}
     if as_json:
-        typer.echo(json.dumps({**report, "truth": {"K": camera.K.tolist(), **truth}, "session": str(out)}, indent=2))
+        typer.echo(json.dumps({**result.model_dump(mode="json"), "truth": {"K": camera.K.tolist(), **truth}, "session": str(out)}, indent=2))
         return
-    console.print(_intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", report, truth))
-    console.print(f"RMS reprojection {report['rms_reprojection_px']:.3f} px; {report['frames_used']} frames used; session kept in {out}")
+    console.print(_intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", result, truth))
+    console.print(f"RMS reprojection {result.rms_reprojection_px or 0.0:.3f} px; {result.frames_used} frames used; session kept in {out}")
 
 
 # -- manual control ------------------------------------------------------------------
 
 
-def _with_stage(config: Optional[Path], action, dry_run: bool = False):
+def _with_stage(config: Path | None, action, dry_run: bool = False):
     from rig.hardware import open_rig
 
     rig_config = _config(config)
@@ -249,7 +254,7 @@ def _with_stage(config: Optional[Path], action, dry_run: bool = False):
 
 
 @stage_app.command("home")
-def stage_home(config: Optional[Path] = CONFIG_OPTION) -> None:
+def stage_home(config: Path | None = CONFIG_OPTION) -> None:
     """Home the stage."""
     position = _with_stage(config, lambda rig: (rig.stage.home(), rig.stage.position())[1])
     console.print(f"homed at {np.round(position, 4).tolist()} mm")
@@ -259,7 +264,7 @@ def stage_home(config: Optional[Path] = CONFIG_OPTION) -> None:
 def stage_move(
     position: list[float] = typer.Argument(..., help="Target, one value per axis (mm)."),
     relative: bool = typer.Option(False, "--relative", help="Move by POSITION instead of to it."),
-    config: Optional[Path] = CONFIG_OPTION,
+    config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Move to an absolute position (or by a relative one)."""
     def move(rig):
@@ -271,7 +276,7 @@ def stage_move(
 
 
 @stage_app.command("position")
-def stage_position(config: Optional[Path] = CONFIG_OPTION) -> None:
+def stage_position(config: Path | None = CONFIG_OPTION) -> None:
     """Print the stage's read-back position and state."""
     status = _with_stage(config, lambda rig: rig.stage.status())
     console.print(f"{np.round(status.position_mm, 4).tolist()} mm, {status.state}, {'homed' if status.homed else 'not homed'}"
@@ -279,21 +284,21 @@ def stage_position(config: Optional[Path] = CONFIG_OPTION) -> None:
 
 
 @stage_app.command("stop")
-def stage_stop(config: Optional[Path] = CONFIG_OPTION) -> None:
+def stage_stop(config: Path | None = CONFIG_OPTION) -> None:
     """Stop any motion (controlled deceleration)."""
     _with_stage(config, lambda rig: rig.stage.stop())
     console.print("stopped")
 
 
 @stage_app.command("unlock")
-def stage_unlock(config: Optional[Path] = CONFIG_OPTION) -> None:
+def stage_unlock(config: Path | None = CONFIG_OPTION) -> None:
     """Clear an alarm or fault, after you have checked the machine (never done automatically)."""
     _with_stage(config, lambda rig: rig.stage.clear_alarm())
     console.print("alarm cleared; home the stage before trusting its position")
 
 
 @camera_app.command("snap")
-def camera_snap(out: Path = typer.Option(..., "--out", help="PNG file to write."), config: Optional[Path] = CONFIG_OPTION) -> None:
+def camera_snap(out: Path = typer.Option(..., "--out", help="PNG file to write."), config: Path | None = CONFIG_OPTION) -> None:
     """Grab one frame and save it losslessly."""
     from rig.storage import write_png_atomic
 
@@ -313,7 +318,7 @@ def config_check(path: Path = typer.Argument(..., help="rig.toml to check.")) ->
     except ConfigError as error:
         for where, what in error.problems:
             errors.print(f"{error.path}: {where}: {what}", markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(code=1)
+        raise typer.Exit(code=1) from None
     console.print(f"{path}: ok")
 
 
@@ -323,11 +328,11 @@ def wand_acquire(
     frames: int = typer.Option(300, min=20, help="Frame pairs to record."),
     seed: int = typer.Option(0, help="Seed of the simulated wand motion and noise."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Record the simulated stereo rig instead of the configured cameras."),
-    config: Optional[Path] = CONFIG_OPTION,
+    config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Record frame pairs of a waved wand: the [wand] cameras of the config, or the
     simulated stereo rig with --dry-run."""
-    from rig.wand import acquire_camera_pair, acquire_fake_wand
+    from rig.wand import acquire_wand
 
     rig_config = _config(config)
     if not dry_run and rig_config.wand is None:
@@ -335,11 +340,11 @@ def wand_acquire(
     try:
         with _progress() as progress:
             task = progress.add_task("frame pairs", total=frames, group="")
-            report = lambda done, total: progress.update(task, completed=done)  # noqa: E731
-            if dry_run:
-                acquire_fake_wand(out, frames, seed, on_frame=report)
-            else:
-                acquire_camera_pair(out, rig_config, frames, on_frame=report)
+
+            def report(done: int, total: int) -> None:
+                progress.update(task, completed=done)
+
+            acquire_wand(out, rig_config, frames, dry_run=dry_run, seed=seed, on_frame=report)
     except USER_ERRORS as error:
         fail(str(error))
     console.print(f"wand session complete: {frames} frame pairs in {out}")
@@ -348,25 +353,24 @@ def wand_acquire(
 @wand_app.command("calibrate")
 def wand_calibrate(
     session: Path = typer.Argument(..., help="A wand session."),
-    method: str = typer.Option("ba", help="es (paper 002's evolution strategy) or ba (bundle adjustment)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Also write K1 D1 K2 D2 R T as OpenCV FileStorage YAML."),
+    method: str = typer.Option(WandMethod.BA.value, help="es (paper 002's evolution strategy) or ba (bundle adjustment)."),
+    out: Path | None = typer.Option(None, "--out", help="Also write K1 D1 K2 D2 R T as OpenCV FileStorage YAML."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Calibrate both cameras, their relative pose and the scale from a wand session."""
     from rig.wand import calibrate_wand_session
 
-    if method not in ("es", "ba"):
-        fail(f"--method must be es or ba, got {method!r}")
+    chosen = _method(WandMethod, method)
     try:
-        report = calibrate_wand_session(session, method, out)
+        result = calibrate_wand_session(session, chosen, out)
     except USER_ERRORS as error:
         fail(str(error))
     if as_json:
-        typer.echo(json.dumps(report, indent=2))
+        typer.echo(result.model_dump_json(indent=2))
         return
-    for side in ("left", "right"):
-        K = np.asarray(report[f"K_{side}"])
-        std = report["std"]
-        sigma = (lambda name: f" +- {std[f'{side}.{name}']:.3f}") if std else (lambda name: "")
-        console.print(f"{side}: fu {K[0, 0]:.3f}{sigma('fu')}  fv {K[1, 1]:.3f}{sigma('fv')}  u0 {K[0, 2]:.3f}{sigma('u0')}  v0 {K[1, 2]:.3f}{sigma('v0')}")
-    console.print(f"T {np.round(report['T_mm'], 3).tolist()} mm; wand score {report['wand_score']:.4f}; {report['frames_used']} of {report['frames']} frames used")
+    for side, K_rows in (("left", result.K_left), ("right", result.K_right)):
+        K = np.asarray(K_rows)
+        values = {"fu": K[0, 0], "fv": K[1, 1], "u0": K[0, 2], "v0": K[1, 2]}
+        cells = [f"{name} {value:.3f}" + (f" +- {result.std[f'{side}.{name}']:.3f}" if result.std else "") for name, value in values.items()]
+        console.print(f"{side}: " + "  ".join(cells))
+    console.print(f"T {np.round(result.T_mm, 3).tolist()} mm; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used")

@@ -7,10 +7,10 @@ keep travel short. A hand-written plan goes through the same checks on load.
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from calib import DegenerateMotionError, observability
 from calib.selfcal.observability import DEFAULT_MIN_FIGURE
 from rig.config import AxisConfig, PlanDefaults
+from rig.storage import write_model_atomic
 
 PLAN_SCHEMA_VERSION = 1
 ORTHOGONALITY_TOL_DEG = 0.5
@@ -31,6 +32,17 @@ class PlanGroup(BaseModel):
     def positions(self) -> list[np.ndarray]:
         base = np.asarray(self.base_mm, float)
         return [base] + [base + np.asarray(m, float) for m in self.moves_mm]
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One position of a plan: its group (from 1), role, move index (0 for the base) and
+    target (mm, stage axes)."""
+
+    group: int
+    role: Literal["base", "move"]
+    move: int
+    target_mm: list[float]
 
 
 class Plan(BaseModel):
@@ -51,25 +63,16 @@ class Plan(BaseModel):
             raise ValueError(f"plan schema version {value} is not supported (this software reads {PLAN_SCHEMA_VERSION})")
         return value
 
-    def steps(self) -> list[dict]:
-        """Every position the acquisition visits: group, role, move index, target."""
-        steps = []
-        for group_index, group in enumerate(self.groups, start=1):
-            for move_index, position in enumerate(group.positions()):
-                steps.append({
-                    "group": group_index, "role": "base" if move_index == 0 else "move",
-                    "move": move_index, "target_mm": [float(v) for v in position],
-                })
-        return steps
+    def steps(self) -> list[PlanStep]:
+        """Every position the acquisition visits, in order."""
+        return [
+            PlanStep(group_index, "base" if move_index == 0 else "move", move_index, [float(v) for v in position])
+            for group_index, group in enumerate(self.groups, start=1)
+            for move_index, position in enumerate(group.positions())
+        ]
 
-    def save(self, path: str | os.PathLike) -> None:
-        target = Path(path)
-        handle, temporary = tempfile.mkstemp(dir=target.parent or ".", prefix=f".{target.name}.", suffix=".tmp")
-        with os.fdopen(handle, "w") as stream:
-            stream.write(self.model_dump_json(indent=2) + "\n")
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, target)
+    def save(self, path: str | os.PathLike[str]) -> None:
+        write_model_atomic(path, self)
 
 
 class PlanError(Exception):
@@ -86,7 +89,7 @@ def check_plan(plan: Plan, axes: list[AxisConfig]) -> Plan:
         if len(group.base_mm) != len(axes) or any(len(m) != len(axes) for m in group.moves_mm):
             raise PlanError(f"group {number}: every position needs {len(axes)} coordinates ({', '.join(names)})")
         for position in group.positions():
-            for value, axis in zip(position, axes):
+            for value, axis in zip(position, axes, strict=False):
                 if not axis.minimum_mm <= value <= axis.maximum_mm:
                     raise PlanError(
                         f"group {number}: {axis.name}={value:.3f} mm is outside the soft limits"
@@ -153,7 +156,7 @@ def plan_selfcal(axes: list[AxisConfig], defaults: PlanDefaults, groups: int | N
         if figure > best_figure:
             best, best_figure = directions, figure
     if best is None or best_figure < DEFAULT_MIN_FIGURE:
-        moving = [a.name for a, u in zip(axes, usable) if u]
+        moving = [a.name for a, u in zip(axes, usable, strict=True) if u]
         raise PlanError(
             f"no observable plan fits the soft limits: only axes {moving or 'none'} have {defaults.min_move_mm:g} mm of"
             f" travel, and translations confined to {'a plane' if len(moving) == 2 else 'fewer than 3 axes'} cannot fix"
@@ -200,7 +203,3 @@ def _nearest_neighbour_order(groups, start):
         ordered.append((base, moves))
         here = base + moves[-1]
     return ordered
-
-
-def plan_to_json(plan: Plan) -> str:
-    return json.dumps(plan.model_dump(mode="json"), indent=2)

@@ -7,26 +7,20 @@ and calibrate the same way; frames grabbed inside ``selfcal_group`` steps are th
 from __future__ import annotations
 
 import contextlib
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from types import TracebackType
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from drivers.stage import StageError
-from rig.config import RigConfig
+from rig.config import RigConfig, tomllib
 from rig.hardware import open_rig
-from rig.session import (
-    FrameWriter, Interrupted, SessionError, create_session, frame_record, session_logger, signals_raise_interrupted, stop_quietly,
-)
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from rig.records import FrameRecord, SessionError
+from rig.session import FrameWriter, Interrupted, create_session, frame_record, session_logger, signals_raise_interrupted, stop_quietly
 
 
 class Session:
@@ -40,13 +34,16 @@ class Session:
     stopped, every grabbed frame is kept, and the status says why.
     """
 
-    def __init__(self, out: str | Path, config: RigConfig | None = None, dry_run: bool = False, script: dict | None = None) -> None:
+    def __init__(
+        self, out: str | Path, config: RigConfig | None = None, dry_run: bool = False, script: dict[str, Any] | None = None
+    ) -> None:
         self.config = config or RigConfig()
         self.out, self.dry_run, self.script = Path(out), dry_run, script
         self._stack = contextlib.ExitStack()
         self._index = 0
         self._step = 0
         self._group = 0
+        self._last_target: np.ndarray | None = None  # the last commanded position, for frame records
 
     def __enter__(self) -> Session:
         self.directory = create_session(self.out, self.config, None, self.dry_run, script=self.script or {"python": True})
@@ -61,7 +58,9 @@ class Session:
         self.log.info("scripted session started")
         return self
 
-    def __exit__(self, kind, error, traceback) -> bool:
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None
+    ) -> bool:
         try:
             self._writer.close()
         except OSError as write_error:
@@ -97,12 +96,12 @@ class Session:
         self._step += 1
         time.sleep(seconds)
 
-    def grab(self, group: int | None = None, role: str = "extra", move: int | None = None) -> dict:
+    def grab(self, group: int | None = None, role: str = "extra", move: int | None = None) -> FrameRecord:
         """Grab at the current position and store the frame; returns its record."""
         self._step += 1
         frame = self.rig.camera.grab()
         status = self.rig.stage.status()
-        commanded = getattr(self, "_last_target", status.position_mm)
+        commanded = self._last_target if self._last_target is not None else status.position_mm
         record = frame_record(self._index, self._step, group, role, move, commanded, status.position_mm, frame)
         self._writer.submit(frame.image, record)
         self._index += 1
@@ -161,7 +160,7 @@ class RepeatStep(_Step):
     steps: list[Step]
 
 
-Step = Annotated[Union[HomeStep, MoveToStep, MoveByStep, WaitStep, GrabStep, SelfcalGroupStep, RepeatStep], Field(discriminator="type")]
+Step = Annotated[HomeStep | MoveToStep | MoveByStep | WaitStep | GrabStep | SelfcalGroupStep | RepeatStep, Field(discriminator="type")]
 RepeatStep.model_rebuild()
 
 
@@ -185,7 +184,7 @@ def load_script(path: str | Path) -> Script:
         raise SessionError(f"{path}: {where}: {first['msg']} (step types: home, move_to, move_by, wait, grab, repeat, selfcal_group)") from None
 
 
-def run_steps(session: Session, steps: list) -> None:
+def run_steps(session: Session, steps: Sequence[Step]) -> None:
     for step in steps:
         if step.type == "home":
             session.home()

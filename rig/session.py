@@ -9,137 +9,85 @@ Ctrl-C or SIGTERM stops the stage and leaves the session ``interrupted``, resuma
 from __future__ import annotations
 
 import contextlib
-import datetime as dt
+import hashlib
 import json
 import logging
 import queue
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from types import FrameType
+from typing import Any
 
 import numpy as np
 
+from drivers.camera import Frame
 from drivers.stage import StageError
-from rig.version import __version__
 from rig.config import RigConfig
 from rig.hardware import Rig
-from rig.plan import Plan
-from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_png_atomic
+from rig.plan import Plan, PlanStep
+from rig.records import FrameRecord, SessionDirectory, SessionError, SessionRecord
+from rig.storage import leftover_temporaries, write_png_atomic
 
-SESSION_SCHEMA_VERSION = 1
+__all__ = ["FrameWriter", "Interrupted", "SessionDirectory", "SessionError", "acquire", "create_session", "open_for_resume"]
+
 RESUMABLE = ("interrupted", "failed", "running")
-
-
-class SessionError(Exception):
-    """A session that cannot be created, resumed or read, with the reason and the fix."""
 
 
 class Interrupted(Exception):
     """Ctrl-C or SIGTERM during an acquisition."""
 
 
-def _now() -> str:
-    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
-
-
 def hardware_digest(config: RigConfig) -> str:
     """What must not change between the start of a session and its resume: the stage, the
     camera and the simulated world (plan defaults may)."""
-    import hashlib
-
     relevant = config.model_dump(mode="json", include={"stage", "camera", "fake"})
     return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()
 
 
-class SessionDirectory:
-    def __init__(self, root: str | Path) -> None:
-        self.root = Path(root)
-        self.session_json = self.root / "session.json"
-        self.frames_jsonl = self.root / "frames.jsonl"
-        self.images = self.root / "images"
-        self.log = self.root / "session.log"
-
-    def read(self) -> dict:
-        try:
-            return json.loads(self.session_json.read_text())
-        except FileNotFoundError:
-            raise SessionError(f"{self.root} is not a session (no session.json); check the path") from None
-        except json.JSONDecodeError as error:
-            raise SessionError(f"{self.session_json} is not valid JSON ({error})") from None
-
-    def records(self) -> list[dict]:
-        if not self.frames_jsonl.exists():
-            return []
-        records = []
-        for number, line in enumerate(self.frames_jsonl.read_text().splitlines(), start=1):
-            if not line.strip():
-                continue
-            try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError:
-                raise SessionError(f"{self.frames_jsonl} line {number} is damaged; the session cannot be trusted") from None
-        return records
-
-    def create(self, resume_hint: str = "", **fields) -> None:
-        """Make a new session here (refusing a non-empty directory): the images folder, an
-        empty frames.jsonl and a session.json with the common header and ``fields``."""
-        if self.root.exists() and any(self.root.iterdir()):
-            raise SessionError(f"{self.root} exists and is not empty; choose a new --out{resume_hint}")
-        self.images.mkdir(parents=True, exist_ok=True)
-        header = {"schema_version": SESSION_SCHEMA_VERSION, "software_version": __version__, "created": _now(), "updated": _now()}
-        write_json_atomic(self.session_json, {**header, **fields, "status": "running", "reason": None})
-        self.frames_jsonl.touch()
-
-    def update(self, **fields) -> dict:
-        data = self.read()
-        data.update(fields, updated=_now())
-        write_json_atomic(self.session_json, data)
-        return data
-
-
-def create_session(root: str | Path, config: RigConfig, plan: Plan | None, dry_run: bool, script: dict | None = None) -> SessionDirectory:
+def create_session(
+    root: str | Path, config: RigConfig, plan: Plan | None, dry_run: bool, script: dict[str, Any] | None = None
+) -> SessionDirectory:
     """A new session directory (refusing a non-empty one) for a plan or a script."""
     session = SessionDirectory(root)
     session.create(
-        ", or add --resume to continue it", dry_run=dry_run, config=config.model_dump(mode="json"),
-        hardware_digest=hardware_digest(config), plan=plan.model_dump(mode="json") if plan else None, script=script,
-        frames_planned=len(plan.steps()) if plan else None,
+        SessionRecord(
+            dry_run=dry_run, config=config.model_dump(mode="json"), hardware_digest=hardware_digest(config), plan=plan,
+            script=script, frames_planned=len(plan.steps()) if plan else None,
+        ),
+        resume_hint=", or add --resume to continue it",
     )
     return session
 
 
-def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirectory, Plan, list[dict]]:
+def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirectory, Plan, list[FrameRecord]]:
     """Check that an interrupted session can go on: status, config, every recorded frame's
     sha256. Returns the session, its plan and its records."""
     session = SessionDirectory(root)
     data = session.read()
-    if data.get("schema_version") != SESSION_SCHEMA_VERSION:
-        raise SessionError(f"{session.root}: session format {data.get('schema_version')} is not supported by this version")
-    if data.get("plan") is None:
+    if data.plan is None:
         raise SessionError(f"{session.root} was a scripted session; scripts are not resumable, run the script again with a new --out")
-    if data["status"] not in RESUMABLE:
-        raise SessionError(f"{session.root} is {data['status']}; only an interrupted or failed session can be resumed")
-    if data["hardware_digest"] != hardware_digest(config):
+    if data.status not in RESUMABLE:
+        raise SessionError(f"{session.root} is {data.status}; only an interrupted or failed session can be resumed")
+    if data.hardware_digest != hardware_digest(config):
         raise SessionError(
             f"{session.root}: the stage, camera or simulated world in the config differ from those the session started"
             " with; resume with the same config (it is saved in session.json)"
         )
-    records = session.records()
+    records = session.frames()
     for record in records:
-        image = session.root / record["image"]
-        if not image.exists() or sha256_of(image) != record["sha256"]:
-            raise SessionError(f"{session.root}: frame {record['index']} ({record['image']}) is missing or does not match its sha256")
-    for leftover in session.root.rglob(".*.tmp"):
+        session.verify_image(record.image, record.sha256, f"frame {record.index}")
+    for leftover in leftover_temporaries(session.root):
         leftover.unlink()
-    return session, Plan.model_validate(data["plan"]), records
+    return session, data.plan, records
 
 
 @contextlib.contextmanager
-def signals_raise_interrupted():
+def signals_raise_interrupted() -> Iterator[None]:
     """SIGTERM (and SIGINT) raise Interrupted in the main thread for the duration."""
-    def handler(signum, frame):
+    def handler(signum: int, frame: FrameType | None) -> None:
         raise Interrupted(signal.Signals(signum).name)
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -150,14 +98,17 @@ def signals_raise_interrupted():
             signal.signal(s, h)
 
 
-def frame_record(index: int, step: int, group: int | None, role: str, move: int | None, commanded_mm, read_back_mm, frame) -> dict:
+def frame_record(
+    index: int, step: int, group: int | None, role: str, move: int | None, commanded_mm: Sequence[float],
+    read_back_mm: np.ndarray, frame: Frame,
+) -> FrameRecord:
     """One line of frames.jsonl (its sha256 is filled in by the writer)."""
-    return {
+    return FrameRecord.model_validate({
         "index": index, "step": step, "group": group, "role": role, "move": move,
         "commanded_mm": [float(v) for v in commanded_mm], "readback_mm": np.asarray(read_back_mm, float).round(6).tolist(),
         "camera_id": frame.metadata.get("camera_id"), "timestamp": frame.timestamp_s,
-        "image": f"images/frame_{index:05d}.png", "sha256": None,
-    }
+        "image": f"images/frame_{index:05d}.png",
+    })
 
 
 class FrameWriter:
@@ -168,12 +119,12 @@ class FrameWriter:
 
     def __init__(self, session: SessionDirectory, depth: int = 4) -> None:
         self._session = session
-        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._queue: queue.Queue[tuple[np.ndarray, FrameRecord] | None] = queue.Queue(maxsize=depth)
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="frame-writer", daemon=True)
         self._thread.start()
 
-    def submit(self, image: np.ndarray, record: dict) -> None:
+    def submit(self, image: np.ndarray, record: FrameRecord) -> None:
         if self.error is not None:
             raise self.error
         self._queue.put((image, record))
@@ -187,9 +138,9 @@ class FrameWriter:
                 continue
             image, record = item
             try:
-                record["sha256"] = write_png_atomic(self._session.root / record["image"], image)
-                append_line_durably(self._session.frames_jsonl, record)
-            except BaseException as error:  # noqa: BLE001 - handed to the acquisition loop
+                record.sha256 = write_png_atomic(self._session.root / record.image, image)
+                self._session.append(record)
+            except BaseException as error:
                 self.error = error
 
     def close(self) -> None:
@@ -210,8 +161,8 @@ def session_logger(session: SessionDirectory) -> logging.Logger:
 
 
 def acquire(
-    session: SessionDirectory, plan: Plan, rig: Rig, records: list[dict] | None = None,
-    on_frame: Callable[[int, int, dict], None] | None = None,
+    session: SessionDirectory, plan: Plan, rig: Rig, records: list[FrameRecord] | None = None,
+    on_frame: Callable[[int, int, PlanStep], None] | None = None,
 ) -> str:
     """Visit every remaining plan step: move, verify, settle, grab, store. Returns the final
     status ('complete', 'interrupted' or 'failed') written to session.json."""
@@ -231,13 +182,13 @@ def acquire(
                 for index in range(done, len(steps)):
                     step = steps[index]
                     started = time.monotonic()
-                    read_back = rig.stage.move_to(step["target_mm"])
+                    read_back = rig.stage.move_to(step.target_mm)
                     frame = rig.camera.grab()
-                    record = frame_record(index, index, step["group"], step["role"], step["move"], step["target_mm"], read_back, frame)
+                    record = frame_record(index, index, step.group, step.role, step.move, step.target_mm, read_back, frame)
                     writer.submit(frame.image, record)
-                    log.info("frame %d group %d %s at %s mm (%.3f s)", index, step["group"], step["role"], record["readback_mm"], time.monotonic() - started)
+                    log.info("frame %d group %d %s at %s mm (%.3f s)", index, step.group, step.role, record.readback_mm, time.monotonic() - started)
                     if on_frame is not None:
-                        on_frame(index + 1, len(steps), record)
+                        on_frame(index + 1, len(steps), step)
             finally:
                 # Every frame grabbed so far reaches the disk before the status is written.
                 writer.close()
@@ -261,5 +212,5 @@ def stop_quietly(rig: Rig, log: logging.Logger) -> None:
     so the session status is still written."""
     try:
         rig.stage.stop()
-    except Exception as error:  # noqa: BLE001 - the original failure is what the user needs
+    except Exception as error:
         log.error("stop after the failure also failed: %s", error)

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from calib.errors import NotPositiveDefiniteError
 from calib.camera import Intrinsics
+from calib.errors import NotPositiveDefiniteError
 from calib.geometry.normalization import normalizing_transform
 from calib.selfcal.observability import (
     REQUIRED_RANK,
@@ -35,7 +35,8 @@ from calib.selfcal.observability import (
 DEFAULT_MAX_CONDITION = 100.0
 
 # The 2x2 minors of H - sigma I that are linear in sigma: the six non-principal ones.
-_MINORS = [((i, j), (k, l)) for (i, j) in ((0, 1), (0, 2), (1, 2)) for (k, l) in ((0, 1), (0, 2), (1, 2)) if (i, j) != (k, l)]
+_PAIRS = ((0, 1), (0, 2), (1, 2))
+_MINORS = [(rows, columns) for rows in _PAIRS for columns in _PAIRS if rows != columns]
 _ROWS_I = np.array([r[0] for r, _ in _MINORS])
 _ROWS_J = np.array([r[1] for r, _ in _MINORS])
 _COLS_K = np.array([c[0] for _, c in _MINORS])
@@ -190,7 +191,7 @@ def linear_intrinsics(
         raise ValueError(f"sigma_method must be one of {sorted(_SIGMA_METHODS)}, got {sigma_method!r}")
     sigma = _SIGMA_METHODS[sigma_method](H_normalised)
     foe, _ = focus_of_expansion(H_normalised, sigma)
-    offsets = np.cumsum([0] + sizes)
+    offsets = np.cumsum([0, *sizes])
     first = np.array([foe[offsets[g] + i] for g, i, _ in index]).reshape(-1, 3)
     second = np.array([foe[offsets[g] + j] for g, _, j in index]).reshape(-1, 3)
     rows = pair_constraint_rows(first, second)

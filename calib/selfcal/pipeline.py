@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from calib.selfcal.refine import RefinedSolution, TranslationGroup, fit_group_homographies, refine
 from calib.selfcal.linear import LinearSolution, linear_intrinsics
+from calib.selfcal.refine import RefinedSolution, TranslationGroup, fit_group_homographies, refine
 
 
 @dataclass(frozen=True)

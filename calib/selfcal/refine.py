@@ -20,8 +20,6 @@ import scipy.linalg
 import scipy.sparse
 from scipy.optimize import least_squares
 
-from calib.errors import CalibrationError
-from calib.geometry.homography import fit_homography
 from calib.camera import (
     PARAMETER_NAMES,
     Intrinsics,
@@ -33,6 +31,8 @@ from calib.camera import (
     pixels_from_normalised,
     project,
 )
+from calib.errors import CalibrationError
+from calib.geometry.homography import fit_homography
 from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_from_minors
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
@@ -234,10 +234,10 @@ def initial_parameters(
     K_inverse = np.linalg.inv(K)
     direction_pairs = []
     frame_data = []
-    for g, H_group in zip(groups, homographies):
+    for g, H_group in zip(groups, homographies, strict=True):
         base_h = np.column_stack([g.base_points, np.ones(len(g.base_points))])
         base_h = base_h[np.all(np.isfinite(base_h), axis=1)]
-        for H, move in zip(H_group, g.moves_mm):
+        for H, move in zip(H_group, g.moves_mm, strict=True):
             H = np.asarray(H, float)
             sigma = sigma_from_minors(H)
             e, a = focus_of_expansion(H, sigma)
@@ -397,7 +397,7 @@ def refine(
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
     dof = max(len(result.fun) - len(result.x), 1)
     covariance = _covariance(result.jac, float(result.fun @ result.fun) / dof, len(names), layout.point_start)
-    std = dict(zip(names, np.sqrt(np.diag(covariance)).tolist()))
+    std = dict(zip(names, np.sqrt(np.diag(covariance)).tolist(), strict=True))
     return RefinedSolution(
         K=K,
         std=std,

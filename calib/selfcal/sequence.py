@@ -16,13 +16,13 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from calib.selfcal import tracking
 from calib.errors import CalibrationError, DegenerateMotionError
 from calib.geometry.normalization import normalizing_transform
-from calib.selfcal.pipeline import TranslationCalibration
-from calib.selfcal.screening import blur_problem, exposure_problem, sharpness
-from calib.selfcal.refine import Observations, refine, transfer_points
+from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
+from calib.selfcal.pipeline import TranslationCalibration
+from calib.selfcal.refine import Observations, refine, transfer_points
+from calib.selfcal.screening import blur_problem, exposure_problem, sharpness
 
 MIN_TRACKS = 30
 # s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
@@ -63,6 +63,7 @@ class FrameReport:
     tracked: int = 0
     homography_rms_px: float = float("nan")
     non_translation: float = float("nan")
+    residual_rms_px: float = float("nan")  # reprojection RMS in the final refinement (used frames)
 
 
 @dataclass(frozen=True)
@@ -180,6 +181,9 @@ def calibrate_sequence(
         [t.observations() for t in accepted.values()], seed=refined, with_distortion=with_distortion,
         homographies=[t.homographies for t in accepted.values()],
     )
+    for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
+        for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
+            reports[name].residual_rms_px = float(rms)
     if rejected:
         messages.insert(0, summary)
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
@@ -302,7 +306,7 @@ def _model_map(solution, group_index: int, move_mm: np.ndarray, image_size: tupl
 def _reject_inconsistent_frames(refined, accepted: dict[int, _GroupTracks], reports) -> bool:
     """Reject the frames whose reprojection error marks them as not a pure translation by
     their recorded move; True when any was rejected (the solve is then repeated)."""
-    per_frame = [(group, position, rms) for group, values in zip(accepted, refined.frame_rms_px) for position, rms in enumerate(values)]
+    per_frame = [(group, position, rms) for group, values in zip(accepted, refined.frame_rms_px, strict=True) for position, rms in enumerate(values)]
     median = float(np.median([rms for _, _, rms in per_frame]))
     limit = max(OUTLIER_FRAME_FACTOR * median, OUTLIER_FRAME_FLOOR_PX)
     changed = False

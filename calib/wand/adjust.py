@@ -20,8 +20,8 @@ from scipy.optimize import least_squares
 
 from calib.camera import project
 from calib.errors import CalibrationError
-from calib.wand.closed_form import WandSolution
 from calib.geometry.two_view import triangulate
+from calib.wand.closed_form import WandSolution
 
 CAMERA_NAMES = ("fu", "fv", "u0", "v0")
 DISTORTION_NAMES = ("k1", "k2")
@@ -39,6 +39,8 @@ class WandAdjustment:
     std: dict[str, float]
     rms_px: float
     residuals_px: np.ndarray
+    parameter_names: tuple[str, ...] = ()
+    covariance: np.ndarray | None = None  # of ``parameter_names``, in that order
 
 
 def _direction(angles: np.ndarray) -> np.ndarray:
@@ -73,7 +75,7 @@ class _Model:
         return left_cam[:4], right_cam[:4], dist_left, dist_right, rotvec, T, fraction, poses
 
     def markers(self, x):
-        _, _, _, _, rotvec, T, fraction, poses = self.unpack(x)
+        *_, fraction, poses = self.unpack(x)
         A = poses[:, :3]
         d = _direction(poses[:, 3:])
         offsets = np.array([0.0, fraction, 1.0]) * self.bar
@@ -142,10 +144,11 @@ def adjust(left: np.ndarray, right: np.ndarray, bar_length_mm: float, seed: Wand
         covariance = variance * np.linalg.inv(J.T @ J)[: model.globals, : model.globals]
     except np.linalg.LinAlgError as error:
         raise CalibrationError("the wand motion does not fix every parameter (degenerate motion)") from error
-    std = dict(zip(names, np.sqrt(np.abs(np.diag(covariance))).tolist()))
+    std = dict(zip(names, np.sqrt(np.abs(np.diag(covariance))).tolist(), strict=True))
 
     def K(cam):
         return np.array([[cam[0], 0.0, cam[2]], [0.0, cam[1], cam[3]], [0.0, 0.0, 1.0]])
 
     return WandAdjustment(K(left_cam), K(right_cam), dist_left, dist_right, R, T, float(fraction), std,
-                          float(np.sqrt(np.mean(residuals.reshape(-1, 2) ** 2) * 2)), residuals.reshape(-1, 2))
+                          float(np.sqrt(np.mean(residuals.reshape(-1, 2) ** 2) * 2)), residuals.reshape(-1, 2),
+                          tuple(names), covariance)

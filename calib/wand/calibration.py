@@ -36,6 +36,8 @@ class WandCalibration:
     method: str
     frames_used: int
     es_cost: float
+    parameter_names: tuple[str, ...] = ()
+    covariance: np.ndarray | None = None  # of ``parameter_names`` (bundle adjustment only)
 
 
 def wand_score(K_left, K_right, R, T, left, right) -> float:
@@ -79,4 +81,4 @@ def calibrate(
     refined = adjust(left, right, bar_length_mm, es.solution, with_distortion=with_distortion)
     return WandCalibration(refined.K_left, refined.K_right, refined.R, refined.T, refined.distortion_left, refined.distortion_right,
                            refined.std, refined.residuals_px, wand_score(refined.K_left, refined.K_right, refined.R, refined.T, left, right),
-                           method.value, int(len(left)), es.cost)
+                           method.value, len(left), es.cost, refined.parameter_names, refined.covariance)

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.errors import CalibrationError
-from calib.wand.closed_form import WandSolution, solve_for_principal_points
 from calib.geometry.two_view import fundamental_matrix
+from calib.wand.closed_form import WandSolution, solve_for_principal_points
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ def evolve_principal_points(
     left, right = np.asarray(left, float), np.asarray(right, float)
     centre = np.array([(image_size_left[0] - 1) / 2, (image_size_left[1] - 1) / 2, (image_size_right[0] - 1) / 2, (image_size_right[1] - 1) / 2])
     evaluator = _Evaluator(left, right, bar_length_mm)
-    subset_size = max(8, int(round(settings.subset_fraction * len(left))))
+    subset_size = max(8, round(settings.subset_fraction * len(left)))
 
     # Initial population: the NP1 best of an exhaustive coarse grid, NP2 uniform in H^1.
     axis = np.linspace(-settings.max_offset_px, settings.max_offset_px, settings.grid_points)

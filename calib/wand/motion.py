@@ -29,7 +29,7 @@ def check_wand_motion(left: np.ndarray, right: np.ndarray, image_size_left, imag
     complete = np.isfinite(left).all(axis=(1, 2)) & np.isfinite(right).all(axis=(1, 2))
     left, right = left[complete], right[complete]
     spread_left, point_left = _common_point(left[:, 0], left[:, 2], image_size_left)
-    spread_right, point_right = _common_point(right[:, 0], right[:, 2], image_size_right)
+    spread_right, _ = _common_point(right[:, 0], right[:, 2], image_size_right)
     if spread_left >= tol or spread_right >= tol:
         return
     F = fundamental_matrix(left.reshape(-1, 2), right.reshape(-1, 2))

@@ -33,7 +33,7 @@ def check_limits(target_mm: np.ndarray, limits: Sequence[AxisLimits]) -> None:
     """Raise LimitViolation naming the first axis whose target is outside its limits."""
     if len(target_mm) != len(limits):
         raise ValueError(f"a target needs {len(limits)} coordinates ({', '.join(a.name for a in limits)}), got {len(target_mm)}")
-    for value, axis in zip(target_mm, limits):
+    for value, axis in zip(target_mm, limits, strict=True):
         if not np.isfinite(value):
             raise LimitViolation(f"target {axis.name}={value} mm is not a number; no command was sent")
         if value < axis.minimum_mm or value > axis.maximum_mm:

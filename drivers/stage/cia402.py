@@ -14,9 +14,8 @@ import contextlib
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
 
@@ -196,10 +195,10 @@ class Cia402Stage(StageBase):
 
         self._check_bus()
         words, counts = self._sdo(read)
-        faults = [f"node {a.node_id}" for a, w in zip(self.cia_axes, words) if w & SW_FAULT]
+        faults = [f"node {a.node_id}" for a, w in zip(self.cia_axes, words, strict=True) if w & SW_FAULT]
         return StageStatus(
             state="FAULT" if faults else ("IDLE" if all(w & SW_TARGET_REACHED for w in words) else "MOVING"),
-            position_mm=np.array([c / a.counts_per_mm for c, a in zip(counts, self.cia_axes)]),
+            position_mm=np.array([c / a.counts_per_mm for c, a in zip(counts, self.cia_axes, strict=True)]),
             idle=not faults and all(w & SW_TARGET_REACHED for w in words),
             homed=self.homed,
             alarm="fault on " + ", ".join(faults) if faults else None,
@@ -242,10 +241,10 @@ class Cia402Stage(StageBase):
         return True, start
 
     def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
-        return max(trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.cia_axes))
+        return max(trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.cia_axes, strict=True))
 
     def _send_target(self, target_mm: np.ndarray) -> None:
-        self._sdo(self._start_moves, [int(round(t * a.counts_per_mm)) for t, a in zip(target_mm, self.cia_axes)])
+        self._sdo(self._start_moves, [round(t * a.counts_per_mm) for t, a in zip(target_mm, self.cia_axes, strict=True)])
 
     def _complete_move(self, target_mm: np.ndarray, timeout_s: float) -> np.ndarray:
         self._last_read_back = super()._complete_move(target_mm, timeout_s)
@@ -253,7 +252,7 @@ class Cia402Stage(StageBase):
 
     def _start_moves(self, counts: list[int]) -> None:
         """Profile position: target, new set-point, wait for its acknowledge, release."""
-        for axis, count in zip(self.cia_axes, counts):
+        for axis, count in zip(self.cia_axes, counts, strict=True):
             node = self.nodes[axis.name]
             node.sdo[0x607A].raw = count
             # The drive acts on the rising edge of bit 4: make sure it starts low (homing or
@@ -272,7 +271,7 @@ class Cia402Stage(StageBase):
     def _at_rest(self) -> bool:
         self._check_bus()
         words = self._sdo(lambda: [self.nodes[a.name].sdo[0x6041].raw for a in self.cia_axes])
-        for axis, word in zip(self.cia_axes, words):
+        for axis, word in zip(self.cia_axes, words, strict=True):
             if word & SW_FAULT:
                 code = self._sdo(lambda n=self.nodes[axis.name]: n.sdo[0x603F].raw)
                 raise DeviceAlarm(f"0x{code:04X}", "drive fault", f"CiA 402 node {axis.node_id}")

@@ -62,7 +62,7 @@ class GrblStage(StageBase):
         if not self.settings.homing:
             self.homed = True
         if limits is None:
-            limits = [AxisLimits(a, -float(t), 0.0) for a, t in zip(self.axes, self.settings.max_travel_mm)]
+            limits = [AxisLimits(a, -float(t), 0.0) for a, t in zip(self.axes, self.settings.max_travel_mm, strict=True)]
         self.limits = list(limits)
         self.feed_mm_min = float(feed_mm_min or np.min(self.settings.max_rate_mm_min))
 

@@ -96,14 +96,14 @@ class ZaberStage(StageBase):
         alarms = [f"{r.flag}: {r.flag_text()}" for r in replies if r.flag in codec.FAULTS or r.flag in codec.MOTION_WARNINGS]
         return StageStatus(
             state="BUSY" if any(r.busy for r in replies) else "IDLE",
-            position_mm=np.array([self._millimetres(r, a) for r, a in zip(replies, self.zaber_axes)]),
+            position_mm=np.array([self._millimetres(r, a) for r, a in zip(replies, self.zaber_axes, strict=True)]),
             idle=not any(r.busy for r in replies),
             homed=not any(f in codec.NOT_HOMED_FLAGS for f in flags),
             alarm="; ".join(alarms) or None,
         )
 
     def position(self) -> np.ndarray:
-        return np.array([self._millimetres(r, a) for r, a in zip(self._poll(), self.zaber_axes)])
+        return np.array([self._millimetres(r, a) for r, a in zip(self._poll(), self.zaber_axes, strict=True)])
 
     def home(self) -> None:
         for axis in self.zaber_axes:
@@ -126,12 +126,12 @@ class ZaberStage(StageBase):
 
     def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
         return max(
-            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.zaber_axes)
+            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.zaber_axes, strict=True)
         )
 
     def _send_target(self, target_mm: np.ndarray) -> None:
-        for axis, target in zip(self.zaber_axes, target_mm):
-            self._ask(axis, f"move abs {int(round(target / axis.microstep_mm))}")
+        for axis, target in zip(self.zaber_axes, target_mm, strict=True):
+            self._ask(axis, f"move abs {round(target / axis.microstep_mm)}")
 
     def _at_rest(self) -> bool:
         return not any(r.busy for r in self._poll())

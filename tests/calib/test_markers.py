@@ -8,7 +8,7 @@ def test_rendered_markers_are_found_and_labelled_to_a_tenth_of_a_pixel():
     rig = paper_rig()
     frames = render_wand(rig, wand_trajectory(60, seed=1), WandImaging(drop_probability=0, occlusion_probability=0, stray_probability=0, seed=3))
     errors = []
-    for image, truth in zip(frames.left + frames.right, frames.true_left + frames.true_right):
+    for image, truth in zip(frames.left + frames.right, frames.true_left + frames.true_right, strict=True):
         labelled, reason = label_markers(detect_blobs(image))
         inside = np.all((truth > 3) & (truth < 509))
         if inside:
@@ -40,7 +40,7 @@ def observations(rig, poses, seed=0):
     views = []
     for images in (frames.left, frames.right):
         labelled = [label_markers(detect_blobs(image))[0] for image in images]
-        views.append(np.array([l if l is not None else np.full((3, 2), np.nan) for l in labelled]))
+        views.append(np.array([one if one is not None else np.full((3, 2), np.nan) for one in labelled]))
     return views
 
 

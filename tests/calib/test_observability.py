@@ -15,7 +15,7 @@ def test_stage_axes_alone_give_rank_three():
     assert report.rank == 3
     assert report.figure < 1e-12
     assert report.missing_groups == 2
-    with pytest.raises(DegenerateMotionError, match="only 3 of the 5.*stage's own axes"):
+    with pytest.raises(DegenerateMotionError, match=r"only 3 of the 5.*stage's own axes"):
         report.require()
 
 
@@ -47,7 +47,7 @@ def test_moves_within_five_degrees_of_a_plane_are_refused_as_nearly_degenerate()
     report = observability(groups)
     assert report.rank == 5
     assert report.figure < 0.01
-    with pytest.raises(DegenerateMotionError, match="nearly degenerate.*one plane"):
+    with pytest.raises(DegenerateMotionError, match=r"nearly degenerate.*one plane"):
         report.require()
 
 
@@ -69,8 +69,8 @@ def test_groups_of_three_count_three_pairs_each():
 
 
 def test_non_orthogonal_translations_are_rejected_naming_the_group():
-    groups = AXIS_PAIRS + [np.array([[1.0, 0.0, 0.0], [0.1, 1.0, 0.0]])]
-    with pytest.raises(ValueError, match="group 4 are 84.29 degrees from orthogonal"):
+    groups = [*AXIS_PAIRS, np.array([[1.0, 0.0, 0.0], [0.1, 1.0, 0.0]])]
+    with pytest.raises(ValueError, match=r"group 4 are 84.29 degrees from orthogonal"):
         observability(groups)
     with pytest.raises(ValueError, match="group 1 has a zero-length translation"):
         observability([np.zeros((2, 3))])

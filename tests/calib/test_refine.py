@@ -78,7 +78,7 @@ def test_unseen_points_are_left_out_and_reported_frames_match_the_input():
     moved = group.moved_points.copy()
     moved[0, :5] = np.nan
     patched = refine_module.Observations(group.base_points, moved, group.moves_mm)
-    groups = [patched] + list(scene.groups[1:])
+    groups = [patched, *list(scene.groups[1:])]
     solution = refine(groups, image_size=(1024, 1024), image_center=(0.0, 0.0))
     assert len(solution.frame_rms_px) == 8
     assert all(len(frames) == 3 for frames in solution.frame_rms_px)
@@ -90,7 +90,7 @@ def test_inconsistent_group_shapes_are_rejected_with_the_group_number():
     group = scene.groups[2]
     broken = refine_module.Observations(group.base_points, group.moved_points[:1], group.moves_mm)
     with pytest.raises(ValueError, match="group 3: moved_points has shape"):
-        refine(list(scene.groups[:2]) + [broken], seed=scene.K)
+        refine([*list(scene.groups[:2]), broken], seed=scene.K)
 
 
 def test_the_refined_model_transfers_base_pixels_to_where_the_moved_frame_sees_them():
@@ -99,6 +99,6 @@ def test_the_refined_model_transfers_base_pixels_to_where_the_moved_frame_sees_t
     scene = simulate_motion_set(truth, (0, 0, 1279, 1023), 6, seed=9, points_per_group=30, distortion=coefficients)
     result = calibrate_translation_groups(scene.groups, image_size=(1280, 1024), with_distortion=True)
     for index, group in enumerate(scene.groups):
-        for move, expected in zip(group.moves_mm, group.true_moved_points):
+        for move, expected in zip(group.moves_mm, group.true_moved_points, strict=True):
             predicted = refine_module.transfer_points(result.refined, index, group.true_base_points, move)
             np.testing.assert_allclose(predicted, expected, atol=1e-6)

@@ -122,7 +122,7 @@ def test_all_translations_in_one_plane_are_refused_by_name():
         first = tilt @ [np.cos(angle), np.sin(angle), 0.0]
         second = tilt @ [-np.sin(angle), np.cos(angle), 0.0]
         directions.append([first, second])
-    with pytest.raises(DegenerateMotionError, match="lie within 0.0 degrees of one plane") as raised:
+    with pytest.raises(DegenerateMotionError, match=r"lie within 0.0 degrees of one plane") as raised:
         linear_intrinsics(exact_groups(K, directions, rng), image_size=IMAGE_SIZE)
     assert raised.value.missing_groups >= 1
 
@@ -166,7 +166,7 @@ def test_fewer_than_five_pairs_say_how_many_groups_are_missing():
     K = camera_matrix(1000.0, 1000.0, 0.2, 640.0, 512.0)
     rng = np.random.default_rng(7)
     directions = [random_orthogonal_directions(rng) for _ in range(3)]
-    with pytest.raises(DegenerateMotionError, match="3 orthogonal pairs given.*add 2 more independent groups"):
+    with pytest.raises(DegenerateMotionError, match=r"3 orthogonal pairs given.*add 2 more independent groups"):
         linear_intrinsics(exact_groups(K, directions, rng), image_size=IMAGE_SIZE)
 
 

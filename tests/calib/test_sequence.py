@@ -7,8 +7,8 @@ import pytest
 from calib import DegenerateMotionError
 from calib.selfcal.sequence import calibrate_sequence
 from fakes.camera import FakeCamera
-from fakes.world import CameraModel, default_world
 from fakes.sequences import random_translation_groups, render_sequence
+from fakes.world import CameraModel, default_world
 
 TRUTH = np.array([640.0, 640.0, 0.2, 319.5, 255.5])
 
@@ -71,10 +71,10 @@ def test_too_few_usable_groups_are_an_error_that_names_the_rejections():
 def test_malformed_sequences_name_the_group(triples):
     _, frames = triples
     with pytest.raises(ValueError, match="group 1 has 2 base frames"):
-        calibrate_sequence([frames[0], dataclasses.replace(frames[1], role="base")] + list(frames[2:]))
+        calibrate_sequence([frames[0], dataclasses.replace(frames[1], role="base"), *list(frames[2:])])
     second_move = frames[2].stage_position_mm - frames[0].stage_position_mm
     skewed = dataclasses.replace(frames[1], stage_position_mm=frames[1].stage_position_mm + 0.05 * second_move)
-    with pytest.raises(ValueError, match="group 1: the stage moves of its frames are .* not orthogonal"):
-        calibrate_sequence([frames[0], skewed] + list(frames[2:]))
+    with pytest.raises(ValueError, match=r"group 1: the stage moves of its frames are .* not orthogonal"):
+        calibrate_sequence([frames[0], skewed, *list(frames[2:])])
     with pytest.raises(ValueError, match="group 2 has 1 moved frames"):
         calibrate_sequence(list(frames[:4]) + list(frames[4:6]))

@@ -112,8 +112,8 @@ def test_the_evolution_strategy_is_reproducible_and_lowers_the_cost():
 
 
 def test_the_bundle_adjustment_recovers_the_rig_from_a_rough_start_under_noise():
-    from calib.wand.closed_form import WandSolution
     from calib.wand.adjust import adjust
+    from calib.wand.closed_form import WandSolution
 
     K_left, K_right, R, T = stereo_rig()
     left, right = wand_views(K_left, K_right, R, T, count=120, seed=5)

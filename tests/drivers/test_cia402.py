@@ -58,7 +58,7 @@ def test_limits_and_homing_are_checked_before_any_motion_object_is_written(sim, 
             stage.move_to([1.0, 1.0, 1.0])
         stage.home()
         mark = {node: len(axis.writes) for node, axis in sim.axes.items()}
-        with pytest.raises(LimitViolation, match="target z=150.100 mm is outside the soft limits"):
+        with pytest.raises(LimitViolation, match=r"target z=150.100 mm is outside the soft limits"):
             stage.move_to([0.0, 0.0, 150.1])
         assert motion_writes(sim, mark) == []
 

@@ -49,7 +49,7 @@ def test_settings_set_the_soft_limits_and_a_violation_sends_no_motion(sim, stage
     sent_before = bytes(sim.received)
     with pytest.raises(LimitViolation, match=r"target Y=-300.500 mm is outside the soft limits \[-300, 0\] mm of axis Y"):
         stage.move_to([-10.0, -300.5, -1.0])
-    with pytest.raises(LimitViolation, match="target X=5.000 mm"):
+    with pytest.raises(LimitViolation, match=r"target X=5.000 mm"):
         stage.move_by([5.0, 0.0, 0.0])
     assert bytes(sim.received) == sent_before + b"?"  # move_by read the position, nothing more
     assert motion_lines(sim) == []
@@ -94,7 +94,7 @@ def test_an_alarm_mid_move_is_raised_with_its_code_and_the_stage_is_stopped(sim,
 def test_a_failed_homing_stays_locked_until_cleared_explicitly(sim):
     with GrblStage(sim.port, reply_timeout_s=0.5) as stage:
         sim.inject("homing_fail", code=9)
-        with pytest.raises(DeviceAlarm, match="alarm 9: Homing fail. Could not find limit switch"):
+        with pytest.raises(DeviceAlarm, match=r"alarm 9: Homing fail. Could not find limit switch"):
             stage.home()
         assert "$X" not in sim.lines
         assert sim.state == "Alarm"
@@ -130,14 +130,14 @@ def test_a_disconnect_mid_move_is_reported(sim, stage):
 
 def test_a_missed_target_is_reported_with_the_read_back(sim, stage):
     sim.inject("miss_target", offset_mm=(0.0, 0.02, 0.0))
-    with pytest.raises(MotionIncomplete, match="0.0200 mm from the target"):
+    with pytest.raises(MotionIncomplete, match=r"0.0200 mm from the target"):
         stage.move_to([-10.0, -10.0, -10.0])
 
 
 def test_a_stalled_move_times_out_after_its_computed_time_and_is_stopped(sim, stage):
     sim.inject("stall")
     started = time.monotonic()
-    with pytest.raises(ReplyTimeout, match="did not finish within 1.0 s; the stage was stopped"):
+    with pytest.raises(ReplyTimeout, match=r"did not finish within 1.0 s; the stage was stopped"):
         stage.move_to([-1.0, 0.0, 0.0])
     # 1 mm at these rates takes about 14 ms: the timeout is 1.5x that plus a 1 s margin,
     # then the feed hold gets its own bounded wait (0.5 s margin) before the reset.

@@ -21,7 +21,7 @@ def test_an_image_sequence_plays_frame_by_frame_then_reports_its_end(tmp_path):
         frames = [camera.grab() for _ in images]
         with pytest.raises(CameraError, match="no frame"):
             camera.grab()
-    for frame, image in zip(frames, images):
+    for frame, image in zip(frames, images, strict=True):
         np.testing.assert_array_equal(frame.image, image)
     assert [f.metadata["frame_index"] for f in frames] == [0, 1, 2]
     assert frames[0].timestamp_s <= frames[-1].timestamp_s and frames[0].bit_depth == 8

@@ -107,7 +107,7 @@ def test_slow_replies_and_disconnects(stage, sim):
 
 def test_a_missed_target_and_a_rejected_command_are_reported(stage, sim):
     sim.inject("miss_target", steps=500)
-    with pytest.raises(MotionIncomplete, match="0.0500 mm from the target"):
+    with pytest.raises(MotionIncomplete, match=r"0.0500 mm from the target"):
         stage.move_to([1.0, 1.0, 1.0])
     with pytest.raises(CommandRejected, match="BADCOMMAND"):
         stage._ask(stage.zaber_axes[0], "fly away")

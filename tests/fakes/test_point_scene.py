@@ -31,7 +31,7 @@ def test_noise_is_bounded_for_uniform_and_the_seed_reproduces_the_scene():
     K = camera_matrix(1000.0, 1000.0, 0.2, 0.0, 0.0)
     first = simulate_motion_set(K, (-512, -512, 512, 512), groups=3, seed=7, noise_px=0.5)
     again = simulate_motion_set(K, (-512, -512, 512, 512), groups=3, seed=7, noise_px=0.5)
-    for a, b in zip(first.groups, again.groups):
+    for a, b in zip(first.groups, again.groups, strict=True):
         np.testing.assert_array_equal(a.moved_points, b.moved_points)
         deviation = np.abs(a.moved_points - a.true_moved_points)
         assert deviation.max() <= 0.5 and deviation.max() > 0.4

@@ -4,6 +4,7 @@ import pytest
 from pydantic import ValidationError
 
 from fakes.world import CheckerboardTexture, Plane, World, default_world
+from rig.storage import write_model_atomic
 
 
 def test_a_world_survives_a_round_trip_through_its_file(tmp_path):
@@ -11,7 +12,7 @@ def test_a_world_survives_a_round_trip_through_its_file(tmp_path):
     world.planes.append(Plane(name="board", center_mm=(0, 0, 700), texture=CheckerboardTexture(columns=9, rows=6)))
     world.stage_position_mm = (10.0, -5.0, 2.5)
     path = tmp_path / "world.json"
-    world.save(path)
+    write_model_atomic(path, world)
     loaded = World.load(path)
     assert loaded == world
     assert json.loads(path.read_text())["schema_version"] == 1

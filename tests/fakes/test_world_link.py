@@ -14,10 +14,12 @@ from fakes.zaber_sim import ZaberSimulator
 def test_each_simulator_moves_the_world_the_fake_camera_renders():
     world = default_world(seed=1)
     camera = FakeCamera(world)
-    with GrblSimulator(max_rate_mm_min=(60000.0,) * 3, acceleration_mm_s2=(20000.0,) * 3, listener=WorldLink(world)) as sim:
-        with GrblStage(sim.port, settle_s=0.0) as stage:
-            stage.home()
-            stage.move_to([-12.5, -3.0, -40.0])
+    with (
+        GrblSimulator(max_rate_mm_min=(60000.0,) * 3, acceleration_mm_s2=(20000.0,) * 3, listener=WorldLink(world)) as sim,
+        GrblStage(sim.port, settle_s=0.0) as stage,
+    ):
+        stage.home()
+        stage.move_to([-12.5, -3.0, -40.0])
     assert world.stage_position_mm == (-12.5, -3.0, -40.0)
     assert camera.grab().metadata["stage_position_mm"] == (-12.5, -3.0, -40.0)
 

@@ -1,6 +1,7 @@
 import pytest
 
 from fakes.world import CameraModel, default_world
+from rig.storage import write_model_atomic
 
 
 @pytest.fixture
@@ -9,7 +10,7 @@ def small_rig_config(tmp_path):
     world = default_world(5)
     world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
     world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
-    world.save(tmp_path / "world.json")
+    write_model_atomic(tmp_path / "world.json", world)
     config = tmp_path / "rig.toml"
     config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n')
     return config

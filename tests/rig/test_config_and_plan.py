@@ -18,17 +18,25 @@ def test_config_check_prints_every_problem_with_its_field_path(tmp_path):
     result = runner.invoke(app, ["config", "check", str(path)])
     assert result.exit_code == 1
     lines = result.output.strip().splitlines()
-    assert f"{path}: stage.axes.0: minimum_mm (5.0) must be below maximum_mm (1.0)" in lines
-    assert any(line.startswith(f"{path}: stage.speed: Extra inputs are not permitted (remove it") for line in lines)
-    assert any(line.startswith(f"{path}: camera.driver: Input should be 'fake' or 'opencv'") for line in lines)
+    # pydantic's own paths: a stage section is the model of its driver, named in the path.
+    assert f"{path}: stage.grbl.axes.0: minimum_mm (5.0) must be below maximum_mm (1.0)" in lines
+    assert any(line.startswith(f"{path}: stage.grbl.speed: Extra inputs are not permitted (remove it") for line in lines)
+    assert f"{path}: stage.grbl.port: Field required (add it)" in lines
+    assert any(line.startswith(f"{path}: camera: Input tag 'usb' found using 'driver'") and "'fake', 'opencv'" in line for line in lines)
 
 
 @pytest.mark.parametrize(
     "text, message",
     [
-        ('[stage]\ndriver = "grbl"\n', "stage: the grbl driver needs 'port' (for example /dev/ttyUSB0)"),
+        ('[stage]\ndriver = "grbl"\n', "stage.grbl.port: Field required (add it)"),
         ('[stage\n', "syntax:"),
-        ('[stage]\ndriver = "cia402"\ncan_channel = "can0"\n', "cia402 axes need node_id and units_per_mm: missing on X, Y, Z"),
+        ('[stage]\ndriver = "cia402"\ncan_channel = "can0"\n', "stage.cia402.axes: Field required (add it)"),
+        ('[stage]\ndriver = "cia402"\ncan_channel = "can0"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\n'
+         'units_per_mm = 100\n', "stage.cia402.axes.0.node_id: Field required (add it)"),
+        ('[stage]\ndriver = "zaber"\nport = "/dev/null"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\n'
+         'device = 1\n', "stage.zaber.axes.0.units_per_mm: Field required (add it)"),
+        ('[stage]\ndriver = "grbl"\nport = "/dev/null"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\n'
+         'node_id = 3\n', "stage.grbl.axes.0.node_id: Extra inputs are not permitted"),
     ],
 )
 def test_config_check_names_semantic_and_syntax_problems(tmp_path, text, message):
@@ -71,7 +79,7 @@ def test_a_hand_written_plan_is_checked_like_a_planned_one(tmp_path):
     good = plan_selfcal(axes, PlanDefaults(), seed=1)
     data = json.loads(good.model_dump_json())
     data["groups"][2]["moves_mm"][1] = [v + 5.0 for v in data["groups"][2]["moves_mm"][1]]
-    with pytest.raises(PlanError, match="group 3 are .* degrees from orthogonal"):
+    with pytest.raises(PlanError, match=r"group 3 are .* degrees from orthogonal"):
         check_plan(Plan.model_validate(data), axes)
     data = json.loads(good.model_dump_json())
     data["groups"][0]["base_mm"][0] = 10.0

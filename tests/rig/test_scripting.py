@@ -8,7 +8,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from rig.cli import app
-from rig.session import SessionDirectory
+from rig.records import SessionDirectory
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 runner = CliRunner()
@@ -18,11 +18,11 @@ def test_the_example_script_runs_and_its_groups_calibrate(tmp_path, small_rig_co
     out = tmp_path / "scripted"
     result = runner.invoke(app, ["run", str(EXAMPLES / "selfcal_script.toml"), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 0, result.output
-    records = SessionDirectory(out).records()
+    records = SessionDirectory(out).frames()
     # A reference grab, six groups of three, then two grabs from the repeat.
     assert len(records) == 1 + 18 + 2
-    assert [r["role"] for r in records[:2]] == ["extra", "base"] and records[-1]["role"] == "extra"
-    assert records[-1]["readback_mm"][0] - records[-2]["readback_mm"][0] == 5.0
+    assert [r.role for r in records[:2]] == ["extra", "base"] and records[-1].role == "extra"
+    assert records[-1].readback_mm[0] - records[-2].readback_mm[0] == 5.0
     data = json.loads((out / "session.json").read_text())
     assert data["status"] == "complete" and data["script"]["name"] == "six oblique groups"
     result = runner.invoke(app, ["calibrate", str(out), "--json"])
@@ -58,4 +58,4 @@ def test_a_script_moving_outside_the_limits_fails_with_the_stage_stopped_and_fra
     assert result.exit_code == 1 and "outside the soft limits" in result.output
     data = json.loads((out / "session.json").read_text())
     assert data["status"] == "failed" and "LimitViolation" in data["reason"]
-    assert len(SessionDirectory(out).records()) == 1
+    assert len(SessionDirectory(out).frames()) == 1

@@ -16,7 +16,8 @@ from rig.cli import app
 from rig.config import load_config
 from rig.hardware import open_rig
 from rig.plan import load_plan
-from rig.session import SessionDirectory, acquire, create_session
+from rig.records import SessionDirectory
+from rig.session import acquire, create_session
 
 runner = CliRunner()
 
@@ -34,12 +35,12 @@ def plan_file(tmp_path, config):
 
 def check_complete(out, expected):
     session = SessionDirectory(out)
-    records = session.records()
-    assert [r["index"] for r in records] == list(range(expected))
+    records = session.frames()
+    assert [r.index for r in records] == list(range(expected))
     for record in records:
-        assert hashlib.sha256((out / record["image"]).read_bytes()).hexdigest() == record["sha256"]
+        assert hashlib.sha256((out / record.image).read_bytes()).hexdigest() == record.sha256
     assert sorted(p.name for p in (out / "images").iterdir()) == [f"frame_{i:05d}.png" for i in range(expected)]
-    assert session.read()["status"] == "complete"
+    assert session.read().status == "complete"
 
 
 def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
@@ -85,8 +86,8 @@ def test_ctrl_c_mid_session_then_resume_gives_every_frame_once(tmp_path, small_r
     assert process.returncode == 130, stderr
     assert "interrupted" in stderr and "--resume" in stderr and "Traceback" not in stderr
     session = SessionDirectory(out)
-    assert session.read()["status"] == "interrupted"
-    kept = len(session.records())
+    assert session.read().status == "interrupted"
+    kept = len(session.frames())
     assert 5 <= kept < 18
     result = subprocess.run(rig_command("acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"),
                             capture_output=True, text=True, timeout=120)
@@ -133,11 +134,11 @@ def test_a_stage_fault_ends_the_session_failed_with_every_earlier_frame_kept(tmp
         assert status == "failed"
         assert rig.simulator.segment is None and rig.simulator.state == "Alarm"
     data = session.read()
-    assert data["status"] == "failed" and "alarm 1: Hard limit triggered" in data["reason"]
-    records = session.records()
-    assert [r["index"] for r in records] == [0, 1, 2, 3]
+    assert data.status == "failed" and "alarm 1: Hard limit triggered" in (data.reason or "")
+    records = session.frames()
+    assert [r.index for r in records] == [0, 1, 2, 3]
     for record in records:
-        assert hashlib.sha256((out / record["image"]).read_bytes()).hexdigest() == record["sha256"]
+        assert hashlib.sha256((out / record.image).read_bytes()).hexdigest() == record.sha256
 
 
 def test_an_existing_session_is_never_overwritten(tmp_path, small_rig_config):

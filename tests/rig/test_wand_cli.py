@@ -30,7 +30,7 @@ def test_wand_commands_refuse_what_they_cannot_do(tmp_path):
     result = runner.invoke(app, ["wand", "acquire", "--out", str(tmp_path / "w")])
     assert result.exit_code == 1 and "no camera pair configured" in result.output
     result = runner.invoke(app, ["wand", "calibrate", str(tmp_path), "--method", "magic"])
-    assert result.exit_code == 1 and "--method must be es or ba" in result.output
+    assert result.exit_code == 1 and "--method must be one of 'es', 'ba', got 'magic'" in result.output
 
 
 def test_wand_acquire_from_two_configured_cameras(tmp_path):

@@ -1,0 +1,55 @@
+"""CANopen CiA 402 stages: one drive per axis on a CAN bus."""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from drivers.stage.cia402 import Cia402Axis, Cia402Stage
+from fakes.cia402_sim import Cia402Simulator
+from fakes.world import World
+from fakes.world_link import WorldLink
+from rig.devices.kinds import StageKind
+from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon
+
+
+class Cia402AxisConfig(AxisConfig):
+    node_id: int = Field(ge=1, le=127, description="the drive's CANopen node id")
+    units_per_mm: float = Field(gt=0, description="encoder counts per mm")
+
+
+class Cia402StageConfig(StageCommon):
+    driver: Literal["cia402"]
+    can_interface: str = Field("socketcan", description="python-can interface")
+    can_channel: str = Field(description="CAN channel, e.g. can0")
+    eds: str | None = Field(None, description="the drives' EDS file; the generic CiA 402 one when omitted")
+    axes: list[Cia402AxisConfig] = Field(min_length=1, max_length=3)
+
+
+def _connect(config: Cia402StageConfig, bus: dict[str, Any]) -> Cia402Stage:
+    axes = [
+        Cia402Axis(a.name, a.node_id, a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2)
+        for a in config.axes
+    ]
+    return Cia402Stage(bus, axes, eds=config.eds, settle_s=config.settle_s, tolerance_mm=config.tolerance_mm)
+
+
+def open_cia402(config: Cia402StageConfig) -> Cia402Stage:
+    return _connect(config, {"interface": config.can_interface, "channel": config.can_channel})
+
+
+def simulate_cia402(
+    config: Cia402StageConfig, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack
+) -> tuple[Cia402Stage, Cia402Simulator]:
+    channel = f"dry-run-{id(world)}"  # a virtual bus of its own for every simulated rig
+    units = np.array([a.units_per_mm for a in config.axes])
+    simulator = stack.enter_context(
+        Cia402Simulator(channel, node_ids=[a.node_id for a in config.axes], listener=WorldLink(world, 1.0 / units))
+    )
+    return _connect(config, {"interface": "virtual", "channel": channel}), simulator
+
+
+CIA402 = StageKind("cia402", Cia402StageConfig, open_cia402, simulate_cia402)

@@ -1,0 +1,59 @@
+"""GRBL stages: the real controller on a serial port, and the built-in fake rig (its simulator)."""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Literal
+
+from pydantic import Field
+
+from drivers.stage.base import AxisLimits
+from drivers.stage.grbl import GrblStage
+from fakes.grbl_sim import GrblSimulator
+from fakes.world import World
+from fakes.world_link import WorldLink
+from rig.devices.kinds import StageKind
+from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon, default_axes
+
+
+class _GrblFields(StageCommon):
+    axes: list[AxisConfig] = Field(default_factory=default_axes, min_length=1, max_length=3)
+    feed_mm_min: float | None = Field(None, gt=0, description="feed rate; the slowest axis's max rate ($11x) when omitted")
+
+
+class GrblStageConfig(_GrblFields):
+    driver: Literal["grbl"]
+    port: str = Field(description="serial port or serial_for_url URL, e.g. /dev/ttyUSB0")
+
+
+class FakeGrblStageConfig(_GrblFields):
+    """The built-in fake rig: the GRBL simulator on a pseudo-terminal, always."""
+
+    driver: Literal["fake-grbl"] = "fake-grbl"
+
+
+def _connect(config: _GrblFields, port: str) -> GrblStage:
+    limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in config.axes]
+    return GrblStage(
+        port, axes="".join(a.name for a in config.axes), limits=limits, feed_mm_min=config.feed_mm_min,
+        settle_s=config.settle_s, tolerance_mm=config.tolerance_mm, reply_timeout_s=config.reply_timeout_s,
+    )
+
+
+def open_grbl(config: GrblStageConfig) -> GrblStage:
+    return _connect(config, config.port)
+
+
+def simulate_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack) -> tuple[GrblStage, GrblSimulator]:
+    # The simulator's machine space covers the soft limits with 10 mm to spare on each axis.
+    travel = [max(abs(a.minimum_mm), abs(a.maximum_mm)) + 10.0 for a in config.axes] + [300.0] * (3 - len(config.axes))
+    rate = fake.stage_speed_mm_s * 60.0
+    simulator = stack.enter_context(GrblSimulator(
+        max_travel_mm=travel, max_rate_mm_min=(rate,) * 3, acceleration_mm_s2=(fake.stage_acceleration_mm_s2,) * 3,
+        listener=WorldLink(world),
+    ))
+    return _connect(config, simulator.port), simulator
+
+
+GRBL = StageKind("grbl", GrblStageConfig, open_grbl, simulate_grbl)
+FAKE_GRBL = StageKind("fake-grbl", FakeGrblStageConfig, None, simulate_grbl)

@@ -1,0 +1,45 @@
+"""What a device kind is: its config model, how to open the real device, how to simulate it."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+from pydantic import BaseModel
+
+from drivers.camera import Camera
+from drivers.stage import Stage
+from fakes.world import World
+from rig.devices.models import FakeRigConfig
+
+ConfigT = TypeVar("ConfigT", bound=BaseModel)
+
+
+@dataclass(frozen=True)
+class StageKind(Generic[ConfigT]):
+    """``open(config)`` connects the real driver (None for a kind with no hardware behind
+    it: the built-in fake rig); ``simulate(config, fake, world, stack)`` starts the protocol
+    simulator of the same device (moving ``world``), connects the real driver to it, and
+    returns (driver, simulator)."""
+
+    name: str
+    config: type[ConfigT]
+    open: Callable[[ConfigT], Stage] | None
+    simulate: Callable[[ConfigT, FakeRigConfig, World, contextlib.ExitStack], tuple[Stage, Any]]
+
+    @property
+    def always_simulated(self) -> bool:
+        return self.open is None
+
+
+@dataclass(frozen=True)
+class CameraKind(Generic[ConfigT]):
+    """``open(config, world)`` gives the camera; ``world`` is the simulated world, which only
+    ``simulated`` kinds (the fake camera) use."""
+
+    name: str
+    config: type[ConfigT]
+    open: Callable[[ConfigT, World | None], Camera]
+    simulated: bool = False

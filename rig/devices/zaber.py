@@ -1,0 +1,56 @@
+"""Zaber ASCII stages: one Zaber axis per stage axis, on a serial port."""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from drivers.stage.zaber import ZaberAxis, ZaberStage
+from fakes.world import World
+from fakes.world_link import WorldLink
+from fakes.zaber_sim import ZaberSimulator
+from rig.devices.kinds import StageKind
+from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon
+
+
+class ZaberAxisConfig(AxisConfig):
+    device: int = Field(ge=1, le=99, description="the device's address on the daisy chain")
+    axis: int = Field(1, ge=1, description="the axis number on that device")
+    units_per_mm: float = Field(gt=0, description="microsteps per mm")
+
+
+class ZaberStageConfig(StageCommon):
+    driver: Literal["zaber"]
+    port: str = Field(description="serial port or serial_for_url URL, e.g. /dev/ttyUSB0")
+    axes: list[ZaberAxisConfig] = Field(min_length=1, max_length=3)
+
+
+def _connect(config: ZaberStageConfig, port: str) -> ZaberStage:
+    axes = [
+        ZaberAxis(a.name, a.device, a.axis, 1.0 / a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2)
+        for a in config.axes
+    ]
+    return ZaberStage(port, axes, settle_s=config.settle_s, tolerance_mm=config.tolerance_mm, reply_timeout_s=config.reply_timeout_s)
+
+
+def open_zaber(config: ZaberStageConfig) -> ZaberStage:
+    return _connect(config, config.port)
+
+
+def simulate_zaber(
+    config: ZaberStageConfig, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack
+) -> tuple[ZaberStage, ZaberSimulator]:
+    axes = config.axes
+    units = np.array([a.units_per_mm for a in axes])
+    simulator = stack.enter_context(ZaberSimulator(
+        devices={a.device: a.axis for a in axes}, limit_max=int(max(a.maximum_mm * u for a, u in zip(axes, units, strict=True)) + 1),
+        speed=fake.stage_speed_mm_s * float(units.min()), acceleration=fake.stage_acceleration_mm_s2 * float(units.min()),
+        listener=WorldLink(world, 1.0 / units),
+    ))
+    return _connect(config, simulator.port), simulator
+
+
+ZABER = StageKind("zaber", ZaberStageConfig, open_zaber, simulate_zaber)

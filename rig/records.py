@@ -1,0 +1,302 @@
+"""Every record the rig keeps on disk, as pydantic models, and the one module that writes
+and reads them (format: docs/session-format.md; JSON schemas: docs/schemas/).
+
+- ``SessionRecord``: ``session.json`` (config snapshot, plan or script, status and why).
+- ``FrameRecord`` / ``WandFrameRecord``: one line of ``frames.jsonl`` per frame or pair.
+- ``SelfcalResult``: ``calibration.json``, a calibrated camera that loads and saves.
+- ``WandResult``: ``wand_calibration.json``, a calibrated camera pair.
+
+A session directory is never inconsistent: ``session.json`` is rewritten atomically, a frame
+line is appended (and fsynced) only after its image is durable, and ``verify_image`` is the
+one check that a recorded image still exists and matches its sha256.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from calib import PARAMETER_NAMES, SelfcalMethod, WandMethod
+from rig.plan import Plan
+from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_model_atomic
+from rig.version import __version__
+
+SCHEMA_VERSION = 1
+Status = Literal["running", "complete", "interrupted", "failed"]
+Matrix = list[list[float]]
+RecordT = TypeVar("RecordT", bound="Record")
+
+
+class SessionError(Exception):
+    """A session that cannot be created, resumed or read, with the reason and the fix."""
+
+
+def now() -> str:
+    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+class Record(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        write_model_atomic(path, self)
+
+    @classmethod
+    def load(cls: type[RecordT], path: str | os.PathLike[str]) -> RecordT:
+        """Read and validate ``path``; SessionError names the file and the first problem."""
+        path = Path(path)
+        try:
+            return cls.model_validate_json(path.read_text())
+        except FileNotFoundError:
+            raise SessionError(f"{path} does not exist; check the path") from None
+        except ValidationError as error:
+            first = error.errors()[0]
+            where = ".".join(str(p) for p in first["loc"]) or "(top level)"
+            raise SessionError(f"{path} is not a valid {cls.__name__} ({where}: {first['msg']})") from None
+
+
+# -- sessions ----------------------------------------------------------------------------
+
+
+class SessionRecord(Record):
+    """``session.json``."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    software_version: str = __version__
+    created: str = Field(default_factory=now)
+    updated: str = Field(default_factory=now)
+    kind: Literal["selfcal", "wand"] = "selfcal"
+    dry_run: bool
+    config: dict[str, Any] | None = Field(None, description="snapshot of the rig config the session ran with")
+    hardware_digest: str | None = Field(None, description="sha256 of the stage, camera and fake sections (resume checks it)")
+    plan: Plan | None = None
+    script: dict[str, Any] | None = None
+    frames_planned: int | None = None
+    bar_length_mm: float | None = Field(None, description="wand sessions: |AC| of the wand")
+    seed: int | None = Field(None, description="wand sessions: the simulated rig's seed")
+    status: Status = "running"
+    reason: str | None = None
+
+
+class FrameRecord(Record):
+    """One self-calibration (or scripted) frame: a line of ``frames.jsonl``."""
+
+    index: int
+    step: int
+    group: int | None
+    role: Literal["base", "move", "extra"]
+    move: int | None
+    commanded_mm: list[float]
+    readback_mm: list[float]
+    camera_id: str | None
+    timestamp: float = Field(description="host monotonic clock when the frame arrived, s")
+    image: str
+    sha256: str | None = Field(None, description="of the PNG file; filled in once the image is durable")
+
+
+class WandFrameRecord(Record):
+    """One frame pair of a wand session: a line of ``frames.jsonl``."""
+
+    index: int
+    role: Literal["wand"] = "wand"
+    left_image: str
+    left_sha256: str
+    right_image: str
+    right_sha256: str
+
+
+class SessionDirectory:
+    """A session on disk: ``session.json``, ``frames.jsonl``, ``images/``, ``session.log``."""
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+        self.session_json = self.root / "session.json"
+        self.frames_jsonl = self.root / "frames.jsonl"
+        self.images = self.root / "images"
+        self.log = self.root / "session.log"
+
+    def create(self, record: SessionRecord, resume_hint: str = "") -> SessionRecord:
+        """Make a new session here (refusing a non-empty directory): the images folder, an
+        empty frames.jsonl and ``record`` as session.json."""
+        if self.root.exists() and any(self.root.iterdir()):
+            raise SessionError(f"{self.root} exists and is not empty; choose a new --out{resume_hint}")
+        self.images.mkdir(parents=True, exist_ok=True)
+        record.save(self.session_json)
+        self.frames_jsonl.touch()
+        return record
+
+    def read(self) -> SessionRecord:
+        if not self.session_json.exists():
+            raise SessionError(f"{self.root} is not a session (no session.json); check the path")
+        try:
+            data = json.loads(self.session_json.read_text())
+        except json.JSONDecodeError as error:
+            raise SessionError(f"{self.session_json} is not valid JSON ({error})") from None
+        if data.get("schema_version") != SCHEMA_VERSION:
+            raise SessionError(f"{self.root}: session format {data.get('schema_version')} is not supported by this version")
+        return SessionRecord.load(self.session_json)
+
+    def update(self, **fields: Any) -> SessionRecord:
+        record = self.read().model_copy(update={**fields, "updated": now()})
+        SessionRecord.model_validate(record.model_dump())  # an update must keep the record valid
+        record.save(self.session_json)
+        return record
+
+    def append(self, record: FrameRecord | WandFrameRecord) -> None:
+        append_line_durably(self.frames_jsonl, record.model_dump_json())
+
+    def _lines(self) -> list[tuple[int, dict[str, Any]]]:
+        if not self.frames_jsonl.exists():
+            return []
+        lines = []
+        for number, line in enumerate(self.frames_jsonl.read_text().splitlines(), start=1):
+            if not line.strip():
+                continue
+            try:
+                lines.append((number, json.loads(line)))
+            except json.JSONDecodeError:
+                raise SessionError(f"{self.frames_jsonl} line {number} is damaged; the session cannot be trusted") from None
+        return lines
+
+    def frames(self) -> list[FrameRecord]:
+        return [self._validated(FrameRecord, number, data) for number, data in self._lines()]
+
+    def wand_frames(self) -> list[WandFrameRecord]:
+        return [self._validated(WandFrameRecord, number, data) for number, data in self._lines()]
+
+    def frame_count(self) -> int:
+        return len(self._lines())
+
+    def _validated(self, model: type[RecordT], number: int, data: dict[str, Any]) -> RecordT:
+        try:
+            return model.model_validate(data)
+        except ValidationError:
+            raise SessionError(f"{self.frames_jsonl} line {number} is not a {model.__name__}; the session cannot be trusted") from None
+
+    def verify_image(self, relative: str, sha256: str | None, what: str) -> Path:
+        """The path of a recorded image, after checking it exists and matches its sha256."""
+        path = self.root / relative
+        if sha256 is None or not path.exists() or sha256_of(path) != sha256:
+            raise SessionError(f"{self.root}: {what} ({relative}) is missing or does not match its sha256")
+        return path
+
+
+# -- calibration results -------------------------------------------------------------------
+
+
+class LinearEstimate(Record):
+    """Paper 000's linear solve, as the refinement's seed and for comparison."""
+
+    K: Matrix
+    fu: float
+    fv: float
+    skew: float
+    u0: float
+    v0: float
+    condition_number: float
+
+
+class SelfcalResult(Record):
+    """``calibration.json``: a calibrated camera (paper 000's method) that loads and saves.
+
+    ``covariance`` is the full covariance of ``parameter_names`` (fu, fv, skew, u0, v0, then
+    k1 k2 p1 p2 when estimated) from the bundle adjustment; ``frame_rms_px`` the reprojection
+    RMS of every frame used, by name. Null fields for ``method = linear`` are those only the
+    refinement gives."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    kind: Literal["selfcal"] = "selfcal"
+    software_version: str = __version__
+    created: str = Field(default_factory=now)
+    method: SelfcalMethod
+    image_size: tuple[int, int] = Field(description="(width, height), pixels")
+    K: Matrix
+    fu: float
+    fv: float
+    skew: float
+    u0: float
+    v0: float
+    std: dict[str, float] | None
+    parameter_names: list[str]
+    covariance: Matrix | None
+    distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2 (OpenCV's model)")
+    rms_reprojection_px: float | None
+    frame_rms_px: dict[str, float]
+    frames_used: int
+    frames_rejected: int
+    rejected: dict[str, str | None]
+    messages: list[str]
+    linear: LinearEstimate
+    stage_to_camera: Matrix
+    plan: Plan | None = None
+    script: dict[str, Any] | None = None
+
+    @property
+    def camera_matrix(self) -> np.ndarray:
+        return np.asarray(self.K, float)
+
+    @property
+    def distortion_coefficients(self) -> np.ndarray:
+        """(5,) k1 k2 p1 p2 k3 as OpenCV takes them (k3 is not estimated: 0)."""
+        d = self.distortion or {}
+        return np.array([d.get("k1", 0.0), d.get("k2", 0.0), d.get("p1", 0.0), d.get("p2", 0.0), 0.0])
+
+    def parameters(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in PARAMETER_NAMES}
+
+
+class WandResult(Record):
+    """``wand_calibration.json``: a calibrated camera pair (paper 002's method).
+
+    A point X in the left camera's frame is ``R @ X + T_mm`` in the right camera's frame."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    kind: Literal["wand"] = "wand"
+    software_version: str = __version__
+    created: str = Field(default_factory=now)
+    method: WandMethod
+    image_size: tuple[int, int] = Field(description="(width, height) of both cameras, pixels")
+    bar_length_mm: float
+    K_left: Matrix
+    K_right: Matrix
+    distortion_left: list[float] = Field(description="k1 k2")
+    distortion_right: list[float] = Field(description="k1 k2")
+    R: Matrix
+    T_mm: list[float]
+    std: dict[str, float]
+    parameter_names: list[str]
+    covariance: Matrix | None
+    wand_score: float
+    rms_reprojection_px: float | None
+    frames: int
+    frames_used: int
+    markers_dropped: dict[str, int]
+    convention: str = "a point X in the left camera's frame is R @ X + T_mm in the right camera's frame"
+
+
+ALL_RECORDS: tuple[type[Record], ...] = (SessionRecord, FrameRecord, WandFrameRecord, SelfcalResult, WandResult)
+
+
+def write_schemas(directory: str | os.PathLike[str]) -> list[Path]:
+    """The JSON schema of every record into ``directory`` (docs/schemas in the tree)."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    written = []
+    for model in ALL_RECORDS:
+        path = directory / f"{model.__name__}.schema.json"
+        write_json_atomic(path, model.model_json_schema())
+        written.append(path)
+    return written
+
+
+if __name__ == "__main__":  # python -m rig.records docs/schemas
+    import sys
+
+    for written_path in write_schemas(sys.argv[1] if len(sys.argv) > 1 else "docs/schemas"):
+        print(written_path)

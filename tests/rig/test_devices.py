@@ -1,0 +1,64 @@
+"""The device registry: every stage kind opens through the same code path, dry-run included,
+and its config section is the model of its driver."""
+
+import typing
+
+import numpy as np
+import pytest
+
+from drivers.stage import LimitViolation, ReplyTimeout, Stage, StageBase
+from rig.config import RigConfig
+from rig.devices import CAMERA_KINDS, STAGE_KINDS, CameraConfig, StageConfig
+from rig.hardware import open_rig
+
+
+def union_members(annotated) -> set[type]:
+    union = typing.get_args(annotated)[0]
+    return set(typing.get_args(union))
+
+
+def test_the_config_unions_are_exactly_the_registered_kinds():
+    assert union_members(StageConfig) == {kind.config for kind in STAGE_KINDS.values()}
+    assert union_members(CameraConfig) == {kind.config for kind in CAMERA_KINDS.values()}
+    for name, kind in {**STAGE_KINDS, **CAMERA_KINDS}.items():
+        assert typing.get_args(kind.config.model_fields["driver"].annotation) == (name,)
+
+
+AXES = [{"name": "x", "minimum_mm": 0.0, "maximum_mm": 120.0}, {"name": "y", "minimum_mm": 0.0, "maximum_mm": 120.0}]
+STAGES = {
+    "fake-grbl": {"driver": "fake-grbl"},
+    "grbl": {"driver": "grbl", "port": "/dev/does-not-exist"},
+    "zaber": {"driver": "zaber", "port": "/dev/does-not-exist",
+              "axes": [{**a, "device": i + 1, "units_per_mm": 1000.0} for i, a in enumerate(AXES)]},
+    "cia402": {"driver": "cia402", "can_channel": "can-does-not-exist",
+               "axes": [{**a, "node_id": i + 1, "units_per_mm": 1000.0} for i, a in enumerate(AXES)]},
+}
+
+
+@pytest.mark.parametrize("driver", sorted(STAGES))
+def test_every_stage_kind_dry_runs_its_real_driver_on_its_simulator(driver):
+    config = RigConfig.model_validate({"stage": STAGES[driver], "fake": {"stage_speed_mm_s": 500.0}})
+    with open_rig(config, dry_run=True) as rig:
+        assert isinstance(rig.stage, Stage) and isinstance(rig.stage, StageBase)
+        assert type(rig.stage).__module__ == f"drivers.stage.{driver.removeprefix('fake-')}"
+        rig.stage.home()
+        low = [a.minimum_mm for a in rig.stage.limits]
+        target = np.array(low) + 10.0
+        np.testing.assert_allclose(rig.stage.move_to(target), target, atol=rig.stage.tolerance_mm)
+        np.testing.assert_allclose(rig.stage.move_by(np.full(len(target), 5.0)), target + 5.0, atol=rig.stage.tolerance_mm)
+        before = rig.stage.position()
+        with pytest.raises(LimitViolation, match="outside the soft limits"):
+            rig.stage.move_by(np.full(len(target), -100.0))
+        np.testing.assert_allclose(rig.stage.position(), before)  # nothing was sent
+        assert rig.camera.grab().image.ndim == 2
+
+
+@pytest.mark.parametrize("driver", ["grbl", "zaber"])
+def test_a_real_serial_stage_that_is_absent_is_one_clear_error(driver):
+    config = RigConfig.model_validate({"stage": STAGES[driver]})
+    with pytest.raises(ConnectionError, match="cannot open /dev/does-not-exist"), open_rig(config):
+        pass
+
+
+def test_stage_errors_are_also_the_builtins_they_are():
+    assert issubclass(ReplyTimeout, TimeoutError) and issubclass(LimitViolation, ValueError)

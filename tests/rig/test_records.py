@@ -1,0 +1,68 @@
+"""Typed records: they round-trip, their schemas in docs/ are current, and every file the
+rig writes is atomic and readable under the user's umask."""
+
+import json
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from rig.records import ALL_RECORDS, FrameRecord, SessionDirectory, SessionError, SessionRecord, write_schemas
+from rig.storage import write_bytes_atomic, write_file_storage_atomic
+
+DOCS_SCHEMAS = Path(__file__).resolve().parents[2] / "docs" / "schemas"
+
+
+def test_the_schemas_in_docs_are_generated_from_the_models(tmp_path):
+    written = write_schemas(tmp_path)
+    for path in written:
+        shipped = DOCS_SCHEMAS / path.name
+        assert shipped.exists(), f"{shipped} missing: run 'python -m rig.records docs/schemas'"
+        assert json.loads(shipped.read_text()) == json.loads(path.read_text()), f"{shipped} is stale: run 'python -m rig.records docs/schemas'"
+    assert len(written) == len(ALL_RECORDS)
+
+
+def test_a_session_record_round_trips_and_a_damaged_one_is_named(tmp_path):
+    session = SessionDirectory(tmp_path / "s")
+    session.create(SessionRecord(dry_run=True, frames_planned=3))
+    session.append(FrameRecord(index=0, step=0, group=1, role="base", move=0, commanded_mm=[1.0], readback_mm=[1.0],
+                               camera_id="c", timestamp=1.5, image="images/frame_00000.png", sha256="ab"))
+    assert session.update(status="failed", reason="test").status == "failed"
+    assert session.read().reason == "test" and session.frames()[0].group == 1
+    with pytest.raises(ValidationError, match="status"):
+        session.update(status="exploded")
+    assert session.read().status == "failed"  # a bad update writes nothing
+    session.frames_jsonl.write_text('{"index": 0}\n')
+    with pytest.raises(SessionError, match="line 1 is not a FrameRecord"):
+        session.frames()
+    with pytest.raises(SessionError, match="missing or does not match its sha256"):
+        session.verify_image("images/frame_00000.png", "ab", "frame 0")
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_written_files_honour_the_umask(tmp_path, umask, mode):
+    previous = os.umask(umask)
+    try:
+        write_bytes_atomic(tmp_path / "a.bin", b"x")
+        write_file_storage_atomic(tmp_path / "camera.yaml", {"camera_matrix": np.eye(3)})
+    finally:
+        os.umask(previous)
+    for name in ("a.bin", "camera.yaml"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == mode
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.bin", "camera.yaml"]
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    target = tmp_path / "calibration.json"
+    target.write_text("old")
+
+    class Boom:
+        def __bytes__(self):
+            raise RuntimeError
+
+    with pytest.raises(TypeError):
+        write_bytes_atomic(target, Boom())  # type: ignore[arg-type]
+    assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["calibration.json"]
