@@ -44,6 +44,7 @@ def overhead_per_frame_ms(seed: int) -> float:
                     return function(*args, **kwargs)
                 finally:
                     spent["device"] += time.perf_counter() - start
+
             return wrapper
 
         rig.stage.home()
@@ -59,14 +60,30 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5)
     arguments = parser.parse_args()
     print(__doc__.split("\n")[0])
-    print(f"versions: {_common.versions()}; fake rig: default world (1024x1024, f=1000, skew 0.2), GRBL simulator at 2000 mm/s, 20000 mm/s^2")
+    print(
+        f"versions: {_common.versions()}; fake rig: default world (1024x1024, f=1000, skew 0.2), GRBL simulator at 2000 mm/s, 20000 mm/s^2"
+    )
     walls, errors, overheads = [], [], []
     print(f"{'seed':>6}{'wall s':>10}{'fu err %':>12}{'fv err %':>12}{'overhead ms/frame':>20}")
     for seed in range(arguments.seeds):
         with tempfile.TemporaryDirectory() as folder:
             start = time.perf_counter()
-            result = subprocess.run([sys.executable, "-c", "from rig.cli import app; app()", "demo", "--json", "--seed", str(seed),
-                                     "--out", str(Path(folder) / "demo")], capture_output=True, text=True, timeout=300)
+            result = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    "from rig.cli import app; app()",
+                    "demo",
+                    "--json",
+                    "--seed",
+                    str(seed),
+                    "--out",
+                    str(Path(folder) / "demo"),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=300,
+            )
             wall = time.perf_counter() - start
         if result.returncode != 0:
             print(result.stderr)

@@ -41,7 +41,13 @@ from fakes.world import CameraModel, CheckerboardTexture, Mount, Photometry, Pla
 CAMERAS = {
     "paper": CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),
     "realistic": CameraModel(
-        width_px=1920, height_px=1200, fu=1400.0, fv=1400.0, skew=0.0, u0=968.2, v0=591.7,
+        width_px=1920,
+        height_px=1200,
+        fu=1400.0,
+        fv=1400.0,
+        skew=0.0,
+        u0=968.2,
+        v0=591.7,
         distortion=(-0.06, 0.015, 0.0004, -0.0003, 0.0),
     ),
 }
@@ -112,7 +118,11 @@ def checkerboard_calibration(camera_name: str, seed: int) -> dict:
     frames = 0
     while frames < GROUPS * 3:
         rotation, centre = board_pose(rng, camera)
-        world.planes = [plane.model_copy(update={"center_mm": tuple(centre), "rotation_deg": tuple(np.degrees(Rotation.from_matrix(rotation).as_rotvec()))})]
+        world.planes = [
+            plane.model_copy(
+                update={"center_mm": tuple(centre), "rotation_deg": tuple(np.degrees(Rotation.from_matrix(rotation).as_rotvec()))}
+            )
+        ]
         image = renderer.render(world)
         frames += 1
         found, corners = cv2.findChessboardCorners(image, PATTERN, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)

@@ -44,29 +44,57 @@ GROUP_COUNTS = (5, 8, 10, 15)
 
 # Paper 000, Table 1 (means) and Table 2 (RMS errors): fu, fv, s, u0, v0 per noise level.
 PAPER_TABLE1 = {
-    0.1: (999.620, 999.705, 0.535, 0.108, 0.117), 0.2: (999.524, 999.627, -0.103, 0.694, -0.164),
-    0.3: (997.178, 998.711, -0.145, 0.646, -2.838), 0.4: (1000.014, 999.425, 1.089, -0.521, 0.972),
-    0.6: (997.965, 998.322, -0.965, 1.072, -2.249), 0.8: (999.079, 994.869, 1.826, 5.065, 7.403),
-    1.0: (996.211, 993.771, -1.928, 5.782, 4.021), 1.5: (1025.636, 986.579, 7.314, 19.065, 65.364),
+    0.1: (999.620, 999.705, 0.535, 0.108, 0.117),
+    0.2: (999.524, 999.627, -0.103, 0.694, -0.164),
+    0.3: (997.178, 998.711, -0.145, 0.646, -2.838),
+    0.4: (1000.014, 999.425, 1.089, -0.521, 0.972),
+    0.6: (997.965, 998.322, -0.965, 1.072, -2.249),
+    0.8: (999.079, 994.869, 1.826, 5.065, 7.403),
+    1.0: (996.211, 993.771, -1.928, 5.782, 4.021),
+    1.5: (1025.636, 986.579, 7.314, 19.065, 65.364),
 }
 PAPER_TABLE2 = {
-    0.1: (4.420, 1.419, 1.629, 1.227, 6.690), 0.2: (11.247, 3.839, 3.025, 3.036, 15.045),
-    0.3: (16.233, 5.129, 4.891, 4.594, 23.082), 0.4: (19.662, 6.172, 5.843, 5.909, 27.659),
-    0.6: (31.783, 10.069, 11.292, 8.081, 41.883), 0.8: (45.845, 16.051, 12.733, 12.589, 63.160),
-    1.0: (51.048, 17.803, 15.346, 15.013, 70.404), 1.5: (82.179, 29.546, 26.543, 31.442, 141.292),
+    0.1: (4.420, 1.419, 1.629, 1.227, 6.690),
+    0.2: (11.247, 3.839, 3.025, 3.036, 15.045),
+    0.3: (16.233, 5.129, 4.891, 4.594, 23.082),
+    0.4: (19.662, 6.172, 5.843, 5.909, 27.659),
+    0.6: (31.783, 10.069, 11.292, 8.081, 41.883),
+    0.8: (45.845, 16.051, 12.733, 12.589, 63.160),
+    1.0: (51.048, 17.803, 15.346, 15.013, 70.404),
+    1.5: (82.179, 29.546, 26.543, 31.442, 141.292),
 }
 # Table 3: RMS errors (fu, fv, s, u0, v0) per angle range and group count.
 PAPER_TABLE3 = {
-    (89, 91): {5: (68.675, 95.449, 89.769, 79.402, 93.204), 8: (22.476, 20.111, 24.096, 20.059, 23.037),
-               10: (14.833, 15.430, 15.750, 17.572, 15.660), 15: (12.223, 12.137, 12.298, 11.282, 12.774)},
-    (88, 92): {5: (76.504, 74.637, 76.964, 76.272, 96.948), 8: (36.093, 36.193, 40.716, 37.052, 44.650),
-               10: (28.332, 33.237, 34.825, 36.785, 32.760), 15: (24.695, 19.735, 25.863, 29.878, 27.553)},
-    (87, 93): {5: (116.353, 117.717, 137.267, 124.863, 131.662), 8: (56.076, 54.311, 69.961, 63.049, 69.823),
-               10: (51.361, 42.966, 49.458, 41.249, 50.069), 15: (33.932, 37.355, 40.116, 36.142, 33.646)},
-    (86, 94): {5: (134.559, 157.014, 157.637, 147.420, 181.170), 8: (74.162, 77.104, 93.322, 101.423, 88.721),
-               10: (62.798, 61.539, 66.006, 77.876, 81.984), 15: (42.071, 54.406, 58.155, 58.146, 51.644)},
-    (85, 95): {5: (146.971, 193.981, 186.325, 199.289, 163.040), 8: (82.832, 100.698, 111.342, 98.310, 99.643),
-               10: (88.394, 87.937, 104.461, 106.240, 94.143), 15: (64.677, 77.262, 68.707, 81.448, 78.437)},
+    (89, 91): {
+        5: (68.675, 95.449, 89.769, 79.402, 93.204),
+        8: (22.476, 20.111, 24.096, 20.059, 23.037),
+        10: (14.833, 15.430, 15.750, 17.572, 15.660),
+        15: (12.223, 12.137, 12.298, 11.282, 12.774),
+    },
+    (88, 92): {
+        5: (76.504, 74.637, 76.964, 76.272, 96.948),
+        8: (36.093, 36.193, 40.716, 37.052, 44.650),
+        10: (28.332, 33.237, 34.825, 36.785, 32.760),
+        15: (24.695, 19.735, 25.863, 29.878, 27.553),
+    },
+    (87, 93): {
+        5: (116.353, 117.717, 137.267, 124.863, 131.662),
+        8: (56.076, 54.311, 69.961, 63.049, 69.823),
+        10: (51.361, 42.966, 49.458, 41.249, 50.069),
+        15: (33.932, 37.355, 40.116, 36.142, 33.646),
+    },
+    (86, 94): {
+        5: (134.559, 157.014, 157.637, 147.420, 181.170),
+        8: (74.162, 77.104, 93.322, 101.423, 88.721),
+        10: (62.798, 61.539, 66.006, 77.876, 81.984),
+        15: (42.071, 54.406, 58.155, 58.146, 51.644),
+    },
+    (85, 95): {
+        5: (146.971, 193.981, 186.325, 199.289, 163.040),
+        8: (82.832, 100.698, 111.342, 98.310, 99.643),
+        10: (88.394, 87.937, 104.461, 106.240, 94.143),
+        15: (64.677, 77.262, 68.707, 81.448, 78.437),
+    },
 }
 
 
@@ -123,9 +151,7 @@ def noise_trial(job):
 
 def angle_trial(job):
     angles, groups, seed = job
-    scene = simulate_motion_set(
-        camera_matrix(*TRUTH), BOUNDS, groups, seed=seed, points_per_group=20, noise_px=0.0, angle_range_deg=angles
-    )
+    scene = simulate_motion_set(camera_matrix(*TRUTH), BOUNDS, groups, seed=seed, points_per_group=20, noise_px=0.0, angle_range_deg=angles)
     homographies = fit_group_homographies(scene.groups)
     record = {"angles": angles, "groups": groups}
     record["linear"], record["failure"], linear = solve_linear(homographies, image_size=IMAGE_SIZE, image_center=CENTER)
@@ -174,8 +200,10 @@ def main() -> int:
             linear = [r["linear"] for r in cell if r["linear"] is not None]
             refined = [r["refined"] for r in cell if "refined" in r]
             failures = [r["failure"] for r in cell if r["failure"]]
-            print(f"noise {noise} px: {len(failures)} of {len(cell)} linear solves failed"
-                  + (f" ({', '.join(sorted(set(failures)))})" if failures else ""))
+            print(
+                f"noise {noise} px: {len(failures)} of {len(cell)} linear solves failed"
+                + (f" ({', '.join(sorted(set(failures)))})" if failures else "")
+            )
             print(header("  "))
             print(format_row("  paper mean (Table 1)", PAPER_TABLE1[noise]))
             print(format_row("  linear mean", np.mean(linear, axis=0) + TRUTH if linear else [np.nan] * 5))
@@ -187,8 +215,10 @@ def main() -> int:
             if groups == 5:
                 unguarded = [r["unguarded"] for r in cell if r["unguarded"] is not None]
                 indefinite = sum(1 for r in cell if r["unguarded_failure"])
-                print(format_row("  linear RMS, unguarded", _common.rms(unguarded))
-                      + f"   (no refusal: {indefinite} not positive definite, {len(unguarded)} solved)")
+                print(
+                    format_row("  linear RMS, unguarded", _common.rms(unguarded))
+                    + f"   (no refusal: {indefinite} not positive definite, {len(unguarded)} solved)"
+                )
             if groups == 8:
                 crb = np.sqrt(np.mean([r["crb_variance"] for r in cell], axis=0))
                 print(format_row("  Cramer-Rao bound", crb))
@@ -217,8 +247,10 @@ def main() -> int:
     used = _common.rms([r["linear"] for r in one_px if r["linear"] is not None])
     raw = _common.rms([r["raw_corner"] for r in one_px if r.get("raw_corner") is not None])
     eigen = _common.rms([r["eigen"] for r in one_px if r.get("eigen") is not None])
-    print(f"  raw pixels / normalised RMS (mean over parameters): {np.mean(raw / used):.1f}x;"
-          f" eigenvalue / minors: {np.mean(eigen / used):.1f}x")
+    print(
+        f"  raw pixels / normalised RMS (mean over parameters): {np.mean(raw / used):.1f}x;"
+        f" eigenvalue / minors: {np.mean(eigen / used):.1f}x"
+    )
 
     print("\nTable 3: angle within a group perturbed, no pixel noise; RMS error (paper / linear / refined)")
     for angles in ANGLE_RANGES:
@@ -241,8 +273,10 @@ def main() -> int:
         solve_times.append(time.perf_counter() - start)
     linear_ms = 1000 * float(np.median(solve_times))
     refine_s = float(np.median([r["refine_s"] for r in one_px if "refine_s" in r]))
-    print(f"\nTiming (one core): linear solve, 8 pairs, median {linear_ms:.3f} ms;"
-          f" refinement 8 groups x 20 points, median {refine_s * 1000:.0f} ms")
+    print(
+        f"\nTiming (one core): linear solve, 8 pairs, median {linear_ms:.3f} ms;"
+        f" refinement 8 groups x 20 points, median {refine_s * 1000:.0f} ms"
+    )
     targets.append(("linear solve median < 1 ms", linear_ms < 1.0))
     targets.append(("refinement median < 0.5 s", refine_s < 0.5))
 

@@ -75,7 +75,9 @@ def checkerboard_stereo(rig, rng):
         model = CameraModel(width_px=512, height_px=512, fu=camera.K[0, 0], fv=camera.K[1, 1], u0=camera.K[0, 2], v0=camera.K[1, 2])
         mount = Mount(rotation_deg=tuple(np.degrees(Rotation.from_matrix(camera.R).as_rotvec())), offset_mm=tuple(camera.centre_mm))
         plane = Plane(name="board", center_mm=(250.0, 0.0, 3600.0), size_mm=(1200.0, 900.0), texture=board)
-        worlds.append(World(seed=int(rng.integers(1000)), camera=model, mount=mount, planes=[plane], photometry=Photometry(read_noise=0.01)))
+        worlds.append(
+            World(seed=int(rng.integers(1000)), camera=model, mount=mount, planes=[plane], photometry=Photometry(read_noise=0.01))
+        )
     renderers = [Renderer(w) for w in worlds]
     object_points = np.zeros((pattern[0] * pattern[1], 3), np.float32)
     object_points[:, :2] = board.inner_corners_mm()
@@ -88,7 +90,9 @@ def checkerboard_stereo(rig, rng):
         centre = np.array([250.0, 0.0, 3600.0]) + rng.uniform([-250, -150, -300], [250, 150, 300])
         corners = []
         for world, renderer in zip(worlds, renderers, strict=True):
-            world.planes = [world.planes[0].model_copy(update={"center_mm": tuple(centre), "rotation_deg": tuple(np.degrees(rotation.as_rotvec()))})]
+            world.planes = [
+                world.planes[0].model_copy(update={"center_mm": tuple(centre), "rotation_deg": tuple(np.degrees(rotation.as_rotvec()))})
+            ]
             image = renderer.render(world)
             found, points = cv2.findChessboardCorners(image, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
             if not found:
@@ -103,8 +107,9 @@ def checkerboard_stereo(rig, rng):
     flags = cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
     _, K_left, d_left, _, _ = cv2.calibrateCamera(objects, seen_left, (512, 512), None, None, flags=flags)
     _, K_right, d_right, _, _ = cv2.calibrateCamera(objects, seen_right, (512, 512), None, None, flags=flags)
-    result = cv2.stereoCalibrate(objects, seen_left, seen_right, K_left, d_left, K_right, d_right, (512, 512),
-                                 flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS)
+    result = cv2.stereoCalibrate(
+        objects, seen_left, seen_right, K_left, d_left, K_right, d_right, (512, 512), flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS
+    )
     return result[1], result[3], result[5], result[6].ravel()
 
 
@@ -135,10 +140,15 @@ def trial(job):
         for name, calibration in candidates:
             lengths = bar_lengths(*calibration, bar_left, bar_right)
             record[f"{motion}.{name}"] = (lengths.mean(), lengths.std(), lengths.min(), lengths.max())
-    estimates = [("es", es.K_left, es.K_right), ("ba", ba.K_left, ba.K_right)] + ([("board", board[0], board[1])] if board is not None else [])
+    estimates = [("es", es.K_left, es.K_right), ("ba", ba.K_left, ba.K_right)] + (
+        [("board", board[0], board[1])] if board is not None else []
+    )
     for name, K_left, K_right in estimates:
         record[f"{name}.f_error"] = (K_left[0, 0] - 1200.0, K_right[0, 0] - 1200.0)
-        record[f"{name}.pp_error"] = (np.linalg.norm(K_left[:2, 2] - rig.left.K[:2, 2]), np.linalg.norm(K_right[:2, 2] - rig.right.K[:2, 2]))
+        record[f"{name}.pp_error"] = (
+            np.linalg.norm(K_left[:2, 2] - rig.left.K[:2, 2]),
+            np.linalg.norm(K_right[:2, 2] - rig.right.K[:2, 2]),
+        )
     return record
 
 
@@ -155,10 +165,14 @@ def main() -> int:
         records = pool.map(trial, jobs, chunksize=1)
     print(f"({time.perf_counter() - started:.0f} s)")
     targets = []
-    print("rows: es = paper 002's evolution strategy, ba = bundle adjustment, board = OpenCV stereoCalibrate on a"
-          " rendered checkerboard, truth = the true calibration (the floor)")
-    print(f"\npaper Table 3 (real data): static mean {PAPER_TABLE3['static mean']} std {PAPER_TABLE3['static std']};"
-          f" moving mean {PAPER_TABLE3['moving mean']} std {PAPER_TABLE3['moving std']} mm")
+    print(
+        "rows: es = paper 002's evolution strategy, ba = bundle adjustment, board = OpenCV stereoCalibrate on a"
+        " rendered checkerboard, truth = the true calibration (the floor)"
+    )
+    print(
+        f"\npaper Table 3 (real data): static mean {PAPER_TABLE3['static mean']} std {PAPER_TABLE3['static std']};"
+        f" moving mean {PAPER_TABLE3['moving mean']} std {PAPER_TABLE3['moving std']} mm"
+    )
     for noise in NOISE_LEVELS:
         cell = [r for r in records if r["noise"] == noise]
         print(f"\nnoise {noise} px: check bar {CHECK_BAR_MM} mm, medians over {len(cell)} seeds (mean, std, min, max in mm)")
@@ -176,11 +190,15 @@ def main() -> int:
                 continue
             f_error = np.median(np.abs([r[f"{name}.f_error"] for r in cell if f"{name}.f_error" in r]), axis=0)
             pp_error = np.median([r[f"{name}.pp_error"] for r in cell if f"{name}.pp_error" in r], axis=0)
-            print(f"  {name}: |f error| left/right {f_error[0]:.2f}/{f_error[1]:.2f} px; principal point error {pp_error[0]:.2f}/{pp_error[1]:.2f} px")
+            print(
+                f"  {name}: |f error| left/right {f_error[0]:.2f}/{f_error[1]:.2f} px; principal point error {pp_error[0]:.2f}/{pp_error[1]:.2f} px"
+            )
         print(f"  moving std / floor: ES {es_std / floor:.3f}, BA {ba_std / floor:.3f}")
         if noise == 0.1:
             targets.append((f"BA moving std {ba_std:.4f} <= 1.05x floor {floor:.4f}", ba_std <= 1.05 * floor))
-            targets.append((f"BA moving |mean - {CHECK_BAR_MM}| = {abs(ba_mean - CHECK_BAR_MM):.4f} < 0.05 mm", abs(ba_mean - CHECK_BAR_MM) < 0.05))
+            targets.append(
+                (f"BA moving |mean - {CHECK_BAR_MM}| = {abs(ba_mean - CHECK_BAR_MM):.4f} < 0.05 mm", abs(ba_mean - CHECK_BAR_MM) < 0.05)
+            )
             targets.append((f"ES moving std {es_std:.4f} <= 1.3x floor", es_std <= 1.3 * floor))
     es_time = float(np.median([r["es_seconds"] for r in records]))
     targets.append((f"ES median {es_time:.1f} s < 10 s (one core per worker)", es_time < 10.0))

@@ -83,7 +83,7 @@ def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | N
     )
 
 
-def distortion_jacobian(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+def distortion_jacobian(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2, 2) derivative of ``distort`` with respect to the ideal coordinates, and
     (N, 2, 4) with respect to (k1, k2, p1, p2), returned as (d_point, d_coefficients)."""
     k1, k2, p1, p2, k3 = _coefficients(distortion)

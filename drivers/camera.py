@@ -34,8 +34,7 @@ class Camera(Protocol):
         """Acquire one new frame (never a stale one)."""
         ...
 
-    def close(self) -> None:
-        ...
+    def close(self) -> None: ...
 
 
 class CameraError(Exception):

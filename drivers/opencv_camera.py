@@ -17,8 +17,13 @@ class OpenCVCamera:
     backend, and a backend that ignores them is reported, not trusted."""
 
     def __init__(
-        self, source: int | str, width: int | None = None, height: int | None = None,
-        exposure: float | None = None, gray: bool = True, camera_id: str | None = None,
+        self,
+        source: int | str,
+        width: int | None = None,
+        height: int | None = None,
+        exposure: float | None = None,
+        gray: bool = True,
+        camera_id: str | None = None,
     ) -> None:
         backend = cv2.CAP_IMAGES if isinstance(source, str) and "%" in source else cv2.CAP_ANY
         self._capture = cv2.VideoCapture(source, backend)

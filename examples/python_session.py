@@ -28,8 +28,10 @@ def main() -> None:
             session.selfcal_group(group.base_mm, group.moves_mm)
     result, _ = calibrate_session(arguments.out)
     sigma_fu = result.std["fu"] if result.std else float("nan")
-    print(f"fu={result.fu:.3f} fv={result.fv:.3f} u0={result.u0:.3f} v0={result.v0:.3f} "
-          f"(1-sigma fu {sigma_fu:.4f}) from {result.frames_used} frames")
+    print(
+        f"fu={result.fu:.3f} fv={result.fv:.3f} u0={result.u0:.3f} v0={result.v0:.3f} "
+        f"(1-sigma fu {sigma_fu:.4f}) from {result.frames_used} frames"
+    )
 
 
 if __name__ == "__main__":

@@ -209,8 +209,13 @@ class Cia402Simulator:
     every 2 ms with the positions (counts, in node order), e.g. a ``WorldLink``."""
 
     def __init__(
-        self, channel: str, node_ids=(1, 2, 3), heartbeat_ms: int = 50, instant: bool = False,
-        travel_counts: tuple[int, int] = (-10_000_000, 10_000_000), listener=None,
+        self,
+        channel: str,
+        node_ids=(1, 2, 3),
+        heartbeat_ms: int = 50,
+        instant: bool = False,
+        travel_counts: tuple[int, int] = (-10_000_000, 10_000_000),
+        listener=None,
     ) -> None:
         self.listener = listener
         self.channel, self.instant, self.heartbeat_ms = channel, instant, heartbeat_ms

@@ -38,8 +38,22 @@ class GrblSimulator(PtyDevice):
         listener: Callable[[np.ndarray], None] | None = None,
     ) -> None:
         super().__init__()
-        self.settings = {0: 10, 1: 25, 10: 1, 11: 0.010, 12: 0.002, 13: 0, 20: int(soft_limits), 21: 1, 22: int(homing),
-                         23: 0, 24: 25.0, 25: 3000.0, 26: 250, 27: 1.0}
+        self.settings = {
+            0: 10,
+            1: 25,
+            10: 1,
+            11: 0.010,
+            12: 0.002,
+            13: 0,
+            20: int(soft_limits),
+            21: 1,
+            22: int(homing),
+            23: 0,
+            24: 25.0,
+            25: 3000.0,
+            26: 250,
+            27: 1.0,
+        }
         for i in range(3):
             self.settings[100 + i] = 250.0
             self.settings[110 + i] = float(max_rate_mm_min[i])
@@ -135,9 +149,7 @@ class GrblSimulator(PtyDevice):
 
     def _soft_reset(self) -> None:
         now = self._now()
-        moving = self.state in ("Run", "Home") or (
-            self.state == "Hold" and self.segment is not None and not self.segment.finished(now)
-        )
+        moving = self.state in ("Run", "Home") or (self.state == "Hold" and self.segment is not None and not self.segment.finished(now))
         if self.segment is not None:
             self.position = self.segment.position(now)
         self.segment, self.queue, self.homing_until = None, [], None
@@ -289,6 +301,8 @@ class GrblSimulator(PtyDevice):
 
     def _advance(self, now: float) -> None:
         segment = self.segment
+        if segment is None:
+            return
         progress = segment.travelled(now)[0] / segment.length if segment.length else 1.0
         if "alarm_mid_move" in self._faults and progress >= self._faults["alarm_mid_move"].get("at", 0.5):
             code = self._faults.pop("alarm_mid_move").get("code", 1)

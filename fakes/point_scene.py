@@ -79,9 +79,7 @@ def random_orthogonal_directions(
     return np.array(directions[:count])
 
 
-def random_plane(
-    rng: np.random.Generator, distance_range_mm: tuple[float, float], max_tilt_deg: float
-) -> tuple[np.ndarray, float]:
+def random_plane(rng: np.random.Generator, distance_range_mm: tuple[float, float], max_tilt_deg: float) -> tuple[np.ndarray, float]:
     """A plane n^T X = d in front of the camera: d drawn from the range, the normal tilted
     from the optical axis by up to ``max_tilt_deg`` about a random axis in the image plane."""
     axis_angle = rng.uniform(0, 2 * np.pi)
@@ -193,11 +191,22 @@ def simulate_motion_set(
         plane = random_plane(rng, distance_range_mm, max_tilt_deg)
         simulated.append(
             simulate_group(
-                K, stage_to_camera, directions * lengths[:, None], plane, image_bounds,
-                points_per_group, noise_px, noise, rng, distortion,
+                K,
+                stage_to_camera,
+                directions * lengths[:, None],
+                plane,
+                image_bounds,
+                points_per_group,
+                noise_px,
+                noise,
+                rng,
+                distortion,
             )
         )
     return SimulatedMotionSet(
-        K=K, stage_to_camera=stage_to_camera, image_bounds=image_bounds, groups=simulated,
+        K=K,
+        stage_to_camera=stage_to_camera,
+        image_bounds=image_bounds,
+        groups=simulated,
         distortion=None if distortion is None else np.asarray(distortion, float),
     )

@@ -68,9 +68,7 @@ class Renderer:
             height, width = world.camera.height_px, world.camera.width_px
             rows = np.minimum(np.arange(0, height + _FOOTPRINT_PITCH, _FOOTPRINT_PITCH), height - 1)
             cols = np.minimum(np.arange(0, width + _FOOTPRINT_PITCH, _FOOTPRINT_PITCH), width - 1)
-            self._coarse_rays = np.concatenate(
-                [self._rays[rows][:, cols].astype(np.float64), np.ones((len(rows), len(cols), 1))], axis=-1
-            )
+            self._coarse_rays = np.concatenate([self._rays[rows][:, cols].astype(np.float64), np.ones((len(rows), len(cols), 1))], axis=-1)
             # Pixel (x, y) sits at coarse coordinate (x, y) / pitch (the last sample is clamped).
             xs = np.minimum(np.arange(width, dtype=np.float32) / _FOOTPRINT_PITCH, len(cols) - 1)
             ys = np.minimum(np.arange(height, dtype=np.float32) / _FOOTPRINT_PITCH, len(rows) - 1)
@@ -184,11 +182,12 @@ def _trilinear(pyramid: NoisePyramid, texel_map: np.ndarray, level: np.ndarray) 
     level = np.clip(level, 0.0, float(top))
     lowest = int(np.floor(level.min()))
     highest = max(int(np.ceil(level.max())), lowest)
-    result = None
+    result: np.ndarray | None = None
     for k in range(lowest, highest + 1):
         weight = np.maximum(np.float32(0.0), np.float32(1.0) - np.abs(level - np.float32(k)))
         # pyrDown keeps even samples: level-0 coordinate x sits at x / 2^k on level k.
         coordinates = texel_map if k == 0 else texel_map * np.float32(0.5**k)
         sampled = cv2.remap(pyramid.levels[k], coordinates, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
         result = weight * sampled if result is None else result + weight * sampled
+    assert result is not None  # the range holds at least one level
     return result

@@ -71,8 +71,14 @@ def paper_rig(baseline_mm: float = 2600.0, distance_mm: float = 3500.0) -> Stere
     return StereoRig(left, right)
 
 
-def wand_trajectory(count: int, seed: int = 0, centre_mm=(250.0, 0.0, 3600.0), spread_mm=(500.0, 300.0, 500.0),
-                    bar_length_mm: float = BAR_LENGTH_MM, rotate: bool = True) -> np.ndarray:
+def wand_trajectory(
+    count: int,
+    seed: int = 0,
+    centre_mm=(250.0, 0.0, 3600.0),
+    spread_mm=(500.0, 300.0, 500.0),
+    bar_length_mm: float = BAR_LENGTH_MM,
+    rotate: bool = True,
+) -> np.ndarray:
     """(count, 3, 3) world positions of A, B, C: a smooth random walk (sums of sinusoids)."""
     rng = np.random.default_rng(seed)
     t = np.linspace(0.0, 1.0, count)
@@ -206,8 +212,9 @@ def fake_wand_cameras(
     return FakeWandCamera(feed, "left"), FakeWandCamera(feed, "right")
 
 
-def stage_carried_wand(positions_mm: np.ndarray, direction=(1.0, 0.3, 0.2), origin_mm=(250.0, 0.0, 3600.0),
-                       bar_length_mm: float = BAR_LENGTH_MM) -> np.ndarray:
+def stage_carried_wand(
+    positions_mm: np.ndarray, direction=(1.0, 0.3, 0.2), origin_mm=(250.0, 0.0, 3600.0), bar_length_mm: float = BAR_LENGTH_MM
+) -> np.ndarray:
     """(N, 3, 3) markers of a wand fixed to a translation stage moved through ``positions_mm``
     (N, 3): the bar keeps its direction, which is a degenerate motion for the calibration
     (it reports it); a rotary axis would be needed to make a stage-carried wand useful."""

@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
-WORLD_SCHEMA_VERSION = 1
+WORLD_SCHEMA_VERSION: Literal[1] = 1
 
 Vector3 = tuple[float, float, float]
 
@@ -78,14 +78,13 @@ class NoiseTexture(_Model):
 
 class CheckerboardTexture(_Model):
     """A checkerboard of ``columns`` x ``rows`` squares (so (columns-1) x (rows-1) inner
-    corners) with a white margin of ``margin_squares``; rendered analytically, so corners
-    are exact. The plane's local origin is the board's centre."""
+    corners); the rest of its plane is ``light``. Rendered analytically, so corners are
+    exact. The plane's local origin is the board's centre."""
 
     kind: Literal["checkerboard"] = "checkerboard"
     square_mm: float = Field(30.0, gt=0)
     columns: int = Field(10, ge=2)
     rows: int = Field(7, ge=2)
-    margin_squares: float = Field(1.0, ge=0)
     dark: float = Field(0.08, ge=0, le=1)
     light: float = Field(0.92, ge=0, le=1)
 

@@ -15,7 +15,9 @@ class WorldLink:
     ``offset_mm + positions * mm_per_unit``, so the fake camera renders from there. A stage
     of fewer than three axes moves the first ones (X, then Y); the rest stay at the offset."""
 
-    def __init__(self, world: World, mm_per_unit: Sequence[float] = (1.0, 1.0, 1.0), offset_mm: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+    def __init__(
+        self, world: World, mm_per_unit: Sequence[float] | np.ndarray = (1.0, 1.0, 1.0), offset_mm: Sequence[float] = (0.0, 0.0, 0.0)
+    ) -> None:
         self.world = world
         self.mm_per_unit = np.asarray(mm_per_unit, float)
         self.offset_mm = np.asarray(offset_mm, float)

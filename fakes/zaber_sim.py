@@ -23,6 +23,7 @@ class _Axis:
         self.limit_max = limit_max
         self.speed, self.acceleration = speed, acceleration
         self.homed = False
+        self.homing = False  # the current move is a homing cycle
         self.move: StraightMove | None = None
         self.flags: set[str] = {"WR"}
 
@@ -40,8 +41,12 @@ class ZaberSimulator(PtyDevice):
     e.g. a ``fakes.world_link.WorldLink``."""
 
     def __init__(
-        self, devices: dict[int, int] | None = None, limit_max: int = 2_000_000, speed: float = 400_000.0,
-        acceleration: float = 4_000_000.0, listener=None,
+        self,
+        devices: dict[int, int] | None = None,
+        limit_max: int = 2_000_000,
+        speed: float = 400_000.0,
+        acceleration: float = 4_000_000.0,
+        listener=None,
     ) -> None:
         super().__init__()
         self.listener = listener
@@ -153,8 +158,12 @@ class ZaberSimulator(PtyDevice):
             self._reply(address, axis, True, busy, flag, "0")
         elif text in ("get maxspeed", "get accel", "get limit.max"):
             first = self.axes[keys[0]]
-            value = {"get maxspeed": first.speed * 1.6384, "get accel": first.acceleration * 1.6384 / 10, "get limit.max": first.limit_max}[text]
-            self._reply(address, axis, True, busy, self._flag(keys), str(int(value)))
+            setting = {
+                "get maxspeed": first.speed * 1.6384,
+                "get accel": first.acceleration * 1.6384 / 10,
+                "get limit.max": first.limit_max,
+            }[text]
+            self._reply(address, axis, True, busy, self._flag(keys), str(int(setting)))
         else:
             self._reply(address, axis, False, busy, self._flag(keys), "BADCOMMAND")
 

@@ -31,10 +31,15 @@ def load_frames(session: SessionDirectory) -> list[CapturedFrame]:
         if record.role == "extra" or record.group is None:
             continue  # frames a script grabbed outside self-calibration groups
         path = session.verify_image(record.image, record.sha256, f"frame {record.index}")
-        frames.append(CapturedFrame(
-            image=read_image(path), stage_position_mm=np.asarray(record.readback_mm, float), group=record.group,
-            role=record.role, name=f"frame {record.index}",
-        ))
+        frames.append(
+            CapturedFrame(
+                image=read_image(path),
+                stage_position_mm=np.asarray(record.readback_mm, float),
+                group=record.group,
+                role=record.role,
+                name=f"frame {record.index}",
+            )
+        )
     return frames
 
 
@@ -65,18 +70,32 @@ def selfcal_result(
         method=method,
         image_size=sequence.image_size,
         K=chosen.K.tolist(),
-        **chosen.as_dict(),
+        fu=chosen.fu,
+        fv=chosen.fv,
+        skew=chosen.skew,
+        u0=chosen.u0,
+        v0=chosen.v0,
         std={name: refined.std[name] for name in PARAMETER_NAMES} if is_refined else None,
         parameter_names=list(refined.std),  # the covariance's order
         covariance=np.asarray(refined.covariance).tolist() if is_refined else None,
         distortion=dict(zip(DISTORTION_NAMES, map(float, refined.distortion), strict=True)) if is_refined else None,
         rms_reprojection_px=refined.rms_px if is_refined else None,
-        frame_rms_px={f.name: f.residual_rms_px for f in sequence.frames if f.used and np.isfinite(f.residual_rms_px)} if is_refined else {},
+        frame_rms_px={f.name: f.residual_rms_px for f in sequence.frames if f.used and np.isfinite(f.residual_rms_px)}
+        if is_refined
+        else {},
         frames_used=sequence.frames_used,
         frames_rejected=sequence.frames_rejected,
         rejected={f.name: f.reason for f in sequence.frames if not f.used},
         messages=sequence.messages,
-        linear=LinearEstimate(K=linear.K.tolist(), **linear.as_dict(), condition_number=linear.condition_number),
+        linear=LinearEstimate(
+            K=linear.K.tolist(),
+            fu=linear.fu,
+            fv=linear.fv,
+            skew=linear.skew,
+            u0=linear.u0,
+            v0=linear.v0,
+            condition_number=linear.condition_number,
+        ),
         stage_to_camera=refined.stage_to_camera.tolist(),
         plan=plan,
         script=script,
@@ -86,9 +105,12 @@ def selfcal_result(
 def export_opencv_yaml(result: SelfcalResult, path: str | Path) -> None:
     """camera_matrix, distortion_coefficients (k1 k2 p1 p2 0) and image size, as
     ``cv2.FileStorage`` writes them, atomically."""
-    write_file_storage_atomic(path, {
-        "image_width": int(result.image_size[0]),
-        "image_height": int(result.image_size[1]),
-        "camera_matrix": result.camera_matrix,
-        "distortion_coefficients": result.distortion_coefficients.reshape(1, 5),
-    })
+    write_file_storage_atomic(
+        path,
+        {
+            "image_width": int(result.image_size[0]),
+            "image_height": int(result.image_size[1]),
+            "camera_matrix": result.camera_matrix,
+            "distortion_coefficients": result.distortion_coefficients.reshape(1, 5),
+        },
+    )

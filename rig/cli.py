@@ -88,8 +88,15 @@ def plan_selfcal_command(
 
 def _progress() -> Progress:
     # Progress is for the person watching, on stderr, so stdout stays data (--json).
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[group]}"),
-                    TimeRemainingColumn(), console=errors, transient=False)
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[group]}"),
+        TimeRemainingColumn(),
+        console=errors,
+        transient=False,
+    )
 
 
 def run_acquisition(config: RigConfig, plan, out: Path, dry_run: bool, resume: bool) -> str:
@@ -131,9 +138,12 @@ def acquire(
     """Run a plan: move, settle, grab and store every frame of it."""
     rig_config = _config(config)
     try:
-        if not resume and plan is None:
+        if resume:
+            loaded = None
+        elif plan is None:
             fail("give the plan to acquire (made by 'rig plan selfcal'), or --resume an existing session")
-        loaded = None if resume else load_plan(plan, rig_config.stage.axes)
+        else:
+            loaded = load_plan(plan, rig_config.stage.axes)
         status = run_acquisition(rig_config, loaded, out, dry_run, resume)
     except USER_ERRORS as error:
         fail(str(error))
@@ -202,7 +212,9 @@ def calibrate(
     for message in result.messages:
         console.print(message, markup=False)
     if result.rms_reprojection_px is not None:
-        console.print(f"RMS reprojection {result.rms_reprojection_px:.3f} px; {result.frames_used} frames used, {result.frames_rejected} rejected")
+        console.print(
+            f"RMS reprojection {result.rms_reprojection_px:.3f} px; {result.frames_used} frames used, {result.frames_rejected} rejected"
+        )
 
 
 # -- the demo ------------------------------------------------------------------------
@@ -233,7 +245,9 @@ def demo(
     camera = simulated_world(config).camera
     truth = {"fu": camera.fu, "fv": camera.fv, "skew": camera.skew, "u0": camera.u0, "v0": camera.v0}
     if as_json:
-        typer.echo(json.dumps({**result.model_dump(mode="json"), "truth": {"K": camera.K.tolist(), **truth}, "session": str(out)}, indent=2))
+        typer.echo(
+            json.dumps({**result.model_dump(mode="json"), "truth": {"K": camera.K.tolist(), **truth}, "session": str(out)}, indent=2)
+        )
         return
     console.print(_intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", result, truth))
     console.print(f"RMS reprojection {result.rms_reprojection_px or 0.0:.3f} px; {result.frames_used} frames used; session kept in {out}")
@@ -267,6 +281,7 @@ def stage_move(
     config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Move to an absolute position (or by a relative one)."""
+
     def move(rig):
         if not rig.stage.status().homed:
             fail("the stage is not homed; run 'rig stage home' first")
@@ -279,8 +294,11 @@ def stage_move(
 def stage_position(config: Path | None = CONFIG_OPTION) -> None:
     """Print the stage's read-back position and state."""
     status = _with_stage(config, lambda rig: rig.stage.status())
-    console.print(f"{np.round(status.position_mm, 4).tolist()} mm, {status.state}, {'homed' if status.homed else 'not homed'}"
-                  + (f", alarm: {status.alarm}" if status.alarm else ""), markup=False)
+    console.print(
+        f"{np.round(status.position_mm, 4).tolist()} mm, {status.state}, {'homed' if status.homed else 'not homed'}"
+        + (f", alarm: {status.alarm}" if status.alarm else ""),
+        markup=False,
+    )
 
 
 @stage_app.command("stop")
@@ -371,6 +389,10 @@ def wand_calibrate(
     for side, K_rows in (("left", result.K_left), ("right", result.K_right)):
         K = np.asarray(K_rows)
         values = {"fu": K[0, 0], "fv": K[1, 1], "u0": K[0, 2], "v0": K[1, 2]}
-        cells = [f"{name} {value:.3f}" + (f" +- {result.std[f'{side}.{name}']:.3f}" if result.std else "") for name, value in values.items()]
+        cells = [
+            f"{name} {value:.3f}" + (f" +- {result.std[f'{side}.{name}']:.3f}" if result.std else "") for name, value in values.items()
+        ]
         console.print(f"{side}: " + "  ".join(cells))
-    console.print(f"T {np.round(result.T_mm, 3).tolist()} mm; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used")
+    console.print(
+        f"T {np.round(result.T_mm, 3).tolist()} mm; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used"
+    )

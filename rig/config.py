@@ -79,7 +79,10 @@ class RigConfig(StrictModel):
         if isinstance(data.get("wand"), dict):
             wand = data["wand"]
             # The wand's pair is always real cameras ('rig wand acquire --dry-run' simulates the whole rig).
-            data["wand"] = {**wand, **{side: _with_driver(wand[side], DEFAULT_WAND_CAMERA_DRIVER) for side in ("left", "right") if side in wand}}
+            data["wand"] = {
+                **wand,
+                **{side: _with_driver(wand[side], DEFAULT_WAND_CAMERA_DRIVER) for side in ("left", "right") if side in wand},
+            }
         return {key: value for key, value in data.items() if value is not None}
 
 

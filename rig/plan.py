@@ -8,6 +8,7 @@ keep travel short. A hand-written plan goes through the same checks on load.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -79,7 +80,7 @@ class PlanError(Exception):
     """A plan that must not be run, with the reason."""
 
 
-def check_plan(plan: Plan, axes: list[AxisConfig]) -> Plan:
+def check_plan(plan: Plan, axes: Sequence[AxisConfig]) -> Plan:
     """Axis names, sizes, orthogonality within 0.5 degrees, every position inside the soft
     limits, and the observability of the whole set; raises PlanError naming the group."""
     names = [a.name for a in axes]
@@ -105,11 +106,11 @@ def check_plan(plan: Plan, axes: list[AxisConfig]) -> Plan:
 
 def _padded(moves: list[list[float]]) -> np.ndarray:
     """Moves as 3-vectors (a stage with fewer axes moves in a subspace of 3-D)."""
-    moves = np.asarray(moves, float)
-    return np.pad(moves, ((0, 0), (0, 3 - moves.shape[1])))
+    array = np.asarray(moves, float)
+    return np.pad(array, ((0, 0), (0, 3 - array.shape[1])))
 
 
-def load_plan(path: str | os.PathLike, axes: list[AxisConfig]) -> Plan:
+def load_plan(path: str | os.PathLike, axes: Sequence[AxisConfig]) -> Plan:
     try:
         plan = Plan.model_validate_json(Path(path).read_text())
     except FileNotFoundError:
@@ -133,7 +134,9 @@ def _random_pair(rng: np.random.Generator, usable: np.ndarray) -> np.ndarray:
     return np.array([first, second / norm])
 
 
-def plan_selfcal(axes: list[AxisConfig], defaults: PlanDefaults, groups: int | None = None, seed: int = 0, candidates: int = 400) -> Plan:
+def plan_selfcal(
+    axes: Sequence[AxisConfig], defaults: PlanDefaults, groups: int | None = None, seed: int = 0, candidates: int = 400
+) -> Plan:
     """The most observable of ``candidates`` random sets of orthogonal pairs, with lengths
     and base positions that keep every position inside the limits (less a margin)."""
     groups = groups or defaults.groups
@@ -165,12 +168,12 @@ def plan_selfcal(axes: list[AxisConfig], defaults: PlanDefaults, groups: int | N
         )
     centre = (low + high) / 2.0
     plan_groups = []
-    for directions in best:
+    for pair in best:
         # The largest length per move (up to max_move_mm) that keeps base, base+m1 and base+m2
         # inside the box when the three points are centred on the box's centre.
         lengths = np.full(2, defaults.max_move_mm)
         for _ in range(60):
-            moves = directions * lengths[:, None]
+            moves = pair * lengths[:, None]
             base = centre - moves.sum(axis=0) / 3.0
             points = np.vstack([base, base + moves])
             if np.all(points >= low - 1e-9) and np.all(points <= high + 1e-9):
@@ -188,7 +191,10 @@ def plan_selfcal(axes: list[AxisConfig], defaults: PlanDefaults, groups: int | N
     dimension = len(axes)
     return Plan(
         axes=[a.name for a in axes],
-        groups=[PlanGroup(base_mm=base[:dimension].round(3).tolist(), moves_mm=moves[:, :dimension].round(3).tolist()) for base, moves in ordered],
+        groups=[
+            PlanGroup(base_mm=base[:dimension].round(3).tolist(), moves_mm=moves[:, :dimension].round(3).tolist())
+            for base, moves in ordered
+        ],
         observability=round(best_figure, 4),
     )
 

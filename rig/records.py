@@ -27,7 +27,7 @@ from rig.plan import Plan
 from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_model_atomic
 from rig.version import __version__
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION: Literal[1] = 1
 Status = Literal["running", "complete", "interrupted", "failed"]
 Matrix = list[list[float]]
 RecordT = TypeVar("RecordT", bound="Record")

@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from drivers.stage import StageError
+from drivers.stage.base import Millimetres
 from rig.config import RigConfig, tomllib
 from rig.hardware import open_rig
 from rig.records import FrameRecord, SessionError
@@ -58,9 +59,7 @@ class Session:
         self.log.info("scripted session started")
         return self
 
-    def __exit__(
-        self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None
-    ) -> bool:
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None) -> None:
         try:
             self._writer.close()
         except OSError as write_error:
@@ -74,7 +73,6 @@ class Session:
             self.directory.update(status=status, reason=f"{kind.__name__}: {error}")
             self.log.error("%s: %s", status, error)
         self._stack.close()
-        return False
 
     # -- steps ------------------------------------------------------------------------
 
@@ -83,13 +81,13 @@ class Session:
         self.rig.stage.home()
         return self.rig.stage.position()
 
-    def move_to(self, position_mm: Sequence[float]) -> np.ndarray:
+    def move_to(self, position_mm: Millimetres) -> np.ndarray:
         self._step += 1
         self._last_target = np.asarray(position_mm, float)
         self._last_read_back = self.rig.stage.move_to(self._last_target)
         return self._last_read_back
 
-    def move_by(self, delta_mm: Sequence[float]) -> np.ndarray:
+    def move_by(self, delta_mm: Millimetres) -> np.ndarray:
         return self.move_to(self.rig.stage.position() + np.asarray(delta_mm, float))
 
     def wait(self, seconds: float) -> None:
@@ -107,7 +105,7 @@ class Session:
         self._index += 1
         return record
 
-    def selfcal_group(self, base_mm: Sequence[float], moves_mm: Sequence[Sequence[float]]) -> None:
+    def selfcal_group(self, base_mm: Millimetres, moves_mm: Sequence[Millimetres]) -> None:
         """A base frame and one frame after each (mutually orthogonal) move from the base."""
         self._group += 1
         base = np.asarray(base_mm, float)
@@ -181,7 +179,9 @@ def load_script(path: str | Path) -> Script:
     except ValidationError as error:
         first = error.errors()[0]
         where = ".".join(str(p) for p in first["loc"])
-        raise SessionError(f"{path}: {where}: {first['msg']} (step types: home, move_to, move_by, wait, grab, repeat, selfcal_group)") from None
+        raise SessionError(
+            f"{path}: {where}: {first['msg']} (step types: home, move_to, move_by, wait, grab, repeat, selfcal_group)"
+        ) from None
 
 
 def run_steps(session: Session, steps: Sequence[Step]) -> None:

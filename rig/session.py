@@ -16,7 +16,7 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -25,6 +25,7 @@ import numpy as np
 
 from drivers.camera import Frame
 from drivers.stage import StageError
+from drivers.stage.base import Millimetres
 from rig.config import RigConfig
 from rig.hardware import Rig
 from rig.plan import Plan, PlanStep
@@ -54,8 +55,12 @@ def create_session(
     session = SessionDirectory(root)
     session.create(
         SessionRecord(
-            dry_run=dry_run, config=config.model_dump(mode="json"), hardware_digest=hardware_digest(config), plan=plan,
-            script=script, frames_planned=len(plan.steps()) if plan else None,
+            dry_run=dry_run,
+            config=config.model_dump(mode="json"),
+            hardware_digest=hardware_digest(config),
+            plan=plan,
+            script=script,
+            frames_planned=len(plan.steps()) if plan else None,
         ),
         resume_hint=", or add --resume to continue it",
     )
@@ -87,6 +92,7 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
 @contextlib.contextmanager
 def signals_raise_interrupted() -> Iterator[None]:
     """SIGTERM (and SIGINT) raise Interrupted in the main thread for the duration."""
+
     def handler(signum: int, frame: FrameType | None) -> None:
         raise Interrupted(signal.Signals(signum).name)
 
@@ -99,16 +105,30 @@ def signals_raise_interrupted() -> Iterator[None]:
 
 
 def frame_record(
-    index: int, step: int, group: int | None, role: str, move: int | None, commanded_mm: Sequence[float],
-    read_back_mm: np.ndarray, frame: Frame,
+    index: int,
+    step: int,
+    group: int | None,
+    role: str,
+    move: int | None,
+    commanded_mm: Millimetres,
+    read_back_mm: np.ndarray,
+    frame: Frame,
 ) -> FrameRecord:
     """One line of frames.jsonl (its sha256 is filled in by the writer)."""
-    return FrameRecord.model_validate({
-        "index": index, "step": step, "group": group, "role": role, "move": move,
-        "commanded_mm": [float(v) for v in commanded_mm], "readback_mm": np.asarray(read_back_mm, float).round(6).tolist(),
-        "camera_id": frame.metadata.get("camera_id"), "timestamp": frame.timestamp_s,
-        "image": f"images/frame_{index:05d}.png",
-    })
+    return FrameRecord.model_validate(
+        {
+            "index": index,
+            "step": step,
+            "group": group,
+            "role": role,
+            "move": move,
+            "commanded_mm": [float(v) for v in commanded_mm],
+            "readback_mm": np.asarray(read_back_mm, float).round(6).tolist(),
+            "camera_id": frame.metadata.get("camera_id"),
+            "timestamp": frame.timestamp_s,
+            "image": f"images/frame_{index:05d}.png",
+        }
+    )
 
 
 class FrameWriter:
@@ -161,7 +181,10 @@ def session_logger(session: SessionDirectory) -> logging.Logger:
 
 
 def acquire(
-    session: SessionDirectory, plan: Plan, rig: Rig, records: list[FrameRecord] | None = None,
+    session: SessionDirectory,
+    plan: Plan,
+    rig: Rig,
+    records: list[FrameRecord] | None = None,
     on_frame: Callable[[int, int, PlanStep], None] | None = None,
 ) -> str:
     """Visit every remaining plan step: move, verify, settle, grab, store. Returns the final
@@ -186,7 +209,14 @@ def acquire(
                     frame = rig.camera.grab()
                     record = frame_record(index, index, step.group, step.role, step.move, step.target_mm, read_back, frame)
                     writer.submit(frame.image, record)
-                    log.info("frame %d group %d %s at %s mm (%.3f s)", index, step.group, step.role, record.readback_mm, time.monotonic() - started)
+                    log.info(
+                        "frame %d group %d %s at %s mm (%.3f s)",
+                        index,
+                        step.group,
+                        step.role,
+                        record.readback_mm,
+                        time.monotonic() - started,
+                    )
                     if on_frame is not None:
                         on_frame(index + 1, len(steps), step)
             finally:

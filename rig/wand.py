@@ -48,7 +48,11 @@ def open_camera_pair(wand: WandConfig | None, dry_run: bool, frames: int, seed: 
 
 
 def acquire_wand(
-    out: str | Path, config: RigConfig, frames: int, dry_run: bool = False, seed: int = 0,
+    out: str | Path,
+    config: RigConfig,
+    frames: int,
+    dry_run: bool = False,
+    seed: int = 0,
     on_frame: Callable[[int, int], None] | None = None,
 ) -> SessionDirectory:
     """Grab ``frames`` pairs while someone waves the wand (or the simulated rig does). A
@@ -77,9 +81,15 @@ def acquire_wand(
 def store_pair(session: SessionDirectory, index: int, left: np.ndarray, right: np.ndarray) -> None:
     names = {side: f"images/{side}_{index:05d}.png" for side in ("left", "right")}
     hashes = {side: write_png_atomic(session.root / names[side], image) for side, image in (("left", left), ("right", right))}
-    session.append(WandFrameRecord(
-        index=index, left_image=names["left"], left_sha256=hashes["left"], right_image=names["right"], right_sha256=hashes["right"],
-    ))
+    session.append(
+        WandFrameRecord(
+            index=index,
+            left_image=names["left"],
+            left_sha256=hashes["left"],
+            right_image=names["right"],
+            right_sha256=hashes["right"],
+        )
+    )
 
 
 def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMethod.BA, yaml_out: str | Path | None = None) -> WandResult:
@@ -97,7 +107,10 @@ def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMeth
     dropped: dict[str, int] = {}
     sizes: set[tuple[int, int]] = set()
     for record in session.wand_frames():
-        for side, image_name, sha256 in (("left", record.left_image, record.left_sha256), ("right", record.right_image, record.right_sha256)):
+        for side, image_name, sha256 in (
+            ("left", record.left_image, record.left_sha256),
+            ("right", record.right_image, record.right_sha256),
+        ):
             image = read_image(session.verify_image(image_name, sha256, f"{side} frame {record.index}"))
             sizes.add((image.shape[1], image.shape[0]))
             labelled, reason = label_markers(detect_blobs(image))
@@ -111,32 +124,43 @@ def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMeth
     size = sizes.pop()
     left, right = np.array(views["left"]), np.array(views["right"])
     result = calibrate_wand(left, right, data.bar_length_mm, size, size, method=method, seed=data.seed or 0)
-    record = WandResult(
-        method=method, image_size=size, bar_length_mm=data.bar_length_mm,
-        K_left=result.K_left.tolist(), K_right=result.K_right.tolist(),
-        distortion_left=result.distortion_left.tolist(), distortion_right=result.distortion_right.tolist(),
-        R=result.R.tolist(), T_mm=result.T.tolist(), std=result.std,
+    calibration = WandResult(
+        method=method,
+        image_size=size,
+        bar_length_mm=data.bar_length_mm,
+        K_left=result.K_left.tolist(),
+        K_right=result.K_right.tolist(),
+        distortion_left=result.distortion_left.tolist(),
+        distortion_right=result.distortion_right.tolist(),
+        R=result.R.tolist(),
+        T_mm=result.T.tolist(),
+        std=result.std,
         parameter_names=list(result.parameter_names),
         covariance=result.covariance.tolist() if result.covariance is not None else None,
         wand_score=result.wand_score,
         rms_reprojection_px=float(np.sqrt(np.mean(result.residuals_px**2) * 2)) if len(result.residuals_px) else None,
-        frames=len(left), frames_used=result.frames_used, markers_dropped=dropped,
+        frames=len(left),
+        frames_used=result.frames_used,
+        markers_dropped=dropped,
     )
-    record.save(session.root / "wand_calibration.json")
+    calibration.save(session.root / "wand_calibration.json")
     if yaml_out is not None:
-        export_stereo_yaml(record, yaml_out)
-    return record
+        export_stereo_yaml(calibration, yaml_out)
+    return calibration
 
 
 def export_stereo_yaml(result: WandResult, path: str | Path) -> None:
     """K1, D1, K2, D2, R, T as ``cv2.stereoCalibrate`` users keep them (FileStorage YAML)."""
-    write_file_storage_atomic(path, {
-        "image_width": int(result.image_size[0]),
-        "image_height": int(result.image_size[1]),
-        "K1": np.asarray(result.K_left, float),
-        "K2": np.asarray(result.K_right, float),
-        "R": np.asarray(result.R, float),
-        "D1": np.array([[*result.distortion_left, 0.0, 0.0, 0.0]]),
-        "D2": np.array([[*result.distortion_right, 0.0, 0.0, 0.0]]),
-        "T": np.asarray(result.T_mm, float).reshape(3, 1),
-    })
+    write_file_storage_atomic(
+        path,
+        {
+            "image_width": int(result.image_size[0]),
+            "image_height": int(result.image_size[1]),
+            "K1": np.asarray(result.K_left, float),
+            "K2": np.asarray(result.K_right, float),
+            "R": np.asarray(result.R, float),
+            "D1": np.array([[*result.distortion_left, 0.0, 0.0, 0.0]]),
+            "D2": np.array([[*result.distortion_right, 0.0, 0.0, 0.0]]),
+            "T": np.asarray(result.T_mm, float).reshape(3, 1),
+        },
+    )

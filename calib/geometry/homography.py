@@ -57,15 +57,11 @@ def fit_homography(
         raise ValueError(f"src has {len(src)} points but dst has {len(dst)}")
     finite = np.isfinite(src).all(axis=1) & np.isfinite(dst).all(axis=1)
     if finite.sum() < MIN_CORRESPONDENCES:
-        raise CalibrationError(
-            f"a homography needs at least {MIN_CORRESPONDENCES} correspondences, got {int(finite.sum())}"
-        )
+        raise CalibrationError(f"a homography needs at least {MIN_CORRESPONDENCES} correspondences, got {int(finite.sum())}")
     inliers = finite.copy()
     if robust:
         cv2.setRNGSeed(seed)
-        _, mask = cv2.findHomography(
-            src[finite], dst[finite], cv2.USAC_MAGSAC, inlier_threshold_px, maxIters=10000, confidence=0.999
-        )
+        _, mask = cv2.findHomography(src[finite], dst[finite], cv2.USAC_MAGSAC, inlier_threshold_px, maxIters=10000, confidence=0.999)
         if mask is None:
             raise CalibrationError("no homography is consistent with the matches (MAGSAC found none)")
         inliers[np.flatnonzero(finite)] = mask.ravel().astype(bool)

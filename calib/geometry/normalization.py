@@ -11,9 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def normalizing_transform(
-    image_size: tuple[float, float], image_center: tuple[float, float] | None = None
-) -> np.ndarray:
+def normalizing_transform(image_size: tuple[float, float], image_center: tuple[float, float] | None = None) -> np.ndarray:
     """(3, 3) N with N @ m = the normalised homogeneous pixel m.
 
     ``image_size`` is (width, height) in pixels. ``image_center`` defaults to the centre of
@@ -28,4 +26,3 @@ def normalizing_transform(
     cx, cy = image_center
     scale = 2.0 / max(width, height)
     return np.array([[scale, 0.0, -scale * cx], [0.0, scale, -scale * cy], [0.0, 0.0, 1.0]])
-

@@ -26,7 +26,7 @@ def skew_matrix(t: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
 
 
-def triangulate(K_left, K_right, R, T, left, right) -> np.ndarray:
+def triangulate(K_left: np.ndarray, K_right: np.ndarray, R: np.ndarray, T: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """(N, 3) points in the left camera's frame from (N, 2) pixels (linear, cv2)."""
     P_left = K_left @ np.hstack([np.eye(3), np.zeros((3, 1))])
     P_right = K_right @ np.hstack([R, np.asarray(T, float).reshape(3, 1)])
@@ -34,7 +34,9 @@ def triangulate(K_left, K_right, R, T, left, right) -> np.ndarray:
     return (homogeneous[:3] / homogeneous[3]).T
 
 
-def pose_from_essential(E: np.ndarray, K_left, K_right, left, right) -> tuple[np.ndarray, np.ndarray]:
+def pose_from_essential(
+    E: np.ndarray, K_left: np.ndarray, K_right: np.ndarray, left: np.ndarray, right: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(R, T) with |T| = 1 from E by SVD (equation (11)): of the four candidates, the one
     that puts the most triangulated points in front of both cameras (cheirality)."""
     U, _, Vt = np.linalg.svd(E)
@@ -43,7 +45,8 @@ def pose_from_essential(E: np.ndarray, K_left, K_right, left, right) -> tuple[np
     if np.linalg.det(Vt) < 0:
         Vt = -Vt
     Z = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    best, best_count = None, -1
+    best: tuple[np.ndarray, np.ndarray] = (U @ Z @ Vt, U[:, 2])
+    best_count = -1
     # A spread sample of points decides the sign ambiguity as well as all of them would.
     sample = np.linspace(0, len(left) - 1, min(len(left), 24)).astype(int)
     left, right = np.asarray(left)[sample], np.asarray(right)[sample]

@@ -128,9 +128,7 @@ def _as_groups(groups: Sequence[Sequence[np.ndarray]]) -> list[np.ndarray]:
     stacked = [np.asarray(g, dtype=float) for g in groups]
     for number, g in enumerate(stacked, start=1):
         if g.ndim != 3 or g.shape[1:] != (3, 3) or g.shape[0] not in (2, 3):
-            raise ValueError(
-                f"group {number} must hold 2 or 3 homographies of shape (3, 3), got shape {g.shape}"
-            )
+            raise ValueError(f"group {number} must hold 2 or 3 homographies of shape (3, 3), got shape {g.shape}")
         if not np.all(np.isfinite(g)):
             raise ValueError(f"group {number} has a homography with NaN or infinite entries")
     return stacked

@@ -56,7 +56,7 @@ def symmetric_from_coordinates(c: np.ndarray) -> np.ndarray:
 def group_pair_indices(group_sizes: Sequence[int]) -> list[tuple[int, int, int]]:
     """(group, first, second) for every orthogonal pair: a group of two gives one pair,
     a group of three mutually orthogonal translations gives three (paper 000, 3.2.1)."""
-    pairs = []
+    pairs: list[tuple[int, int, int]] = []
     for group, size in enumerate(group_sizes):
         if size not in (2, 3):
             raise ValueError(f"group {group + 1} has {size} translations; a group has 2 or 3")
@@ -149,9 +149,7 @@ def figure_and_rank(singular_values: np.ndarray, rank_tol: float) -> tuple[float
     return float(padded[REQUIRED_RANK - 1] / padded[0]), rank
 
 
-def observability(
-    groups: Sequence[np.ndarray], orthogonality_tol_deg: float = 0.5, rank_tol: float = 1e-6
-) -> Observability:
+def observability(groups: Sequence[np.ndarray], orthogonality_tol_deg: float = 0.5, rank_tol: float = 1e-6) -> Observability:
     """Proposition 2 for stage directions: ``groups`` is a sequence of (2, 3) or (3, 3)
     arrays, the translation directions (any length, stage coordinates) of each group.
 

@@ -47,9 +47,14 @@ class TranslationGroup(Protocol):
     ``moves_mm`` (M, 3) the stage moves from the base position, in stage axes, mm.
     """
 
-    base_points: np.ndarray
-    moved_points: np.ndarray
-    moves_mm: np.ndarray
+    @property
+    def base_points(self) -> np.ndarray: ...
+
+    @property
+    def moved_points(self) -> np.ndarray: ...
+
+    @property
+    def moves_mm(self) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -219,10 +224,7 @@ def _rotation_from_foes(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarra
 
 def fit_group_homographies(groups: Sequence[TranslationGroup], robust: bool = False) -> list[list[np.ndarray]]:
     """The base->moved homography of every moved frame of every group."""
-    return [
-        [fit_homography(g.base_points, moved, robust=robust).H for moved in g.moved_points]
-        for g in groups
-    ]
+    return [[fit_homography(g.base_points, moved, robust=robust).H for moved in g.moved_points] for g in groups]
 
 
 def initial_parameters(
@@ -333,9 +335,7 @@ def _covariance(jacobian: scipy.sparse.csr_matrix, variance: float, count: int, 
     try:
         factor = scipy.linalg.cho_factor(reduced)
     except np.linalg.LinAlgError as error:
-        raise CalibrationError(
-            "the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns"
-        ) from error
+        raise CalibrationError("the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns") from error
     selector = np.zeros((point_start, count))
     selector[:count, :count] = np.eye(count)
     inverse_columns = scipy.linalg.cho_solve(factor, selector)[:count]
@@ -387,8 +387,14 @@ def refine(
         x0 = initial_parameters(observations, homographies, seed_K, with_distortion)
     seed_residuals = _residuals(x0, layout)
     result = least_squares(
-        _residuals, x0, jac=_jacobian, method="trf", x_scale="jac", args=(layout,),
-        xtol=1e-10, ftol=1e-10,
+        _residuals,
+        x0,
+        jac=_jacobian,
+        method="trf",
+        x_scale="jac",
+        args=(layout,),
+        xtol=1e-10,
+        ftol=1e-10,
         # lsmr's default tolerances (1e-6) leave the trust-region steps inexact: measured,
         # with distortion on, 109 iterations and a higher final cost instead of 4.
         tr_options={"atol": 1e-12, "btol": 1e-12},

@@ -169,7 +169,9 @@ def calibrate_sequence(
         except DegenerateMotionError as error:
             raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
         observations = [t.observations() for t in accepted.values()]
-        refined = refine(observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()])
+        refined = refine(
+            observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()]
+        )
         if not _reject_inconsistent_frames(refined, accepted, reports):
             break
     # Second pass: track again through the refined model of each move, which removes the
@@ -178,7 +180,9 @@ def calibrate_sequence(
     for index, tracks in enumerate(accepted.values()):
         tracks.retrack(refined, index, image_size)
     refined = refine(
-        [t.observations() for t in accepted.values()], seed=refined, with_distortion=with_distortion,
+        [t.observations() for t in accepted.values()],
+        seed=refined,
+        with_distortion=with_distortion,
         homographies=[t.homographies for t in accepted.values()],
     )
     for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
@@ -188,7 +192,11 @@ def calibrate_sequence(
         messages.insert(0, summary)
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
     return SequenceCalibration(
-        linear=linear, refined=refined, frames=list(reports.values()), messages=messages, groups_used=list(accepted),
+        linear=linear,
+        refined=refined,
+        frames=list(reports.values()),
+        messages=messages,
+        groups_used=list(accepted),
         image_size=image_size,
     )
 
@@ -209,8 +217,14 @@ class _GroupTracks:
 
     def subset(self, keep: list[int]) -> _GroupTracks:
         return _GroupTracks(
-            self.base_name, self.base_features, self.base_points, [self.names[i] for i in keep], self.moves_mm[keep],
-            self.moved_points[keep], [self.homographies[i] for i in keep], [self.moved_features[i] for i in keep],
+            self.base_name,
+            self.base_features,
+            self.base_points,
+            [self.names[i] for i in keep],
+            self.moves_mm[keep],
+            self.moved_points[keep],
+            [self.homographies[i] for i in keep],
+            [self.moved_features[i] for i in keep],
         )
 
     def retrack(self, solution, group_index: int, image_size: tuple[int, int]) -> None:
@@ -277,8 +291,14 @@ def _track_group(base, moves, moves_mm, reports, image_size, max_tracks: int) ->
     if not kept:
         return None
     return _GroupTracks(
-        base.name, base_features, corners, [moves[i].name for i, _, _ in kept], moves_mm[[i for i, _, _ in kept]],
-        np.array([t.moved_points for _, t, _ in kept]), [t.homography for _, t, _ in kept], [f for _, _, f in kept],
+        base.name,
+        base_features,
+        corners,
+        [moves[i].name for i, _, _ in kept],
+        moves_mm[[i for i, _, _ in kept]],
+        np.array([t.moved_points for _, t, _ in kept]),
+        [t.homography for _, t, _ in kept],
+        [f for _, _, f in kept],
     )
 
 
@@ -306,7 +326,9 @@ def _model_map(solution, group_index: int, move_mm: np.ndarray, image_size: tupl
 def _reject_inconsistent_frames(refined, accepted: dict[int, _GroupTracks], reports) -> bool:
     """Reject the frames whose reprojection error marks them as not a pure translation by
     their recorded move; True when any was rejected (the solve is then repeated)."""
-    per_frame = [(group, position, rms) for group, values in zip(accepted, refined.frame_rms_px, strict=True) for position, rms in enumerate(values)]
+    per_frame = [
+        (group, position, rms) for group, values in zip(accepted, refined.frame_rms_px, strict=True) for position, rms in enumerate(values)
+    ]
     median = float(np.median([rms for _, _, rms in per_frame]))
     limit = max(OUTLIER_FRAME_FACTOR * median, OUTLIER_FRAME_FLOOR_PX)
     changed = False

@@ -59,7 +59,7 @@ def describe(image: np.ndarray, max_features: int = 1500) -> FrameFeatures:
     gray = to_gray8(image)
     scale = min(1.0, COARSE_SIDE_PX / max(gray.shape))
     small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    keypoints, descriptors = cv2.SIFT_create(nfeatures=max_features).detectAndCompute(small, None)
+    keypoints, descriptors = cv2.SIFT.create(nfeatures=max_features).detectAndCompute(small, None)
     if descriptors is None:
         return FrameFeatures(gray, np.empty((0, 2)), np.empty((0, 128), np.float32), scale)
     points = np.array([k.pt for k in keypoints], dtype=np.float64)
@@ -111,9 +111,7 @@ class FrameTracks:
     rms_px: float
 
 
-def track(
-    base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb_px: float = 0.1, outlier_px: float = 3.0
-) -> FrameTracks:
+def track(base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb_px: float = 0.1, outlier_px: float = 3.0) -> FrameTracks:
     """Track the base ``corners`` into the moved frame (see the module's two stages)."""
     H, tentative, coarse_inliers = coarse_homography(base, moved)
     height, width = base.gray.shape
@@ -121,7 +119,9 @@ def track(
     for _ in range(2):
         warped = cv2.warpPerspective(moved.gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=2, criteria=LK_CRITERIA)
-        backward, back_status, _ = cv2.calcOpticalFlowPyrLK(warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=2, criteria=LK_CRITERIA)
+        backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
+            warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=2, criteria=LK_CRITERIA
+        )
         disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
         good = (status.ravel() == 1) & (back_status.ravel() == 1) & (disagreement < max_fb_px)
         if good.sum() < 4:
@@ -136,8 +136,13 @@ def track(
 
 
 def track_through_map(
-    base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, map_x: np.ndarray, map_y: np.ndarray,
-    max_fb_px: float = 0.1, max_residual_px: float = 1.0,
+    base: FrameFeatures,
+    moved: FrameFeatures,
+    corners: np.ndarray,
+    map_x: np.ndarray,
+    map_y: np.ndarray,
+    max_fb_px: float = 0.1,
+    max_residual_px: float = 1.0,
 ) -> np.ndarray:
     """Re-track base ``corners`` through a dense model of the motion.
 
@@ -150,11 +155,15 @@ def track_through_map(
     warped = cv2.remap(moved.gray, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     start = corners.astype(np.float32).reshape(-1, 1, 2)
     forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=1, criteria=LK_CRITERIA)
-    backward, back_status, _ = cv2.calcOpticalFlowPyrLK(warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=1, criteria=LK_CRITERIA)
+    backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
+        warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=1, criteria=LK_CRITERIA
+    )
     residual = (forward - start).reshape(-1, 2)
     disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
     good = (
-        (status.ravel() == 1) & (back_status.ravel() == 1) & (disagreement < max_fb_px)
+        (status.ravel() == 1)
+        & (back_status.ravel() == 1)
+        & (disagreement < max_fb_px)
         & (np.linalg.norm(residual, axis=1) < max_residual_px)
     )
     query = forward.reshape(1, -1, 2)

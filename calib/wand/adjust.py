@@ -107,7 +107,14 @@ def _angles(direction: np.ndarray) -> np.ndarray:
     return np.column_stack([np.arccos(np.clip(d[:, 2], -1, 1)), np.arctan2(d[:, 1], d[:, 0])])
 
 
-def adjust(left: np.ndarray, right: np.ndarray, bar_length_mm: float, seed: WandSolution, with_distortion: bool = False, b_fraction: float | None = None) -> WandAdjustment:
+def adjust(
+    left: np.ndarray,
+    right: np.ndarray,
+    bar_length_mm: float,
+    seed: WandSolution,
+    with_distortion: bool = False,
+    b_fraction: float | None = None,
+) -> WandAdjustment:
     """Refine the rig from ``seed`` on (N, 3, 2) labelled views (NaN where a marker is unseen;
     frames need A and C in both views to be seeded)."""
     left, right = np.asarray(left, float), np.asarray(right, float)
@@ -120,7 +127,9 @@ def adjust(left: np.ndarray, right: np.ndarray, bar_length_mm: float, seed: Wand
     if b_fraction is None:
         B = triangulate(seed.K_left, seed.K_right, seed.R, seed.T, np.nan_to_num(left[:, 1]), np.nan_to_num(right[:, 1]))
         seen_b = np.isfinite(left[:, 1]).all(axis=1) & np.isfinite(right[:, 1]).all(axis=1)
-        b_fraction = float(np.median(np.linalg.norm(B - A, axis=1)[seen_b] / np.linalg.norm(C - A, axis=1)[seen_b])) if seen_b.any() else 2.0 / 3.0
+        b_fraction = (
+            float(np.median(np.linalg.norm(B - A, axis=1)[seen_b] / np.linalg.norm(C - A, axis=1)[seen_b])) if seen_b.any() else 2.0 / 3.0
+        )
 
     def camera(K):
         return [K[0, 0], K[1, 1], K[0, 2], K[1, 2]] + ([0.0, 0.0] if with_distortion else [])
@@ -128,8 +137,16 @@ def adjust(left: np.ndarray, right: np.ndarray, bar_length_mm: float, seed: Wand
     poses = np.column_stack([A, _angles(C - A)])
     x0 = np.concatenate([camera(seed.K_left), camera(seed.K_right), cv2.Rodrigues(seed.R)[0].ravel(), seed.T, [b_fraction], poses.ravel()])
     model = _Model(left, right, bar_length_mm, with_distortion)
-    result = least_squares(model.residuals, x0, jac_sparsity=model.sparsity(), x_scale="jac", method="trf",
-                           xtol=1e-12, ftol=1e-12, tr_options={"atol": 1e-12, "btol": 1e-12})
+    result = least_squares(
+        model.residuals,
+        x0,
+        jac_sparsity=model.sparsity(),
+        x_scale="jac",
+        method="trf",
+        xtol=1e-12,
+        ftol=1e-12,
+        tr_options={"atol": 1e-12, "btol": 1e-12},
+    )
     left_cam, right_cam, dist_left, dist_right, rotvec, T, fraction, _ = model.unpack(result.x)
     R, _ = cv2.Rodrigues(rotvec)
     seen = np.concatenate([np.repeat(model.seen_left.reshape(-1), 2), np.repeat(model.seen_right.reshape(-1), 2)])
@@ -149,6 +166,17 @@ def adjust(left: np.ndarray, right: np.ndarray, bar_length_mm: float, seed: Wand
     def K(cam):
         return np.array([[cam[0], 0.0, cam[2]], [0.0, cam[1], cam[3]], [0.0, 0.0, 1.0]])
 
-    return WandAdjustment(K(left_cam), K(right_cam), dist_left, dist_right, R, T, float(fraction), std,
-                          float(np.sqrt(np.mean(residuals.reshape(-1, 2) ** 2) * 2)), residuals.reshape(-1, 2),
-                          tuple(names), covariance)
+    return WandAdjustment(
+        K(left_cam),
+        K(right_cam),
+        dist_left,
+        dist_right,
+        R,
+        T,
+        float(fraction),
+        std,
+        float(np.sqrt(np.mean(residuals.reshape(-1, 2) ** 2) * 2)),
+        residuals.reshape(-1, 2),
+        tuple(names),
+        covariance,
+    )

@@ -71,14 +71,39 @@ def calibrate(
     if complete.sum() < 8:
         raise CalibrationError(f"only {int(complete.sum())} frames show all three markers in both cameras; at least 8 are needed")
     check_wand_motion(left, right, image_size_left, image_size_right)
-    es = evolve_principal_points(left[complete], right[complete], bar_length_mm, image_size_left, image_size_right,
-                                 EvolutionSettings(seed=seed))
+    es = evolve_principal_points(
+        left[complete], right[complete], bar_length_mm, image_size_left, image_size_right, EvolutionSettings(seed=seed)
+    )
     if method is WandMethod.ES:
         solution = es.solution
-        return WandCalibration(solution.K_left, solution.K_right, solution.R, solution.T, np.zeros(2), np.zeros(2), {},
-                               np.empty((0, 2)), wand_score(solution.K_left, solution.K_right, solution.R, solution.T, left, right),
-                               method.value, int(complete.sum()), es.cost)
+        return WandCalibration(
+            solution.K_left,
+            solution.K_right,
+            solution.R,
+            solution.T,
+            np.zeros(2),
+            np.zeros(2),
+            {},
+            np.empty((0, 2)),
+            wand_score(solution.K_left, solution.K_right, solution.R, solution.T, left, right),
+            method.value,
+            int(complete.sum()),
+            es.cost,
+        )
     refined = adjust(left, right, bar_length_mm, es.solution, with_distortion=with_distortion)
-    return WandCalibration(refined.K_left, refined.K_right, refined.R, refined.T, refined.distortion_left, refined.distortion_right,
-                           refined.std, refined.residuals_px, wand_score(refined.K_left, refined.K_right, refined.R, refined.T, left, right),
-                           method.value, len(left), es.cost, refined.parameter_names, refined.covariance)
+    return WandCalibration(
+        refined.K_left,
+        refined.K_right,
+        refined.R,
+        refined.T,
+        refined.distortion_left,
+        refined.distortion_right,
+        refined.std,
+        refined.residuals_px,
+        wand_score(refined.K_left, refined.K_right, refined.R, refined.T, left, right),
+        method.value,
+        len(left),
+        es.cost,
+        refined.parameter_names,
+        refined.covariance,
+    )

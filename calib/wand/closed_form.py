@@ -54,15 +54,15 @@ def focal_from_semi_calibrated(G: np.ndarray, nominal_focal_px: float = 1000.0, 
         (a * v1 * v2 * (1 - u1**2) + b * u1 * u2 * (1 - v2**2), u1 * v2 * common),
     ]
     estimates = [-c / k for k, c in linear if abs(k) > singular_tol and -c / k > 0]
-    singular = SingularConfigurationError(
+    not_determined = SingularConfigurationError(
         "the focal length is not determined by the fundamental matrix for this rig (Sturm's singular case: the optical"
         " axes meet at a point equidistant from both cameras, or are parallel); tilt or move one camera"
     )
     if max(abs(quartic), abs(quadratic), abs(constant)) < singular_tol:
-        raise singular
+        raise not_determined
     roots = [r.real for r in np.roots([quartic, quadratic, constant]) if abs(r.imag) <= 1e-9 * max(abs(r), 1.0) and r.real > singular_tol]
     if not roots:
-        raise singular
+        raise not_determined
     if estimates:
         reference = float(np.mean(estimates))
         best = min(roots, key=lambda r: abs(r - reference))
@@ -91,7 +91,12 @@ class WandSolution:
 
 
 def solve_for_principal_points(
-    left: np.ndarray, right: np.ndarray, principal_left, principal_right, bar_length_mm: float, F: np.ndarray | None = None,
+    left: np.ndarray,
+    right: np.ndarray,
+    principal_left,
+    principal_right,
+    bar_length_mm: float,
+    F: np.ndarray | None = None,
 ) -> WandSolution:
     """Equations (7)-(17) for a candidate principal-point pair.
 

@@ -27,17 +27,17 @@ from calib.wand.closed_form import WandSolution, solve_for_principal_points
 @dataclass(frozen=True)
 class EvolutionSettings:
     population: int = 30
-    grid_best: int = 10            # NP1: the best of the coarse grid enter the population
-    grid_points: int = 3           # per dimension of the coarse grid (3^4 = 81 candidates)
-    max_offset_px: float = 30.0    # T_max: half-width of the search hypercube
+    grid_best: int = 10  # NP1: the best of the coarse grid enter the population
+    grid_points: int = 3  # per dimension of the coarse grid (3^4 = 81 candidates)
+    max_offset_px: float = 30.0  # T_max: half-width of the search hypercube
     shift_threshold_px: float = 2.0  # t: best moved further than this -> re-centre H
     mutation_amplitude_px: float = 8.0  # h0
     rho: float = 0.85 ** (1 / 4)
     improvement_threshold: float = 0.2  # J above this protects a child
-    protected: int = 4             # N: children protected by distance and fitness rank
-    subset_fraction: float = 0.5   # wand frames evaluated per generation
+    protected: int = 4  # N: children protected by distance and fitness rank
+    subset_fraction: float = 0.5  # wand frames evaluated per generation
     generations: int = 200
-    patience: int = 25             # stop after this many generations without improvement
+    patience: int = 25  # stop after this many generations without improvement
     seed: int = 0
 
 
@@ -79,13 +79,19 @@ def _fitness(costs: np.ndarray) -> np.ndarray:
 
 
 def evolve_principal_points(
-    left: np.ndarray, right: np.ndarray, bar_length_mm: float, image_size_left: tuple[int, int],
-    image_size_right: tuple[int, int], settings: EvolutionSettings = EvolutionSettings(),
+    left: np.ndarray,
+    right: np.ndarray,
+    bar_length_mm: float,
+    image_size_left: tuple[int, int],
+    image_size_right: tuple[int, int],
+    settings: EvolutionSettings = EvolutionSettings(),
 ) -> EvolutionResult:
     """Search the principal-point pair minimising equation (17) on (N, 3, 2) labelled views."""
     rng = np.random.default_rng(settings.seed)
     left, right = np.asarray(left, float), np.asarray(right, float)
-    centre = np.array([(image_size_left[0] - 1) / 2, (image_size_left[1] - 1) / 2, (image_size_right[0] - 1) / 2, (image_size_right[1] - 1) / 2])
+    centre = np.array(
+        [(image_size_left[0] - 1) / 2, (image_size_left[1] - 1) / 2, (image_size_right[0] - 1) / 2, (image_size_right[1] - 1) / 2]
+    )
     evaluator = _Evaluator(left, right, bar_length_mm)
     subset_size = max(8, round(settings.subset_fraction * len(left)))
 
@@ -126,7 +132,7 @@ def evolve_principal_points(
         current_best = children[np.argmax(child_fit)] if child_fit.max() > parent_fit.max() else population[np.argmax(parent_fit)]
         distance = np.linalg.norm(children - current_best, axis=1)
         rank_sum = np.argsort(np.argsort(distance)) + np.argsort(np.argsort(child_fit))
-        protected[np.argsort(rank_sum)[-settings.protected:]] = True
+        protected[np.argsort(rank_sum)[-settings.protected :]] = True
         above = (child_fit > child_fit.mean()) & (distance > distance.mean())
         protected |= above
         keep_child = wins | protected

@@ -11,11 +11,11 @@ import numpy as np
 
 @dataclass(frozen=True)
 class MarkerSettings:
-    threshold_fraction: float = 0.4   # of the range between background and the brightest pixel
+    threshold_fraction: float = 0.4  # of the range between background and the brightest pixel
     min_area_px: int = 4
     max_area_px: int = 2000
-    min_fill: float = 0.55            # blob area over the area of its bounding circle: round blobs only
-    collinearity_px: float = 1.5      # B's distance from the line AC, plus 1% of |AC|
+    min_fill: float = 0.55  # blob area over the area of its bounding circle: round blobs only
+    collinearity_px: float = 1.5  # B's distance from the line AC, plus 1% of |AC|
     ratio_range: tuple[float, float] = (1.4, 2.8)  # AB / BC (about 2)
 
 

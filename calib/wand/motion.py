@@ -19,7 +19,9 @@ def _common_point(starts: np.ndarray, ends: np.ndarray, size: tuple[int, int]) -
     lines /= np.linalg.norm(lines, axis=1, keepdims=True)
     _, singular, vt = np.linalg.svd(lines)
     point = vt[-1]
-    return float(singular[-1] / singular[0]), np.array([point[0] / scale + centre[0] * point[2], point[1] / scale + centre[1] * point[2], point[2]])
+    return float(singular[-1] / singular[0]), np.array(
+        [point[0] / scale + centre[0] * point[2], point[1] / scale + centre[1] * point[2], point[2]]
+    )
 
 
 def check_wand_motion(left: np.ndarray, right: np.ndarray, image_size_left, image_size_right, tol: float = 0.02) -> None:

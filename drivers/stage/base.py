@@ -15,6 +15,9 @@ from drivers.stage.errors import LimitViolation, MotionIncomplete, NotHomedError
 if TYPE_CHECKING:
     from typing_extensions import Self
 
+# A position or move in millimetres, one value per axis.
+Millimetres = Sequence[float] | np.ndarray
+
 
 @dataclass(frozen=True)
 class AxisLimits:
@@ -55,7 +58,10 @@ def trapezoid_time_s(distance_mm: float, speed_mm_s: float, acceleration_mm_s2: 
 
 
 def straight_move_time_s(
-    start_mm: np.ndarray, target_mm: np.ndarray, speeds_mm_s: np.ndarray, accelerations_mm_s2: np.ndarray,
+    start_mm: np.ndarray,
+    target_mm: np.ndarray,
+    speeds_mm_s: np.ndarray,
+    accelerations_mm_s2: np.ndarray,
     feed_mm_s: float | None = None,
 ) -> float:
     """Time of a coordinated straight move whose speed and acceleration along the path are
@@ -108,9 +114,9 @@ class Stage(Protocol):
 
     def home(self) -> None: ...
 
-    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray: ...
+    def move_to(self, position_mm: Millimetres, wait: bool = True) -> np.ndarray: ...
 
-    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray: ...
+    def move_by(self, delta_mm: Millimetres, wait: bool = True) -> np.ndarray: ...
 
     def position(self) -> np.ndarray: ...
 
@@ -186,7 +192,7 @@ class StageBase(ABC):
 
     # -- what every driver shares -----------------------------------------------------
 
-    def move_to(self, position_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+    def move_to(self, position_mm: Millimetres, wait: bool = True) -> np.ndarray:
         """Move to an absolute position (mm); returns the read-back once done (the target
         itself when ``wait`` is False)."""
         target = np.asarray(position_mm, dtype=float)
@@ -200,7 +206,7 @@ class StageBase(ABC):
             return target
         return self._complete_move(target, move_timeout_s(expected_s))
 
-    def move_by(self, delta_mm: Sequence[float], wait: bool = True) -> np.ndarray:
+    def move_by(self, delta_mm: Millimetres, wait: bool = True) -> np.ndarray:
         """Move relative to the current read-back, sent as an absolute target."""
         return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
 

@@ -11,6 +11,7 @@ Objects are accessed by SDO, which every drive supports whatever its PDO mapping
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import threading
 import time
@@ -83,8 +84,14 @@ class Cia402Stage(StageBase):
     generic one shipped here when None."""
 
     def __init__(
-        self, bus: can.BusABC | dict, axes: Sequence[Cia402Axis], eds: str | Path | None = None,
-        heartbeat_ms: int = 50, settle_s: float = 0.05, tolerance_mm: float = 0.002, sdo_timeout_s: float = 0.3,
+        self,
+        bus: can.BusABC | dict,
+        axes: Sequence[Cia402Axis],
+        eds: str | Path | None = None,
+        heartbeat_ms: int = 50,
+        settle_s: float = 0.05,
+        tolerance_mm: float = 0.002,
+        sdo_timeout_s: float = 0.3,
         poll_interval_s: float = 0.0,
     ) -> None:
         self.device = "CiA 402"
@@ -115,20 +122,20 @@ class Cia402Stage(StageBase):
                 node = BaseNode402(axis.node_id, eds_path)
                 node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
                 self.network.add_node(node)
-                node.emcy.add_callback(lambda error, node_id=axis.node_id: self._on_emcy(node_id, error))
-                node.nmt.add_heartbeat_callback(lambda state, node_id=axis.node_id: self._on_heartbeat(node_id))
+                node.emcy.add_callback(functools.partial(self._on_emcy, axis.node_id))
+                node.nmt.add_heartbeat_callback(functools.partial(self._on_heartbeat, axis.node_id))
                 self.nodes[axis.name] = node
         self._sdo(self._configure)
         self.homed = False
 
     # -- plumbing ---------------------------------------------------------------------
 
-    def _on_emcy(self, node_id: int, error) -> None:
+    def _on_emcy(self, node_id: int, error: canopen.emcy.EmcyError) -> None:
         if error.code:
             with self._lock:
                 self._emcy[node_id] = error
 
-    def _on_heartbeat(self, node_id: int) -> None:
+    def _on_heartbeat(self, node_id: int, state: int) -> None:
         with self._lock:
             self._heartbeat[node_id] = time.monotonic()
 
@@ -211,7 +218,9 @@ class Cia402Stage(StageBase):
     def home(self) -> None:
         """Each drive's configured homing method, through canopen's homing routine."""
         travel = max(a.maximum_mm - a.minimum_mm for a in self.cia_axes)
-        timeout = move_timeout_s(trapezoid_time_s(travel, min(a.speed_mm_s for a in self.cia_axes), min(a.acceleration_mm_s2 for a in self.cia_axes)))
+        timeout = move_timeout_s(
+            trapezoid_time_s(travel, min(a.speed_mm_s for a in self.cia_axes), min(a.acceleration_mm_s2 for a in self.cia_axes))
+        )
         for axis in self.cia_axes:
             node = self.nodes[axis.name]
             if not self._sdo(node.homing, timeout):
@@ -241,7 +250,9 @@ class Cia402Stage(StageBase):
         return True, start
 
     def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
-        return max(trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.cia_axes, strict=True))
+        return max(
+            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.cia_axes, strict=True)
+        )
 
     def _send_target(self, target_mm: np.ndarray) -> None:
         self._sdo(self._start_moves, [round(t * a.counts_per_mm) for t, a in zip(target_mm, self.cia_axes, strict=True)])
@@ -279,6 +290,7 @@ class Cia402Stage(StageBase):
 
     def stop(self) -> None:
         """Halt (bit 8): every drive decelerates on its profile and holds position."""
+
         def halt():
             for axis in self.cia_axes:
                 self.nodes[axis.name].sdo[0x6040].raw = CW_ENABLE | CW_HALT

@@ -93,7 +93,7 @@ class GrblStage(StageBase):
         """Send one line and return the lines received before its ``ok``."""
         self._link.write(line)
         deadline = time.monotonic() + (timeout_s or self.reply_timeout_s)
-        received = []
+        received: list[str] = []
         text = line.decode().strip()
         while True:
             reply = self._link.readline(deadline)
@@ -135,7 +135,9 @@ class GrblStage(StageBase):
             position_mm=report.machine_mm[: len(self.axes)],
             idle=report.state == "Idle",
             homed=self.homed,
-            alarm=(str(self._alarm) if self._alarm else "alarm lock: home the stage or clear the alarm") if report.state == "Alarm" else None,
+            alarm=(str(self._alarm) if self._alarm else "alarm lock: home the stage or clear the alarm")
+            if report.state == "Alarm"
+            else None,
         )
 
     def position(self) -> np.ndarray:

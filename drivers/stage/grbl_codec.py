@@ -79,7 +79,7 @@ def alarm_text(code: int) -> str:
     return ALARM_CODES.get(code, "unknown alarm code")
 
 
-def move_line(target_mm: Sequence[float], axes: str, feed_mm_min: float) -> bytes:
+def move_line(target_mm: Sequence[float] | np.ndarray, axes: str, feed_mm_min: float) -> bytes:
     """An absolute linear move: ``G90 G1 X.. Y.. Z.. F..`` (G90 in the same block, so a
     resent or misordered modal state can never turn it into a relative move)."""
     words = " ".join(f"{axis}{value:.4f}" for axis, value in zip(axes, target_mm, strict=True))

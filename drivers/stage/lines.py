@@ -42,7 +42,11 @@ class LineLink:
                 self._buffer.clear()
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                garbage = f" ({self.discarded_bytes + len(self._buffer)} bytes without a line end)" if self._buffer or self.discarded_bytes else ""
+                garbage = (
+                    f" ({self.discarded_bytes + len(self._buffer)} bytes without a line end)"
+                    if self._buffer or self.discarded_bytes
+                    else ""
+                )
                 raise ReplyTimeout(f"{self._device}: no reply in time{garbage}")
             self._port.timeout = min(remaining, 0.05)
             try:

@@ -40,8 +40,15 @@ class ZaberStage(StageBase):
     not_homed_detail = " (no reference position: WR/WH)"
 
     def __init__(
-        self, url: str, axes: Sequence[ZaberAxis], settle_s: float = 0.05, tolerance_mm: float = 0.002,
-        reply_timeout_s: float = 1.0, poll_interval_s: float = 0.01, baudrate: int = 115200, alerts: bool = False,
+        self,
+        url: str,
+        axes: Sequence[ZaberAxis],
+        settle_s: float = 0.05,
+        tolerance_mm: float = 0.002,
+        reply_timeout_s: float = 1.0,
+        poll_interval_s: float = 0.01,
+        baudrate: int = 115200,
+        alerts: bool = False,
     ) -> None:
         self.device = "Zaber"
         self.zaber_axes = list(axes)
@@ -126,7 +133,8 @@ class ZaberStage(StageBase):
 
     def _move_time_s(self, start_mm: np.ndarray, target_mm: np.ndarray) -> float:
         return max(
-            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2) for t, s, a in zip(target_mm, start_mm, self.zaber_axes, strict=True)
+            trapezoid_time_s(t - s, a.speed_mm_s, a.acceleration_mm_s2)
+            for t, s, a in zip(target_mm, start_mm, self.zaber_axes, strict=True)
         )
 
     def _send_target(self, target_mm: np.ndarray) -> None:

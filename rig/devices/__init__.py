@@ -21,9 +21,7 @@ from rig.devices.zaber import ZABER, ZaberAxisConfig, ZaberStageConfig
 STAGE_KINDS: dict[str, StageKind[Any]] = {kind.name: kind for kind in (FAKE_GRBL, GRBL, CIA402, ZABER)}
 CAMERA_KINDS: dict[str, CameraKind[Any]] = {kind.name: kind for kind in (FAKE, OPENCV)}
 
-StageConfig = Annotated[
-    FakeGrblStageConfig | GrblStageConfig | Cia402StageConfig | ZaberStageConfig, Field(discriminator="driver")
-]
+StageConfig = Annotated[FakeGrblStageConfig | GrblStageConfig | Cia402StageConfig | ZaberStageConfig, Field(discriminator="driver")]
 CameraConfig = Annotated[FakeCameraConfig | OpenCVCameraConfig, Field(discriminator="driver")]
 
 DEFAULT_STAGE_DRIVER = FAKE_GRBL.name

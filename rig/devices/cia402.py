@@ -31,8 +31,7 @@ class Cia402StageConfig(StageCommon):
 
 def _connect(config: Cia402StageConfig, bus: dict[str, Any]) -> Cia402Stage:
     axes = [
-        Cia402Axis(a.name, a.node_id, a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2)
-        for a in config.axes
+        Cia402Axis(a.name, a.node_id, a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2) for a in config.axes
     ]
     return Cia402Stage(bus, axes, eds=config.eds, settle_s=config.settle_s, tolerance_mm=config.tolerance_mm)
 

@@ -35,8 +35,13 @@ class FakeGrblStageConfig(_GrblFields):
 def _connect(config: _GrblFields, port: str) -> GrblStage:
     limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in config.axes]
     return GrblStage(
-        port, axes="".join(a.name for a in config.axes), limits=limits, feed_mm_min=config.feed_mm_min,
-        settle_s=config.settle_s, tolerance_mm=config.tolerance_mm, reply_timeout_s=config.reply_timeout_s,
+        port,
+        axes="".join(a.name for a in config.axes),
+        limits=limits,
+        feed_mm_min=config.feed_mm_min,
+        settle_s=config.settle_s,
+        tolerance_mm=config.tolerance_mm,
+        reply_timeout_s=config.reply_timeout_s,
     )
 
 
@@ -48,10 +53,14 @@ def simulate_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack:
     # The simulator's machine space covers the soft limits with 10 mm to spare on each axis.
     travel = [max(abs(a.minimum_mm), abs(a.maximum_mm)) + 10.0 for a in config.axes] + [300.0] * (3 - len(config.axes))
     rate = fake.stage_speed_mm_s * 60.0
-    simulator = stack.enter_context(GrblSimulator(
-        max_travel_mm=travel, max_rate_mm_min=(rate,) * 3, acceleration_mm_s2=(fake.stage_acceleration_mm_s2,) * 3,
-        listener=WorldLink(world),
-    ))
+    simulator = stack.enter_context(
+        GrblSimulator(
+            max_travel_mm=travel,
+            max_rate_mm_min=(rate,) * 3,
+            acceleration_mm_s2=(fake.stage_acceleration_mm_s2,) * 3,
+            listener=WorldLink(world),
+        )
+    )
     return _connect(config, simulator.port), simulator
 
 

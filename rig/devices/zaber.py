@@ -45,11 +45,15 @@ def simulate_zaber(
 ) -> tuple[ZaberStage, ZaberSimulator]:
     axes = config.axes
     units = np.array([a.units_per_mm for a in axes])
-    simulator = stack.enter_context(ZaberSimulator(
-        devices={a.device: a.axis for a in axes}, limit_max=int(max(a.maximum_mm * u for a, u in zip(axes, units, strict=True)) + 1),
-        speed=fake.stage_speed_mm_s * float(units.min()), acceleration=fake.stage_acceleration_mm_s2 * float(units.min()),
-        listener=WorldLink(world, 1.0 / units),
-    ))
+    simulator = stack.enter_context(
+        ZaberSimulator(
+            devices={a.device: a.axis for a in axes},
+            limit_max=int(max(a.maximum_mm * u for a, u in zip(axes, units, strict=True)) + 1),
+            speed=fake.stage_speed_mm_s * float(units.min()),
+            acceleration=fake.stage_acceleration_mm_s2 * float(units.min()),
+            listener=WorldLink(world, 1.0 / units),
+        )
+    )
     return _connect(config, simulator.port), simulator
 
 

@@ -6,7 +6,9 @@ from fakes.wand import WandImaging, paper_rig, render_wand, wand_trajectory
 
 def test_rendered_markers_are_found_and_labelled_to_a_tenth_of_a_pixel():
     rig = paper_rig()
-    frames = render_wand(rig, wand_trajectory(60, seed=1), WandImaging(drop_probability=0, occlusion_probability=0, stray_probability=0, seed=3))
+    frames = render_wand(
+        rig, wand_trajectory(60, seed=1), WandImaging(drop_probability=0, occlusion_probability=0, stray_probability=0, seed=3)
+    )
     errors = []
     for image, truth in zip(frames.left + frames.right, frames.true_left + frames.true_right, strict=True):
         labelled, reason = label_markers(detect_blobs(image))
@@ -75,7 +77,6 @@ def test_degenerate_wand_motions_are_named():
     left, right = observations(rig, parallel)
     with pytest.raises(DegenerateMotionError, match="parallel to the baseline"):
         calibrate(left, right, 750.6, (512, 512), (512, 512))
-
 
 
 def test_a_wand_carried_by_the_translation_stage_is_reported_as_only_translated():

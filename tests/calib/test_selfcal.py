@@ -24,8 +24,11 @@ def exact_groups(K, directions_per_group, rng, lengths=(100.0, 300.0)):
 
 
 camera_parameters = st.tuples(
-    st.floats(300, 3000), st.floats(0.8, 1.25), st.floats(-5, 5).filter(lambda s: abs(s) > 0.05),
-    st.floats(500, 780), st.floats(400, 620),
+    st.floats(300, 3000),
+    st.floats(0.8, 1.25),
+    st.floats(-5, 5).filter(lambda s: abs(s) > 0.05),
+    st.floats(500, 780),
+    st.floats(400, 620),
 )
 
 

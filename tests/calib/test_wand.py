@@ -121,12 +121,19 @@ def test_the_bundle_adjustment_recovers_the_rig_from_a_rough_start_under_noise()
     noisy_left = left + rng.normal(0, 0.1, left.shape)
     noisy_right = right + rng.normal(0, 0.1, right.shape)
     rough = WandSolution(
-        K_left + np.array([[8, 0, 4], [0, 8, -3], [0, 0, 0]]), K_right + np.array([[8, 0, -5], [0, 8, 2], [0, 0, 0]]),
-        Rotation.from_rotvec([0.003, -0.002, 0.001]).as_matrix() @ R, T * 1.004, 1.0, np.array([]), 0.0,
+        K_left + np.array([[8, 0, 4], [0, 8, -3], [0, 0, 0]]),
+        K_right + np.array([[8, 0, -5], [0, 8, 2], [0, 0, 0]]),
+        Rotation.from_rotvec([0.003, -0.002, 0.001]).as_matrix() @ R,
+        T * 1.004,
+        1.0,
+        np.array([]),
+        0.0,
     )
     result = adjust(noisy_left, noisy_right, BAR_MM, rough)
     for estimate, truth, name in ((result.K_left, K_left, "left"), (result.K_right, K_right, "right")):
-        error = np.array([estimate[0, 0] - truth[0, 0], estimate[1, 1] - truth[1, 1], estimate[0, 2] - truth[0, 2], estimate[1, 2] - truth[1, 2]])
+        error = np.array(
+            [estimate[0, 0] - truth[0, 0], estimate[1, 1] - truth[1, 1], estimate[0, 2] - truth[0, 2], estimate[1, 2] - truth[1, 2]]
+        )
         std = np.array([result.std[f"{name}.{n}"] for n in ("fu", "fv", "u0", "v0")])
         assert np.all(np.abs(error) < 5 * std + 1e-9), (name, error, std)
     np.testing.assert_allclose(result.T, T, rtol=2e-3)

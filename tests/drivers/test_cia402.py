@@ -39,7 +39,7 @@ def stage(sim, channel):
 
 
 def motion_writes(sim, since=None):
-    return [(node, w) for node, axis in sim.axes.items() for w in axis.writes[(since or {}).get(node, 0):] if w[0] in MOTION_OBJECTS]
+    return [(node, w) for node, axis in sim.axes.items() for w in axis.writes[(since or {}).get(node, 0) :] if w[0] in MOTION_OBJECTS]
 
 
 def test_home_then_absolute_and_relative_moves_in_counts(stage, sim):
@@ -64,9 +64,10 @@ def test_limits_and_homing_are_checked_before_any_motion_object_is_written(sim, 
 
 
 def test_stop_mid_move_halts_every_drive_between_start_and_target(channel):
-    with Cia402Simulator(channel, heartbeat_ms=20) as sim, Cia402Stage(
-        {"interface": "virtual", "channel": channel}, axes(speed_mm_s=20.0), heartbeat_ms=20, settle_s=0.0
-    ) as stage:
+    with (
+        Cia402Simulator(channel, heartbeat_ms=20) as sim,
+        Cia402Stage({"interface": "virtual", "channel": channel}, axes(speed_mm_s=20.0), heartbeat_ms=20, settle_s=0.0) as stage,
+    ):
         stage.home()
         stage.move_to([100.0, 0.0, 0.0], wait=False)
         time.sleep(0.3)

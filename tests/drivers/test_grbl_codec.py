@@ -30,6 +30,7 @@ def test_settings_codes_and_move_lines():
     assert codec.alarm_text(9).startswith("Homing fail. Could not find limit switch")
     assert codec.error_text(9) == "G-code locked out during alarm or jog state."
     assert codec.move_line([-1.5, 0.0, 12.34567], "XYZ", 3000) == b"G90 G1 X-1.5000 Y0.0000 Z12.3457 F3000.0\n"
-    settings = codec.GrblSettings.from_values({100: 250, 101: 250, 102: 400, 110: 500, 111: 500, 112: 300,
-                                               120: 10, 121: 10, 122: 5, 130: 200, 131: 150, 132: 80, 20: 1, 22: 1})
+    settings = codec.GrblSettings.from_values(
+        {100: 250, 101: 250, 102: 400, 110: 500, 111: 500, 112: 300, 120: 10, 121: 10, 122: 5, 130: 200, 131: 150, 132: 80, 20: 1, 22: 1}
+    )
     assert settings.max_travel_mm.tolist() == [200, 150, 80] and settings.soft_limits and settings.homing

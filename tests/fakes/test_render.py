@@ -85,8 +85,12 @@ def test_fine_texture_far_away_does_not_alias():
 
     def render(scale):
         camera = CameraModel(
-            width_px=256 * scale, height_px=256 * scale, fu=400.0 * scale, fv=400.0 * scale,
-            u0=127.5 * scale + (scale - 1) / 2, v0=127.5 * scale + (scale - 1) / 2,
+            width_px=256 * scale,
+            height_px=256 * scale,
+            fu=400.0 * scale,
+            fv=400.0 * scale,
+            u0=127.5 * scale + (scale - 1) / 2,
+            v0=127.5 * scale + (scale - 1) / 2,
         )
         world = World(camera=camera, planes=[plane], photometry=QUIET)
         return Renderer(world).albedo(world)

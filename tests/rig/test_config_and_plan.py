@@ -14,7 +14,9 @@ runner = CliRunner()
 
 def test_config_check_prints_every_problem_with_its_field_path(tmp_path):
     path = tmp_path / "rig.toml"
-    path.write_text('[stage]\ndriver = "grbl"\nspeed = 3\n\n[[stage.axes]]\nname = "X"\nminimum_mm = 5\nmaximum_mm = 1\n\n[camera]\ndriver = "usb"\n')
+    path.write_text(
+        '[stage]\ndriver = "grbl"\nspeed = 3\n\n[[stage.axes]]\nname = "X"\nminimum_mm = 5\nmaximum_mm = 1\n\n[camera]\ndriver = "usb"\n'
+    )
     result = runner.invoke(app, ["config", "check", str(path)])
     assert result.exit_code == 1
     lines = result.output.strip().splitlines()
@@ -29,14 +31,21 @@ def test_config_check_prints_every_problem_with_its_field_path(tmp_path):
     "text, message",
     [
         ('[stage]\ndriver = "grbl"\n', "stage.grbl.port: Field required (add it)"),
-        ('[stage\n', "syntax:"),
+        ("[stage\n", "syntax:"),
         ('[stage]\ndriver = "cia402"\ncan_channel = "can0"\n', "stage.cia402.axes: Field required (add it)"),
-        ('[stage]\ndriver = "cia402"\ncan_channel = "can0"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\n'
-         'units_per_mm = 100\n', "stage.cia402.axes.0.node_id: Field required (add it)"),
-        ('[stage]\ndriver = "zaber"\nport = "/dev/null"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\n'
-         'device = 1\n', "stage.zaber.axes.0.units_per_mm: Field required (add it)"),
-        ('[stage]\ndriver = "grbl"\nport = "/dev/null"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\n'
-         'node_id = 3\n', "stage.grbl.axes.0.node_id: Extra inputs are not permitted"),
+        (
+            '[stage]\ndriver = "cia402"\ncan_channel = "can0"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\n'
+            "units_per_mm = 100\n",
+            "stage.cia402.axes.0.node_id: Field required (add it)",
+        ),
+        (
+            '[stage]\ndriver = "zaber"\nport = "/dev/null"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\ndevice = 1\n',
+            "stage.zaber.axes.0.units_per_mm: Field required (add it)",
+        ),
+        (
+            '[stage]\ndriver = "grbl"\nport = "/dev/null"\n[[stage.axes]]\nname = "X"\nminimum_mm = 0\nmaximum_mm = 1\nnode_id = 3\n',
+            "stage.grbl.axes.0.node_id: Extra inputs are not permitted",
+        ),
     ],
 )
 def test_config_check_names_semantic_and_syntax_problems(tmp_path, text, message):
@@ -68,8 +77,11 @@ def test_the_planner_fits_the_limits_and_is_observable():
 
 
 def test_the_planner_refuses_a_stage_that_moves_in_one_plane():
-    axes = [AxisConfig(name="X", minimum_mm=0, maximum_mm=300), AxisConfig(name="Y", minimum_mm=0, maximum_mm=300),
-            AxisConfig(name="Z", minimum_mm=0, maximum_mm=20)]
+    axes = [
+        AxisConfig(name="X", minimum_mm=0, maximum_mm=300),
+        AxisConfig(name="Y", minimum_mm=0, maximum_mm=300),
+        AxisConfig(name="Z", minimum_mm=0, maximum_mm=20),
+    ]
     with pytest.raises(PlanError, match=r"only axes \['X', 'Y'\] have 80 mm of travel.*confined to a plane"):
         plan_selfcal(axes, PlanDefaults())
 
@@ -85,8 +97,14 @@ def test_a_hand_written_plan_is_checked_like_a_planned_one(tmp_path):
     data["groups"][0]["base_mm"][0] = 10.0
     with pytest.raises(PlanError, match=r"group 1: X=10.000 mm is outside the soft limits \[-300, 0\] mm"):
         check_plan(Plan.model_validate(data), axes)
-    axis_only = {"axes": ["X", "Y", "Z"], "groups": [
-        {"base_mm": [-150, -150, -150], "moves_mm": m} for m in ([[50, 0, 0], [0, 50, 0]], [[0, 50, 0], [0, 0, 50]], [[0, 0, 50], [50, 0, 0]])] * 2}
+    axis_only = {
+        "axes": ["X", "Y", "Z"],
+        "groups": [
+            {"base_mm": [-150, -150, -150], "moves_mm": m}
+            for m in ([[50, 0, 0], [0, 50, 0]], [[0, 50, 0], [0, 0, 50]], [[0, 0, 50], [50, 0, 0]])
+        ]
+        * 2,
+    }
     with pytest.raises(PlanError, match="constrain only 3 of the 5"):
         check_plan(Plan.model_validate(axis_only), axes)
     path = tmp_path / "plan.json"

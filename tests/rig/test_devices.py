@@ -1,15 +1,18 @@
 """The device registry: every stage kind opens through the same code path, dry-run included,
 and its config section is the model of its driver."""
 
+import re
 import typing
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from drivers.stage import LimitViolation, ReplyTimeout, Stage, StageBase
-from rig.config import RigConfig
+from rig.config import RigConfig, load_config
 from rig.devices import CAMERA_KINDS, STAGE_KINDS, CameraConfig, StageConfig
 from rig.hardware import open_rig
+from rig.plan import plan_selfcal
 
 
 def union_members(annotated) -> set[type]:
@@ -28,10 +31,16 @@ AXES = [{"name": "x", "minimum_mm": 0.0, "maximum_mm": 120.0}, {"name": "y", "mi
 STAGES = {
     "fake-grbl": {"driver": "fake-grbl"},
     "grbl": {"driver": "grbl", "port": "/dev/does-not-exist"},
-    "zaber": {"driver": "zaber", "port": "/dev/does-not-exist",
-              "axes": [{**a, "device": i + 1, "units_per_mm": 1000.0} for i, a in enumerate(AXES)]},
-    "cia402": {"driver": "cia402", "can_channel": "can-does-not-exist",
-               "axes": [{**a, "node_id": i + 1, "units_per_mm": 1000.0} for i, a in enumerate(AXES)]},
+    "zaber": {
+        "driver": "zaber",
+        "port": "/dev/does-not-exist",
+        "axes": [{**a, "device": i + 1, "units_per_mm": 1000.0} for i, a in enumerate(AXES)],
+    },
+    "cia402": {
+        "driver": "cia402",
+        "can_channel": "can-does-not-exist",
+        "axes": [{**a, "node_id": i + 1, "units_per_mm": 1000.0} for i, a in enumerate(AXES)],
+    },
 }
 
 
@@ -62,3 +71,27 @@ def test_a_real_serial_stage_that_is_absent_is_one_clear_error(driver):
 
 def test_stage_errors_are_also_the_builtins_they_are():
     assert issubclass(ReplyTimeout, TimeoutError) and issubclass(LimitViolation, ValueError)
+
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+@pytest.mark.parametrize("name", ["rig-grbl.toml", "rig-zaber.toml", "rig-cia402.toml"])
+def test_every_example_config_checks_and_plans_on_its_simulator(tmp_path, name):
+    config = load_config(EXAMPLES / name)
+    assert config.stage.driver == name.removeprefix("rig-").removesuffix(".toml")
+    plan = plan_selfcal(config.stage.axes, config.plan, groups=5, seed=0)
+    with open_rig(config, dry_run=True) as rig:
+        rig.stage.home()
+        target = plan.steps()[0].target_mm
+        np.testing.assert_allclose(rig.stage.move_to(target), target, atol=rig.stage.tolerance_mm)
+
+
+def test_the_documented_config_blocks_load(tmp_path):
+    blocks = re.findall(r"```toml\n(.*?)```", (DOCS / "config.md").read_text(), re.S)
+    assert len(blocks) == 2
+    for number, block in enumerate(blocks):
+        path = tmp_path / f"block{number}.toml"
+        path.write_text(block)
+        load_config(path)

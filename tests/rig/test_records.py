@@ -21,15 +21,30 @@ def test_the_schemas_in_docs_are_generated_from_the_models(tmp_path):
     for path in written:
         shipped = DOCS_SCHEMAS / path.name
         assert shipped.exists(), f"{shipped} missing: run 'python -m rig.records docs/schemas'"
-        assert json.loads(shipped.read_text()) == json.loads(path.read_text()), f"{shipped} is stale: run 'python -m rig.records docs/schemas'"
+        assert json.loads(shipped.read_text()) == json.loads(path.read_text()), (
+            f"{shipped} is stale: run 'python -m rig.records docs/schemas'"
+        )
     assert len(written) == len(ALL_RECORDS)
 
 
 def test_a_session_record_round_trips_and_a_damaged_one_is_named(tmp_path):
     session = SessionDirectory(tmp_path / "s")
     session.create(SessionRecord(dry_run=True, frames_planned=3))
-    session.append(FrameRecord(index=0, step=0, group=1, role="base", move=0, commanded_mm=[1.0], readback_mm=[1.0],
-                               camera_id="c", timestamp=1.5, image="images/frame_00000.png", sha256="ab"))
+    session.append(
+        FrameRecord(
+            index=0,
+            step=0,
+            group=1,
+            role="base",
+            move=0,
+            commanded_mm=[1.0],
+            readback_mm=[1.0],
+            camera_id="c",
+            timestamp=1.5,
+            image="images/frame_00000.png",
+            sha256="ab",
+        )
+    )
     assert session.update(status="failed", reason="test").status == "failed"
     assert session.read().reason == "test" and session.frames()[0].group == 1
     with pytest.raises(ValidationError, match="status"):

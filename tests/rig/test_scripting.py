@@ -16,7 +16,9 @@ runner = CliRunner()
 
 def test_the_example_script_runs_and_its_groups_calibrate(tmp_path, small_rig_config):
     out = tmp_path / "scripted"
-    result = runner.invoke(app, ["run", str(EXAMPLES / "selfcal_script.toml"), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    result = runner.invoke(
+        app, ["run", str(EXAMPLES / "selfcal_script.toml"), "--out", str(out), "--config", str(small_rig_config), "--dry-run"]
+    )
     assert result.exit_code == 0, result.output
     records = SessionDirectory(out).frames()
     # A reference grab, six groups of three, then two grabs from the repeat.
@@ -32,8 +34,12 @@ def test_the_example_script_runs_and_its_groups_calibrate(tmp_path, small_rig_co
 
 
 def test_the_python_example_runs_as_a_program(tmp_path, small_rig_config):
-    result = subprocess.run([sys.executable, str(EXAMPLES / "python_session.py"), "--out", str(tmp_path / "py"), "--config", str(small_rig_config)],
-                            capture_output=True, text=True, timeout=180)
+    result = subprocess.run(
+        [sys.executable, str(EXAMPLES / "python_session.py"), "--out", str(tmp_path / "py"), "--config", str(small_rig_config)],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert result.returncode == 0, result.stderr
     assert "from 18 frames" in result.stdout
     fu = float(result.stdout.split("fu=")[1].split()[0])
@@ -51,8 +57,10 @@ def test_a_bad_script_is_one_line_naming_the_step(tmp_path):
 
 def test_a_script_moving_outside_the_limits_fails_with_the_stage_stopped_and_frames_kept(tmp_path, small_rig_config):
     script = tmp_path / "far.toml"
-    script.write_text('[[steps]]\ntype = "home"\n[[steps]]\ntype = "move_to"\nposition_mm = [-10.0, -10.0, -10.0]\n'
-                      '[[steps]]\ntype = "grab"\n[[steps]]\ntype = "move_by"\ndelta_mm = [50.0, 0.0, 0.0]\n')
+    script.write_text(
+        '[[steps]]\ntype = "home"\n[[steps]]\ntype = "move_to"\nposition_mm = [-10.0, -10.0, -10.0]\n'
+        '[[steps]]\ntype = "grab"\n[[steps]]\ntype = "move_by"\ndelta_mm = [50.0, 0.0, 0.0]\n'
+    )
     out = tmp_path / "far"
     result = runner.invoke(app, ["run", str(script), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 1 and "outside the soft limits" in result.output

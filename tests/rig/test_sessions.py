@@ -70,7 +70,9 @@ def test_ctrl_c_mid_session_then_resume_gives_every_frame_once(tmp_path, small_r
     out = tmp_path / "session"
     process = subprocess.Popen(
         rig_command("acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     frames = out / "frames.jsonl"
     deadline = time.monotonic() + 60
@@ -89,8 +91,12 @@ def test_ctrl_c_mid_session_then_resume_gives_every_frame_once(tmp_path, small_r
     assert session.read().status == "interrupted"
     kept = len(session.frames())
     assert 5 <= kept < 18
-    result = subprocess.run(rig_command("acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"),
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        rig_command("acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     check_complete(out, 18)
     assert "resumed at frame" in (out / "session.log").read_text()
@@ -102,6 +108,7 @@ def test_resume_refuses_a_damaged_frame_and_a_changed_config(tmp_path, small_rig
     config = load_config(small_rig_config)
     session = create_session(out, config, load_plan(plan, config.stage.axes), dry_run=True)
     with open_rig(config, dry_run=True) as rig:
+
         def interrupt(done, total, record):
             if done == 3:
                 os.kill(os.getpid(), signal.SIGTERM)
@@ -115,7 +122,7 @@ def test_resume_refuses_a_damaged_frame_and_a_changed_config(tmp_path, small_rig
     assert "frame 1 (images/frame_00001.png) is missing or does not match its sha256" in result.output
     image.write_bytes(original)
     changed = tmp_path / "changed.toml"
-    changed.write_text(small_rig_config.read_text() + "\n[camera]\ndriver = \"opencv\"\nsource = 0\n")
+    changed.write_text(small_rig_config.read_text() + '\n[camera]\ndriver = "opencv"\nsource = 0\n')
     result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(changed), "--dry-run"])
     assert result.exit_code == 1 and "differ from those the session started with" in result.output
 
@@ -126,6 +133,7 @@ def test_a_stage_fault_ends_the_session_failed_with_every_earlier_frame_kept(tmp
     out = tmp_path / "session"
     session = create_session(out, config, plan, dry_run=True)
     with open_rig(config, dry_run=True) as rig:
+
         def fault(done, total, record):
             if done == 4:
                 rig.simulator.inject("alarm_mid_move", code=1, at=0.5)
