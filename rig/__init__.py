@@ -1,4 +1,4 @@
-"""Orchestration of the calibration rig: plans, sessions, reports and the `rig` CLI."""
+"""Orchestration of the calibration rig: config, devices, plans, sessions, records, calibration and the `rig` CLI."""
 
 from rig.version import __version__
 

@@ -8,10 +8,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from calib import PARAMETER_NAMES, CapturedFrame, SelfcalMethod, SequenceCalibration, calibrate_sequence
+from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
+from calib.methods import parse_method
 from calib.selfcal.refine import DISTORTION_NAMES
 from rig.plan import Plan
-from rig.records import LinearEstimate, SelfcalResult, SessionDirectory, SessionError
+from rig.records import SelfcalResult, SessionDirectory, SessionError
 from rig.storage import write_file_storage_atomic
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
@@ -45,7 +46,7 @@ def load_frames(session: SessionDirectory) -> list[CapturedFrame]:
 
 def calibrate_session(root: str | Path, method: SelfcalMethod | str = SelfcalMethod.REFINED) -> tuple[SelfcalResult, SequenceCalibration]:
     """Calibrate a complete session; write ``calibration.json`` into it; return the result."""
-    method = SelfcalMethod(method)
+    method = parse_method(SelfcalMethod, method)
     session = SessionDirectory(root)
     data = session.read()
     if data.kind != "selfcal":
@@ -64,42 +65,36 @@ def selfcal_result(
     """The calibration record of a sequence: the chosen estimate, and the refinement's
     uncertainty, distortion and residuals where the method is ``refined``."""
     refined, linear = sequence.refined, sequence.linear
-    chosen = refined if method is SelfcalMethod.REFINED else linear
     is_refined = method is SelfcalMethod.REFINED
-    return SelfcalResult(
-        method=method,
-        image_size=sequence.image_size,
-        K=chosen.K.tolist(),
-        fu=chosen.fu,
-        fv=chosen.fv,
-        skew=chosen.skew,
-        u0=chosen.u0,
-        v0=chosen.v0,
-        std={name: refined.std[name] for name in PARAMETER_NAMES} if is_refined else None,
-        parameter_names=list(refined.std),  # the covariance's order
-        covariance=np.asarray(refined.covariance).tolist() if is_refined else None,
-        distortion=dict(zip(DISTORTION_NAMES, map(float, refined.distortion), strict=True)) if is_refined else None,
-        rms_reprojection_px=refined.rms_px if is_refined else None,
-        frame_rms_px={f.name: f.residual_rms_px for f in sequence.frames if f.used and np.isfinite(f.residual_rms_px)}
-        if is_refined
-        else {},
-        frames_used=sequence.frames_used,
-        frames_rejected=sequence.frames_rejected,
-        rejected={f.name: f.reason for f in sequence.frames if not f.used},
-        messages=sequence.messages,
-        linear=LinearEstimate(
-            K=linear.K.tolist(),
-            fu=linear.fu,
-            fv=linear.fv,
-            skew=linear.skew,
-            u0=linear.u0,
-            v0=linear.v0,
-            condition_number=linear.condition_number,
-        ),
-        stage_to_camera=refined.stage_to_camera.tolist(),
-        plan=plan,
-        script=script,
+    chosen = refined if is_refined else linear
+    return SelfcalResult.model_validate(
+        {
+            "method": method,
+            "image_size": sequence.image_size,
+            **_estimate(chosen),
+            "std": {name: refined.std[name] for name in PARAMETER_NAMES} if is_refined else None,
+            "parameter_names": list(refined.std),  # the covariance's order
+            "covariance": np.asarray(refined.covariance).tolist() if is_refined else None,
+            "distortion": dict(zip(DISTORTION_NAMES, map(float, refined.distortion), strict=True)) if is_refined else None,
+            "rms_reprojection_px": refined.rms_px if is_refined else None,
+            "frame_rms_px": {f.name: f.residual_rms_px for f in sequence.frames if f.used and np.isfinite(f.residual_rms_px)}
+            if is_refined
+            else {},
+            "frames_used": sequence.frames_used,
+            "frames_rejected": sequence.frames_rejected,
+            "rejected": {f.name: f.reason for f in sequence.frames if not f.used},
+            "messages": sequence.messages,
+            "linear": {**_estimate(linear), "condition_number": linear.condition_number},
+            "stage_to_camera": refined.stage_to_camera.tolist(),
+            "plan": plan,
+            "script": script,
+        }
     )
+
+
+def _estimate(solution: Intrinsics) -> dict[str, Any]:
+    """K and the five named intrinsics of an estimate, as the result records them."""
+    return {"K": solution.K.tolist(), **solution.as_dict()}
 
 
 def export_opencv_yaml(result: SelfcalResult, path: str | Path) -> None:

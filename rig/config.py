@@ -18,6 +18,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from rig.devices import (
+    CAMERA_KINDS,
     DEFAULT_CAMERA_DRIVER,
     DEFAULT_STAGE_DRIVER,
     DEFAULT_WAND_CAMERA_DRIVER,
@@ -52,6 +53,13 @@ class WandConfig(StrictModel):
     left: CameraConfig
     right: CameraConfig
     bar_length_mm: float = Field(750.6, gt=0)
+
+    @model_validator(mode="after")
+    def _real_cameras(self) -> WandConfig:
+        for side, camera in (("left", self.left), ("right", self.right)):
+            if CAMERA_KINDS[camera.driver].simulated:
+                raise ValueError(f"the {side} camera is the fake camera; the simulated stereo rig is 'rig wand acquire --dry-run'")
+        return self
 
 
 class RigConfig(StrictModel):

@@ -61,15 +61,20 @@ class Record(BaseModel):
             raise SessionError(f"{path} is not a valid {cls.__name__} ({where}: {first['msg']})") from None
 
 
-# -- sessions ----------------------------------------------------------------------------
-
-
-class SessionRecord(Record):
-    """``session.json``."""
+class VersionedRecord(Record):
+    """A record that is a file of its own: which format, which software, when."""
 
     schema_version: Literal[1] = SCHEMA_VERSION
     software_version: str = __version__
     created: str = Field(default_factory=now)
+
+
+# -- sessions ----------------------------------------------------------------------------
+
+
+class SessionRecord(VersionedRecord):
+    """``session.json``."""
+
     updated: str = Field(default_factory=now)
     kind: Literal["selfcal", "wand"] = "selfcal"
     dry_run: bool
@@ -202,7 +207,7 @@ class LinearEstimate(Record):
     condition_number: float
 
 
-class SelfcalResult(Record):
+class SelfcalResult(VersionedRecord):
     """``calibration.json``: a calibrated camera (paper 000's method) that loads and saves.
 
     ``covariance`` is the full covariance of ``parameter_names`` (fu, fv, skew, u0, v0, then
@@ -210,10 +215,7 @@ class SelfcalResult(Record):
     RMS of every frame used, by name. Null fields for ``method = linear`` are those only the
     refinement gives."""
 
-    schema_version: Literal[1] = SCHEMA_VERSION
     kind: Literal["selfcal"] = "selfcal"
-    software_version: str = __version__
-    created: str = Field(default_factory=now)
     method: SelfcalMethod
     image_size: tuple[int, int] = Field(description="(width, height), pixels")
     K: Matrix
@@ -251,15 +253,12 @@ class SelfcalResult(Record):
         return {name: float(getattr(self, name)) for name in PARAMETER_NAMES}
 
 
-class WandResult(Record):
+class WandResult(VersionedRecord):
     """``wand_calibration.json``: a calibrated camera pair (paper 002's method).
 
     A point X in the left camera's frame is ``R @ X + T_mm`` in the right camera's frame."""
 
-    schema_version: Literal[1] = SCHEMA_VERSION
     kind: Literal["wand"] = "wand"
-    software_version: str = __version__
-    created: str = Field(default_factory=now)
     method: WandMethod
     image_size: tuple[int, int] = Field(description="(width, height) of both cameras, pixels")
     bar_length_mm: float

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from calib import WandMethod, calibrate_wand
+from calib.methods import parse_method
 from calib.wand.markers import detect_blobs, label_markers
 from drivers.camera import Camera, CameraError
 from fakes.wand import BAR_LENGTH_MM, fake_wand_cameras
@@ -38,10 +39,7 @@ def open_camera_pair(wand: WandConfig | None, dry_run: bool, frames: int, seed: 
     with contextlib.ExitStack() as stack:
         cameras = []
         for side in (wand.left, wand.right):
-            kind = CAMERA_KINDS[side.driver]
-            if kind.simulated:
-                raise SessionError("a [wand] camera cannot be the fake camera; use 'rig wand acquire --dry-run' for the simulated rig")
-            camera = kind.open(side, None)
+            camera = CAMERA_KINDS[side.driver].open(side, None)  # never the fake camera: WandConfig refuses it
             stack.callback(camera.close)
             cameras.append(camera)
         yield cameras[0], cameras[1]
@@ -95,7 +93,7 @@ def store_pair(session: SessionDirectory, index: int, left: np.ndarray, right: n
 def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMethod.BA, yaml_out: str | Path | None = None) -> WandResult:
     """Detect and label the markers of every pair, calibrate the pair, write
     ``wand_calibration.json`` (and the OpenCV YAML when asked)."""
-    method = WandMethod(method)
+    method = parse_method(WandMethod, method)
     session = SessionDirectory(root)
     data = session.read()
     if data.kind != "wand":

@@ -1,4 +1,4 @@
-"""Stage drivers: the Stage protocol and its errors; drivers in ``grbl``, ``cia402``, ``zaber``."""
+"""Stage drivers: the Stage contract, the StageBase every driver extends, and the errors; drivers in ``grbl``, ``cia402``, ``zaber``."""
 
 from drivers.stage.base import AxisLimits, Stage, StageBase, StageStatus
 from drivers.stage.errors import (

@@ -95,3 +95,16 @@ def test_the_documented_config_blocks_load(tmp_path):
         path = tmp_path / f"block{number}.toml"
         path.write_text(block)
         load_config(path)
+
+
+def test_a_wand_pair_of_fake_cameras_is_refused_by_config_check(tmp_path):
+    path = tmp_path / "rig.toml"
+    path.write_text('[wand.left]\ndriver = "fake"\n[wand.right]\nsource = 1\n')
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+
+    result = CliRunner().invoke(app, ["config", "check", str(path)])
+    assert result.exit_code == 1
+    assert "wand: Value error, " not in result.output
+    assert f"{path}: wand: the left camera is the fake camera; the simulated stereo rig is 'rig wand acquire --dry-run'" in result.output

@@ -81,3 +81,13 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
     with pytest.raises(TypeError):
         write_bytes_atomic(target, Boom())  # type: ignore[arg-type]
     assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["calibration.json"]
+
+
+def test_a_wrong_method_is_one_line_naming_the_choices(tmp_path):
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+
+    result = CliRunner().invoke(app, ["calibrate", str(tmp_path), "--method", "magic"])
+    assert result.exit_code == 1
+    assert result.output.strip() == "error: --method must be one of 'linear', 'refined', got 'magic'"
