@@ -65,5 +65,5 @@ class OpenCVCamera:
     def __enter__(self) -> OpenCVCamera:
         return self
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()

@@ -52,5 +52,5 @@ class FakeCamera:
     def __enter__(self) -> FakeCamera:
         return self
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Sequence
 
 import canopen
 import numpy as np
@@ -60,7 +61,7 @@ class _Axis:
 
     # -- object access --------------------------------------------------------------
 
-    def on_read(self, index, subindex, od):
+    def on_read(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable) -> int | None:
         with self.simulator.lock:
             self.advance(time.monotonic())
             if self.delay_s:
@@ -77,7 +78,7 @@ class _Axis:
                 return 0x01 if self.state == "FAULT" else 0x00
         return None
 
-    def on_write(self, index, subindex, od, data):
+    def on_write(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable, data: bytes) -> None:
         value = od.decode_raw(data)
         with self.simulator.lock:
             self.writes.append((index, int(value)))
@@ -211,11 +212,11 @@ class Cia402Simulator:
     def __init__(
         self,
         channel: str,
-        node_ids=(1, 2, 3),
+        node_ids: Sequence[int] = (1, 2, 3),
         heartbeat_ms: int = 50,
         instant: bool = False,
         travel_counts: tuple[int, int] = (-10_000_000, 10_000_000),
-        listener=None,
+        listener: Callable[[np.ndarray], None] | None = None,
     ) -> None:
         self.listener = listener
         self.channel, self.instant, self.heartbeat_ms = channel, instant, heartbeat_ms
@@ -245,7 +246,7 @@ class Cia402Simulator:
                 if self.listener is not None:
                     self.listener(np.array([axis.current(now) for axis in self.axes.values()]))
 
-    def inject(self, node_id: int, fault: str, **options) -> None:
+    def inject(self, node_id: int, fault: str, **options: float) -> None:
         """'fault_mid_move' (code, at), 'limit_hit' (at), 'homing_fail', 'slow_replies'
         (delay_s), 'no_reply' (SDO server silent, heartbeat still on), 'heartbeat_loss'
         (the node falls off the bus)."""
@@ -272,5 +273,5 @@ class Cia402Simulator:
     def __enter__(self) -> Cia402Simulator:
         return self
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import random
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -29,9 +29,9 @@ class GrblSimulator(PtyDevice):
 
     def __init__(
         self,
-        max_travel_mm=(300.0, 300.0, 300.0),
-        max_rate_mm_min=(6000.0, 6000.0, 6000.0),
-        acceleration_mm_s2=(1000.0, 1000.0, 1000.0),
+        max_travel_mm: Sequence[float] = (300.0, 300.0, 300.0),
+        max_rate_mm_min: Sequence[float] = (6000.0, 6000.0, 6000.0),
+        acceleration_mm_s2: Sequence[float] = (1000.0, 1000.0, 1000.0),
         homing: bool = True,
         soft_limits: bool = True,
         instant: bool = False,
@@ -80,7 +80,7 @@ class GrblSimulator(PtyDevice):
 
     # -- fault injection ------------------------------------------------------------
 
-    def inject(self, fault: str, **options) -> None:
+    def inject(self, fault: str, **options: float) -> None:
         """'no_reply', 'garbage', 'slow_replies' (delay_s), 'alarm_mid_move' (code, at),
         'disconnect_mid_move' (at), 'homing_fail' (code), 'miss_target' (offset_mm: the next
         move ends that far off, as with lost steps), 'stall' (the next move never ends).

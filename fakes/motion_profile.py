@@ -10,7 +10,7 @@ class StraightMove:
     speed profile (``speed`` mm/s, ``acceleration`` mm/s^2), which a feed hold
     (``hold_at``) ends early with a deceleration at the same rate."""
 
-    def __init__(self, start, end, speed, acceleration, t0):
+    def __init__(self, start: np.ndarray, end: np.ndarray, speed: float, acceleration: float, t0: float) -> None:
         self.start, self.end, self.t0 = np.asarray(start, float), np.asarray(end, float), t0
         self.length = float(np.linalg.norm(self.end - self.start))
         self.direction = (self.end - self.start) / self.length if self.length else np.zeros(3)

@@ -9,6 +9,10 @@ import select
 import threading
 import time
 import tty
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 
 class PtyDevice:
@@ -33,7 +37,7 @@ class PtyDevice:
         self._connected = True
         self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
 
-    def start(self) -> PtyDevice:
+    def start(self) -> Self:
         self._thread.start()
         return self
 
@@ -55,10 +59,10 @@ class PtyDevice:
         with contextlib.suppress(OSError):
             os.close(self._slave)
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self.start()
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
     # Subclasses implement these two.

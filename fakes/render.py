@@ -106,7 +106,7 @@ class Renderer:
         """Coarse-grid values (rows, cols) interpolated to every pixel: (H, W) float32."""
         return cv2.remap(np.ascontiguousarray(coarse, dtype=np.float32), self._upsample_x, self._upsample_y, cv2.INTER_LINEAR)
 
-    def _shade_plane(self, plane: Plane, rotation: np.ndarray, centre: np.ndarray):
+    def _shade_plane(self, plane: Plane, rotation: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray | None, np.ndarray] | None:
         """None when the plane is out of view, else (coverage, albedo); coverage None means
         the plane fills the whole image."""
         M, along_normal = plane_map(plane, rotation, centre)

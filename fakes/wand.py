@@ -74,8 +74,8 @@ def paper_rig(baseline_mm: float = 2600.0, distance_mm: float = 3500.0) -> Stere
 def wand_trajectory(
     count: int,
     seed: int = 0,
-    centre_mm=(250.0, 0.0, 3600.0),
-    spread_mm=(500.0, 300.0, 500.0),
+    centre_mm: tuple[float, float, float] = (250.0, 0.0, 3600.0),
+    spread_mm: tuple[float, float, float] = (500.0, 300.0, 500.0),
     bar_length_mm: float = BAR_LENGTH_MM,
     rotate: bool = True,
 ) -> np.ndarray:
@@ -203,7 +203,7 @@ class FakeWandCamera:
 
 
 def fake_wand_cameras(
-    frames: int, seed: int = 0, rig: StereoRig | None = None, spread_mm=(350.0, 200.0, 400.0)
+    frames: int, seed: int = 0, rig: StereoRig | None = None, spread_mm: tuple[float, float, float] = (350.0, 200.0, 400.0)
 ) -> tuple[FakeWandCamera, FakeWandCamera]:
     """The left and right cameras of the simulated rig (``paper_rig()`` by default) watching
     a wand waved through ``frames`` seeded poses."""
@@ -213,7 +213,10 @@ def fake_wand_cameras(
 
 
 def stage_carried_wand(
-    positions_mm: np.ndarray, direction=(1.0, 0.3, 0.2), origin_mm=(250.0, 0.0, 3600.0), bar_length_mm: float = BAR_LENGTH_MM
+    positions_mm: np.ndarray,
+    direction: tuple[float, float, float] = (1.0, 0.3, 0.2),
+    origin_mm: tuple[float, float, float] = (250.0, 0.0, 3600.0),
+    bar_length_mm: float = BAR_LENGTH_MM,
 ) -> np.ndarray:
     """(N, 3, 3) markers of a wand fixed to a translation stage moved through ``positions_mm``
     (N, 3): the bar keeps its direction, which is a degenerate motion for the calibration

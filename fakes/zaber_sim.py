@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -46,7 +47,7 @@ class ZaberSimulator(PtyDevice):
         limit_max: int = 2_000_000,
         speed: float = 400_000.0,
         acceleration: float = 4_000_000.0,
-        listener=None,
+        listener: Callable[[np.ndarray], None] | None = None,
     ) -> None:
         super().__init__()
         self.listener = listener
@@ -61,7 +62,7 @@ class ZaberSimulator(PtyDevice):
         self._faults: dict[str, dict] = {}
         self._garbage = random.Random(1)
 
-    def inject(self, fault: str, **options) -> None:
+    def inject(self, fault: str, **options: float) -> None:
         """'no_reply', 'garbage', 'slow_replies' (delay_s), 'stall' (at), 'limit_hit' (at),
         'peripheral_inactive', 'disconnect_mid_move' (at), 'miss_target' (steps)."""
         if fault == "no_reply":
@@ -87,7 +88,7 @@ class ZaberSimulator(PtyDevice):
         status = "BUSY" if busy else "IDLE"
         self.send(f"@{address:02d} {axis} {'OK' if accepted else 'RJ'} {status} {flag} {data}\r\n".encode("ascii"))
 
-    def _flag(self, keys) -> str:
+    def _flag(self, keys: list[tuple[int, int]]) -> str:
         active = set()
         for key in keys:
             active |= self.axes[key].flags

@@ -5,7 +5,7 @@ from rig.version import __version__
 __all__ = ["Session", "__version__"]
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> object:
     # ``rig.Session`` without importing the hardware stack for every ``import rig``.
     if name == "Session":
         from rig.scripting import Session

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 import numpy as np
 import typer
@@ -18,8 +19,13 @@ from calib.methods import MethodT, parse_method
 from drivers.camera import CameraError
 from drivers.stage import StageError
 from rig.config import ConfigError, FakeRigConfig, RigConfig, load_config
-from rig.plan import PlanError, PlanStep, load_plan, plan_selfcal
+from rig.plan import Plan, PlanError, PlanStep, load_plan, plan_selfcal
 from rig.records import SelfcalResult, SessionDirectory, SessionError
+
+if TYPE_CHECKING:
+    from rig.hardware import Rig
+
+T = TypeVar("T")
 
 app = typer.Typer(help="activecal: drive a camera-calibration rig and calibrate from it.", no_args_is_help=True, add_completion=False)
 plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True)
@@ -99,12 +105,14 @@ def _progress() -> Progress:
     )
 
 
-def run_acquisition(config: RigConfig, plan, out: Path, dry_run: bool, resume: bool) -> str:
+def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool) -> str:
     from rig.hardware import open_rig
     from rig.session import acquire, create_session, open_for_resume
 
     if resume:
         session, plan, records = open_for_resume(out, config)
+    elif plan is None:
+        raise ValueError("a new acquisition needs a plan")
     else:
         session, records = create_session(out, config, plan, dry_run), []
     total = len(plan.steps())
@@ -256,7 +264,7 @@ def demo(
 # -- manual control ------------------------------------------------------------------
 
 
-def _with_stage(config: Path | None, action, dry_run: bool = False):
+def _with_stage(config: Path | None, action: Callable[[Rig], T], dry_run: bool = False) -> T:
     from rig.hardware import open_rig
 
     rig_config = _config(config)
@@ -270,7 +278,12 @@ def _with_stage(config: Path | None, action, dry_run: bool = False):
 @stage_app.command("home")
 def stage_home(config: Path | None = CONFIG_OPTION) -> None:
     """Home the stage."""
-    position = _with_stage(config, lambda rig: (rig.stage.home(), rig.stage.position())[1])
+
+    def home(rig: Rig) -> np.ndarray:
+        rig.stage.home()
+        return rig.stage.position()
+
+    position = _with_stage(config, home)
     console.print(f"homed at {np.round(position, 4).tolist()} mm")
 
 
@@ -282,7 +295,7 @@ def stage_move(
 ) -> None:
     """Move to an absolute position (or by a relative one)."""
 
-    def move(rig):
+    def move(rig: Rig) -> np.ndarray:
         if not rig.stage.status().homed:
             fail("the stage is not homed; run 'rig stage home' first")
         return rig.stage.move_by(position) if relative else rig.stage.move_to(position)

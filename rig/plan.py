@@ -199,7 +199,7 @@ def plan_selfcal(
     )
 
 
-def _nearest_neighbour_order(groups, start):
+def _nearest_neighbour_order(groups: list[tuple[np.ndarray, np.ndarray]], start: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """Visit the groups greedily, always going to the nearest base next (travel time)."""
     remaining = list(groups)
     ordered, here = [], start

@@ -137,7 +137,7 @@ class _Layout:
         self.jacobian_rowptr = np.arange(rows + 1) * columns.shape[1]
 
 
-def _unpack(x: np.ndarray, layout: _Layout):
+def _unpack(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     K = camera_matrix(*x[:_GLOBAL_INTRINSIC])
     distortion = x[layout.distortion_slice] if layout.with_distortion else np.zeros(4)
     R, dR = cv2.Rodrigues(x[layout.rotation_slice])
@@ -155,7 +155,7 @@ def transfer_points(solution: RefinedSolution, group: int, base_pixels: np.ndarr
     return project(solution.K, points, solution.distortion)
 
 
-def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool):
+def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.ndarray, scipy.sparse.csr_matrix | None]:
     """Pixels of every observation, and optionally the sparse Jacobian (2 rows each)."""
     K, distortion, R, dR, planes, points = _unpack(x, layout)
     rays = np.column_stack([points[layout.point], np.ones(len(layout.point))])

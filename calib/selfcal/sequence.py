@@ -21,7 +21,7 @@ from calib.geometry.normalization import normalizing_transform
 from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.pipeline import TranslationCalibration
-from calib.selfcal.refine import Observations, refine, transfer_points
+from calib.selfcal.refine import Observations, RefinedSolution, refine, transfer_points
 from calib.selfcal.screening import blur_problem, exposure_problem, sharpness
 
 MIN_TRACKS = 30
@@ -227,7 +227,7 @@ class _GroupTracks:
             [self.moved_features[i] for i in keep],
         )
 
-    def retrack(self, solution, group_index: int, image_size: tuple[int, int]) -> None:
+    def retrack(self, solution: RefinedSolution, group_index: int, image_size: tuple[int, int]) -> None:
         """Replace the tracks by ones measured through the refined model of each move."""
         for frame, move in enumerate(self.moves_mm):
             map_x, map_y = _model_map(solution, group_index, move, image_size)
@@ -256,7 +256,14 @@ def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
     return reports
 
 
-def _track_group(base, moves, moves_mm, reports, image_size, max_tracks: int) -> _GroupTracks | None:
+def _track_group(
+    base: CapturedFrame,
+    moves: list[CapturedFrame],
+    moves_mm: np.ndarray,
+    reports: dict[str, FrameReport],
+    image_size: tuple[int, int],
+    max_tracks: int,
+) -> _GroupTracks | None:
     """Track the base frame's corners into each usable moved frame, rejecting by name."""
     if not reports[base.name].used:
         for move in moves:
@@ -305,7 +312,9 @@ def _track_group(base, moves, moves_mm, reports, image_size, max_tracks: int) ->
 MODEL_MAP_PITCH_PX = 4
 
 
-def _model_map(solution, group_index: int, move_mm: np.ndarray, image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def _model_map(
+    solution: RefinedSolution, group_index: int, move_mm: np.ndarray, image_size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
     """Dense (H, W) float32 maps base pixel -> moved pixel by the refined model, computed on a
     4-pixel grid and interpolated bilinearly (the motion field is smooth: the interpolation
     error is below 1e-3 px)."""
@@ -323,7 +332,7 @@ def _model_map(solution, group_index: int, move_mm: np.ndarray, image_size: tupl
     return np.ascontiguousarray(fine[..., 0]), np.ascontiguousarray(fine[..., 1])
 
 
-def _reject_inconsistent_frames(refined, accepted: dict[int, _GroupTracks], reports) -> bool:
+def _reject_inconsistent_frames(refined: RefinedSolution, accepted: dict[int, _GroupTracks], reports: dict[str, FrameReport]) -> bool:
     """Reject the frames whose reprojection error marks them as not a pure translation by
     their recorded move; True when any was rejected (the solve is then repeated)."""
     per_frame = [

@@ -55,7 +55,7 @@ def _project(points: np.ndarray, camera: np.ndarray, distortion: np.ndarray) -> 
 
 
 class _Model:
-    def __init__(self, left, right, bar_length_mm, with_distortion):
+    def __init__(self, left: np.ndarray, right: np.ndarray, bar_length_mm: float, with_distortion: bool) -> None:
         self.left, self.right = left, right
         self.bar = bar_length_mm
         self.with_distortion = with_distortion
@@ -65,23 +65,23 @@ class _Model:
         self.seen_left = np.isfinite(left).all(axis=2)
         self.seen_right = np.isfinite(right).all(axis=2)
 
-    def unpack(self, x):
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
         c = self.per_camera
         left_cam, right_cam = x[:c], x[c : 2 * c]
         dist_left = left_cam[4:6] if self.with_distortion else np.zeros(2)
         dist_right = right_cam[4:6] if self.with_distortion else np.zeros(2)
         rotvec, T, fraction = x[2 * c : 2 * c + 3], x[2 * c + 3 : 2 * c + 6], x[2 * c + 6]
         poses = x[self.globals :].reshape(-1, 5)
-        return left_cam[:4], right_cam[:4], dist_left, dist_right, rotvec, T, fraction, poses
+        return left_cam[:4], right_cam[:4], dist_left, dist_right, rotvec, T, float(fraction), poses
 
-    def markers(self, x):
+    def markers(self, x: np.ndarray) -> np.ndarray:
         *_, fraction, poses = self.unpack(x)
         A = poses[:, :3]
         d = _direction(poses[:, 3:])
         offsets = np.array([0.0, fraction, 1.0]) * self.bar
         return A[:, None, :] + offsets[None, :, None] * d[:, None, :]
 
-    def residuals(self, x):
+    def residuals(self, x: np.ndarray) -> np.ndarray:
         left_cam, right_cam, dist_left, dist_right, rotvec, T, _, _ = self.unpack(x)
         points = self.markers(x)
         R, _ = cv2.Rodrigues(rotvec)
@@ -90,7 +90,7 @@ class _Model:
         res_right = np.where(self.seen_right[..., None], _project(in_right, right_cam, dist_right) - np.nan_to_num(self.right), 0.0)
         return np.concatenate([res_left.reshape(-1), res_right.reshape(-1)])
 
-    def sparsity(self):
+    def sparsity(self) -> scipy.sparse.csr_matrix:
         rows_per_view = self.frames * 3 * 2
         pattern = scipy.sparse.lil_matrix((2 * rows_per_view, self.globals + 5 * self.frames), dtype=np.int8)
         for view in range(2):
@@ -131,7 +131,7 @@ def adjust(
             float(np.median(np.linalg.norm(B - A, axis=1)[seen_b] / np.linalg.norm(C - A, axis=1)[seen_b])) if seen_b.any() else 2.0 / 3.0
         )
 
-    def camera(K):
+    def camera(K: np.ndarray) -> list[float]:
         return [K[0, 0], K[1, 1], K[0, 2], K[1, 2]] + ([0.0, 0.0] if with_distortion else [])
 
     poses = np.column_stack([A, _angles(C - A)])
@@ -163,7 +163,7 @@ def adjust(
         raise CalibrationError("the wand motion does not fix every parameter (degenerate motion)") from error
     std = dict(zip(names, np.sqrt(np.abs(np.diag(covariance))).tolist(), strict=True))
 
-    def K(cam):
+    def K(cam: np.ndarray) -> np.ndarray:
         return np.array([[cam[0], 0.0, cam[2]], [0.0, cam[1], cam[3]], [0.0, 0.0, 1.0]])
 
     return WandAdjustment(

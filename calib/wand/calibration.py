@@ -40,7 +40,7 @@ class WandCalibration:
     covariance: np.ndarray | None = None  # of ``parameter_names`` (bundle adjustment only)
 
 
-def wand_score(K_left, K_right, R, T, left, right) -> float:
+def wand_score(K_left: np.ndarray, K_right: np.ndarray, R: np.ndarray, T: np.ndarray, left: np.ndarray, right: np.ndarray) -> float:
     """100 x std / mean of the reconstructed |AC| over frames seeing A and C in both views."""
     ends = np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))
     A = triangulate(K_left, K_right, R, T, left[ends, 0], right[ends, 0])

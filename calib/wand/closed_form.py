@@ -18,6 +18,7 @@ import numpy as np
 from calib.errors import SingularConfigurationError
 from calib.geometry.two_view import fundamental_matrix, pose_from_essential, skew_matrix, triangulate
 
+Point2 = tuple[float, float] | np.ndarray  # a pixel position (u, v)
 ALPHA, BETA = 1.0, 0.05  # equation (17): bar-length error weighted over the epipolar term
 
 
@@ -25,7 +26,7 @@ def _centring(principal_point: np.ndarray) -> np.ndarray:
     return np.array([[1.0, 0.0, principal_point[0]], [0.0, 1.0, principal_point[1]], [0.0, 0.0, 1.0]])
 
 
-def semi_calibrated(F: np.ndarray, principal_left, principal_right) -> np.ndarray:
+def semi_calibrated(F: np.ndarray, principal_left: Point2, principal_right: Point2) -> np.ndarray:
     """Equation (7) with unit aspect ratio: G = A_r^T F A_l, with A the shift to a principal
     point; G ~ diag(1, 1, f) E diag(1, 1, f) when both cameras have focal length f."""
     return _centring(np.asarray(principal_right, float)).T @ F @ _centring(np.asarray(principal_left, float))
@@ -93,8 +94,8 @@ class WandSolution:
 def solve_for_principal_points(
     left: np.ndarray,
     right: np.ndarray,
-    principal_left,
-    principal_right,
+    principal_left: Point2,
+    principal_right: Point2,
     bar_length_mm: float,
     F: np.ndarray | None = None,
 ) -> WandSolution:

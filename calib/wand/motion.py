@@ -24,7 +24,9 @@ def _common_point(starts: np.ndarray, ends: np.ndarray, size: tuple[int, int]) -
     )
 
 
-def check_wand_motion(left: np.ndarray, right: np.ndarray, image_size_left, image_size_right, tol: float = 0.02) -> None:
+def check_wand_motion(
+    left: np.ndarray, right: np.ndarray, image_size_left: tuple[int, int], image_size_right: tuple[int, int], tol: float = 0.02
+) -> None:
     """Raise DegenerateMotionError for the wand motions that cannot calibrate: a wand whose
     direction never changes (only translated), and the special case of a wand kept
     parallel to the baseline (its images then all pass through the epipoles)."""

@@ -15,10 +15,11 @@ import functools
 import logging
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any, TypeVar
 
 import can
 import canopen
@@ -27,6 +28,8 @@ from canopen.profiles.p402 import BaseNode402
 
 from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s
 from drivers.stage.errors import DeviceAlarm, Disconnected, ReplyTimeout, StageError
+
+T = TypeVar("T")
 
 CW_ENABLE = 0x000F
 CW_NEW_SETPOINT = 0x0010
@@ -156,7 +159,7 @@ class Cia402Stage(StageBase):
                         " check the CAN cable, termination and the drive's power"
                     )
 
-    def _sdo(self, action, *args):
+    def _sdo(self, action: Callable[..., T], *args: Any) -> T:
         """Run an SDO-based action, mapping canopen's failures to stage errors."""
         try:
             return action(*args)
@@ -195,7 +198,7 @@ class Cia402Stage(StageBase):
     # -- the Stage interface ----------------------------------------------------------
 
     def status(self) -> StageStatus:
-        def read():
+        def read() -> tuple[list[int], list[int]]:
             words = [self.nodes[a.name].sdo[0x6041].raw for a in self.cia_axes]
             counts = [self.nodes[a.name].sdo[0x6064].raw for a in self.cia_axes]
             return words, counts
@@ -291,7 +294,7 @@ class Cia402Stage(StageBase):
     def stop(self) -> None:
         """Halt (bit 8): every drive decelerates on its profile and holds position."""
 
-        def halt():
+        def halt() -> None:
             for axis in self.cia_axes:
                 self.nodes[axis.name].sdo[0x6040].raw = CW_ENABLE | CW_HALT
                 self._controlword[axis.node_id] = CW_ENABLE | CW_HALT
