@@ -48,11 +48,7 @@ def calibrate_session(root: str | Path, method: SelfcalMethod | str = SelfcalMet
     """Calibrate a complete session; write ``calibration.json`` into it; return the result."""
     method = parse_method(SelfcalMethod, method)
     session = SessionDirectory(root)
-    data = session.read()
-    if data.kind != "selfcal":
-        raise SessionError(f"{session.root} is a {data.kind} session; calibrate it with 'rig {data.kind} calibrate'")
-    if data.status != "complete":
-        raise SessionError(f"{session.root} is {data.status}, not complete; finish it with 'rig acquire ... --resume'")
+    data = session.read_complete("selfcal")
     sequence = calibrate_sequence(load_frames(session), with_distortion=ESTIMATE_DISTORTION)
     result = selfcal_result(sequence, method, plan=data.plan, script=data.script)
     result.save(session.root / "calibration.json")

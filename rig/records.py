@@ -29,6 +29,7 @@ from rig.version import __version__
 
 SCHEMA_VERSION: Literal[1] = 1
 Status = Literal["running", "complete", "interrupted", "failed"]
+CALIBRATE_COMMAND = {"selfcal": "rig calibrate SESSION", "wand": "rig wand calibrate SESSION"}
 Matrix = list[list[float]]
 RecordT = TypeVar("RecordT", bound="Record")
 
@@ -147,6 +148,18 @@ class SessionDirectory:
             raise SessionError(f"{self.root}: session format {data.get('schema_version')} is not supported by this version")
         return SessionRecord.load(self.session_json)
 
+    def read_complete(self, kind: Literal["selfcal", "wand"]) -> SessionRecord:
+        """session.json of a complete session of ``kind``; SessionError saying what to do otherwise."""
+        data = self.read()
+        if data.kind != kind:
+            raise SessionError(
+                f"{self.root} is a {data.kind} session, not a {kind} one; calibrate it with {CALIBRATE_COMMAND[data.kind]!r}"
+            )
+        if data.status != "complete":
+            finish = "; finish it with 'rig acquire --resume --out ...'" if data.plan is not None else ""
+            raise SessionError(f"{self.root} is {data.status}, not complete{finish}")
+        return data
+
     def update(self, **fields: Any) -> SessionRecord:
         record = self.read().model_copy(update={**fields, "updated": now()})
         SessionRecord.model_validate(record.model_dump())  # an update must keep the record valid
@@ -195,8 +208,8 @@ class SessionDirectory:
 # -- calibration results -------------------------------------------------------------------
 
 
-class LinearEstimate(Record):
-    """Paper 000's linear solve, as the refinement's seed and for comparison."""
+class Estimate(Record):
+    """A camera matrix and its five named intrinsics (paper 000, section 2.1), pixels."""
 
     K: Matrix
     fu: float
@@ -204,10 +217,15 @@ class LinearEstimate(Record):
     skew: float
     u0: float
     v0: float
+
+
+class LinearEstimate(Estimate):
+    """Paper 000's linear solve, as the refinement's seed and for comparison."""
+
     condition_number: float
 
 
-class SelfcalResult(VersionedRecord):
+class SelfcalResult(VersionedRecord, Estimate):
     """``calibration.json``: a calibrated camera (paper 000's method) that loads and saves.
 
     ``covariance`` is the full covariance of ``parameter_names`` (fu, fv, skew, u0, v0, then
@@ -218,12 +236,6 @@ class SelfcalResult(VersionedRecord):
     kind: Literal["selfcal"] = "selfcal"
     method: SelfcalMethod
     image_size: tuple[int, int] = Field(description="(width, height), pixels")
-    K: Matrix
-    fu: float
-    fv: float
-    skew: float
-    u0: float
-    v0: float
     std: dict[str, float] | None
     parameter_names: list[str]
     covariance: Matrix | None

@@ -95,11 +95,7 @@ def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMeth
     ``wand_calibration.json`` (and the OpenCV YAML when asked)."""
     method = parse_method(WandMethod, method)
     session = SessionDirectory(root)
-    data = session.read()
-    if data.kind != "wand":
-        raise SessionError(f"{session.root} is not a wand session (made by 'rig wand acquire')")
-    if data.status != "complete":
-        raise SessionError(f"{session.root} is {data.status}, not complete")
+    data = session.read_complete("wand")
     assert data.bar_length_mm is not None  # every wand session records it
     views: dict[str, list[np.ndarray]] = {"left": [], "right": []}
     dropped: dict[str, int] = {}

@@ -95,3 +95,15 @@ def test_a_wrong_method_is_one_line_naming_the_choices(tmp_path):
     result = CliRunner().invoke(app, ["calibrate", str(tmp_path), "--method", "magic"])
     assert result.exit_code == 1
     assert result.output.strip() == "error: --method must be one of 'linear', 'refined', got 'magic'"
+
+
+def test_calibrating_the_wrong_kind_or_an_unfinished_session_says_what_to_do(tmp_path):
+    from rig.calibration import calibrate_session
+    from rig.wand import calibrate_wand_session
+
+    wand = SessionDirectory(tmp_path / "wand")
+    wand.create(SessionRecord(kind="wand", dry_run=True, bar_length_mm=750.6))
+    with pytest.raises(SessionError, match=r"is a wand session, not a selfcal one; calibrate it with 'rig wand calibrate SESSION'"):
+        calibrate_session(wand.root)
+    with pytest.raises(SessionError, match=r"wand is running, not complete$"):
+        calibrate_wand_session(wand.root)
