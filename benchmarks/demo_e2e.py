@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import _common
+import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 import numpy as np
 
 from rig.config import FakeRigConfig, RigConfig

@@ -27,7 +27,7 @@ import multiprocessing
 import sys
 import time
 
-import _common
+import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation

@@ -27,7 +27,7 @@ import multiprocessing
 import sys
 import time
 
-import _common
+import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 import numpy as np
 
 from calib import PARAMETER_NAMES, DegenerateMotionError, NotPositiveDefiniteError, camera_matrix, linear_intrinsics

@@ -14,7 +14,7 @@ import argparse
 import sys
 import time
 
-import _common
+import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 import numpy as np
 
 from drivers.stage.cia402 import Cia402Axis, Cia402Stage

@@ -25,7 +25,7 @@ import multiprocessing
 import sys
 import time
 
-import _common
+import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 import numpy as np
 from scipy.spatial.transform import Rotation
 

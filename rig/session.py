@@ -160,7 +160,7 @@ class FrameWriter:
             try:
                 record.sha256 = write_png_atomic(self._session.root / record.image, image)
                 self._session.append(record)
-            except BaseException as error:
+            except BaseException as error:  # handed to the acquisition loop, which re-raises it
                 self.error = error
 
     def close(self) -> None:
@@ -242,5 +242,5 @@ def stop_quietly(rig: Rig, log: logging.Logger) -> None:
     so the session status is still written."""
     try:
         rig.stage.stop()
-    except Exception as error:
+    except Exception as error:  # the original failure is what the user needs
         log.error("stop after the failure also failed: %s", error)
