@@ -71,9 +71,9 @@ def _coefficients(distortion: Sequence[float] | np.ndarray | None) -> tuple[floa
 def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
     """(..., 2) ideal normalised coordinates -> (..., 2) distorted ones (OpenCV's model)."""
     normalised = np.asarray(normalised, float)
-    if distortion is None or not np.any(distortion):
-        return normalised
     k1, k2, p1, p2, k3 = _coefficients(distortion)
+    if not any((k1, k2, p1, p2, k3)):
+        return normalised
     x, y = normalised[..., 0], normalised[..., 1]
     r2 = x * x + y * y
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
