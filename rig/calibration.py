@@ -10,13 +10,14 @@ import numpy as np
 
 from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
 from calib.methods import parse_method
-from calib.selfcal.refine import DISTORTION_NAMES
+from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
 from rig.plan import Plan
 from rig.records import SelfcalResult, SessionDirectory, SessionError
-from rig.storage import write_file_storage_atomic
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
 ESTIMATE_DISTORTION = True
+# The linear estimate is written beside the refined one, never over it.
+RESULT_FILES = {SelfcalMethod.REFINED: "calibration.json", SelfcalMethod.LINEAR: "calibration_linear.json"}
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -50,13 +51,18 @@ def calibrate_session(root: str | Path, method: SelfcalMethod | str = SelfcalMet
     session = SessionDirectory(root)
     data = session.read_complete("selfcal")
     sequence = calibrate_sequence(load_frames(session), with_distortion=ESTIMATE_DISTORTION)
-    result = selfcal_result(sequence, method, plan=data.plan, script=data.script)
-    result.save(session.root / "calibration.json")
+    zero_skew = sequence.refit_without_skew() if method is SelfcalMethod.REFINED else None
+    result = selfcal_result(sequence, method, plan=data.plan, script=data.script, zero_skew=zero_skew)
+    result.save(session.root / RESULT_FILES[method])
     return result, sequence
 
 
 def selfcal_result(
-    sequence: SequenceCalibration, method: SelfcalMethod, plan: Plan | None = None, script: dict[str, Any] | None = None
+    sequence: SequenceCalibration,
+    method: SelfcalMethod,
+    plan: Plan | None = None,
+    script: dict[str, Any] | None = None,
+    zero_skew: RefinedSolution | None = None,
 ) -> SelfcalResult:
     """The calibration record of a sequence: the chosen estimate, and the refinement's
     uncertainty, distortion and residuals where the method is ``refined``."""
@@ -71,7 +77,7 @@ def selfcal_result(
             "std": {name: refined.std[name] for name in PARAMETER_NAMES} if is_refined else None,
             "parameter_names": list(refined.std),  # the covariance's order
             "covariance": np.asarray(refined.covariance).tolist() if is_refined else None,
-            "distortion": dict(zip(DISTORTION_NAMES, map(float, refined.distortion), strict=True)) if is_refined else None,
+            "distortion": _distortion(refined) if is_refined else None,
             "rms_reprojection_px": refined.rms_px if is_refined else None,
             "frame_rms_px": {f.name: f.residual_rms_px for f in sequence.frames if f.used and np.isfinite(f.residual_rms_px)}
             if is_refined
@@ -81,6 +87,16 @@ def selfcal_result(
             "rejected": {f.name: f.reason for f in sequence.frames if not f.used},
             "messages": sequence.messages,
             "linear": {**_estimate(linear), "condition_number": linear.condition_number},
+            "zero_skew": None
+            if zero_skew is None
+            else {
+                **_estimate(zero_skew),
+                "std": zero_skew.std,
+                "covariance": np.asarray(zero_skew.covariance).tolist(),
+                "distortion": _distortion(zero_skew) if sequence.with_distortion else None,
+                "rms_reprojection_px": zero_skew.rms_px,
+                "rms_increase_px": zero_skew.rms_px - refined.rms_px,
+            },
             "stage_to_camera": refined.stage_to_camera.tolist(),
             "plan": plan,
             "script": script,
@@ -88,20 +104,10 @@ def selfcal_result(
     )
 
 
+def _distortion(solution: RefinedSolution) -> dict[str, float]:
+    return dict(zip(DISTORTION_NAMES, map(float, solution.distortion), strict=True))
+
+
 def _estimate(solution: Intrinsics) -> dict[str, Any]:
     """K and the five named intrinsics of an estimate, as the result records them."""
     return {"K": solution.K.tolist(), **solution.as_dict()}
-
-
-def export_opencv_yaml(result: SelfcalResult, path: str | Path) -> None:
-    """camera_matrix, distortion_coefficients (k1 k2 p1 p2 0) and image size, as
-    ``cv2.FileStorage`` writes them, atomically."""
-    write_file_storage_atomic(
-        path,
-        {
-            "image_width": int(result.image_size[0]),
-            "image_height": int(result.image_size[1]),
-            "camera_matrix": result.camera_matrix,
-            "distortion_coefficients": result.distortion_coefficients.reshape(1, 5),
-        },
-    )

@@ -200,19 +200,37 @@ def _intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float]
 def calibrate(
     session: Path = typer.Argument(..., help="A complete session directory."),
     method: str = typer.Option(SelfcalMethod.REFINED.value, help="linear (paper 000) or refined (bundle adjustment)."),
-    out: Path | None = typer.Option(None, "--out", help="Also write the camera as OpenCV FileStorage YAML."),
+    out: Path | None = typer.Option(None, "--out", help="Also write the camera to this file, as --export says."),
+    export_format: str = typer.Option(
+        "opencv", "--export", help="Format of --out: opencv, ros (camera_info), kalibr (camchain), colmap (cameras.txt), mrcal, json."
+    ),
+    keep_skew: bool = typer.Option(
+        False, "--keep-skew", help="opencv only: keep K[0,1] (OpenCV's own functions ignore it; the default is the zero-skew refit)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Calibrate the camera from a session's frames; writes calibration.json into it."""
-    from rig.calibration import calibrate_session, export_opencv_yaml
+    """Calibrate the camera from a session's frames; writes calibration.json into it
+    (calibration_linear.json for --method linear)."""
+    from rig.calibration import calibrate_session
+    from rig.export import ExportError, check_export_request, export
 
     chosen = _method(SelfcalMethod, method)
+    if out is None and (keep_skew or export_format != "opencv"):
+        fail("--export and --keep-skew say how to write --out; give --out FILE too")
+    if out is not None:
+        if chosen is SelfcalMethod.LINEAR:
+            fail("exports are made from the refined calibration; drop --method linear to write --out")
+        try:
+            check_export_request(export_format, keep_skew)
+        except ExportError as error:
+            fail(str(error))
     try:
         result, _ = calibrate_session(session, chosen)
-        if out is not None:
-            export_opencv_yaml(result, out)
+        note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
     except USER_ERRORS as error:
         fail(str(error))
+    if note is not None:
+        errors.print(f"{out}: {note}", markup=False, highlight=False, soft_wrap=True)
     if as_json:
         typer.echo(result.model_dump_json(indent=2))
         return

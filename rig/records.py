@@ -225,6 +225,17 @@ class LinearEstimate(Estimate):
     condition_number: float
 
 
+class ZeroSkewModel(Estimate):
+    """The refinement rerun with skew held at 0, for consumers that ignore K[0, 1]; what the
+    constraint cost is ``rms_increase_px`` (its RMS less the free model's)."""
+
+    std: dict[str, float]
+    covariance: Matrix
+    distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2 (OpenCV's model)")
+    rms_reprojection_px: float
+    rms_increase_px: float
+
+
 class SelfcalResult(VersionedRecord, Estimate):
     """``calibration.json``: a calibrated camera (paper 000's method) that loads and saves.
 
@@ -247,6 +258,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     rejected: dict[str, str | None]
     messages: list[str]
     linear: LinearEstimate
+    zero_skew: ZeroSkewModel | None = Field(None, description="the refit with skew 0 that exports use (refined only)")
     stage_to_camera: Matrix
     plan: Plan | None = None
     script: dict[str, Any] | None = None

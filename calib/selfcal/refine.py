@@ -36,6 +36,7 @@ from calib.geometry.homography import fit_homography
 from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_from_minors
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
+_SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
 _GLOBAL_INTRINSIC = len(PARAMETER_NAMES)
 
 
@@ -365,6 +366,7 @@ def refine(
     image_size: tuple[float, float] | None = None,
     image_center: tuple[float, float] | None = None,
     homographies: list[list[np.ndarray]] | None = None,
+    fixed_skew: float | None = None,
 ) -> RefinedSolution:
     """Refined intrinsics from every observed point of the groups (see ``TranslationGroup``).
 
@@ -372,7 +374,9 @@ def refine(
     every unknown, not only K); omitted, the linear solution of
     ``calib.selfcal.linear.linear_intrinsics`` on the groups' homographies is used (which needs
     ``image_size`` for its normalisation). ``homographies`` may pass the base->moved
-    homographies already fitted, one list per group.
+    homographies already fitted, one list per group. ``fixed_skew`` holds the skew at that
+    value (for consumers that cannot apply skew: the model refitted with skew 0, not the skew
+    dropped); its std is then 0 and the covariance's skew row and column are zero.
     """
     observations = _as_observations(groups)
     if homographies is None:
@@ -385,24 +389,37 @@ def refine(
         x0 = _parameters_from_solution(observations, seed, with_distortion)
     else:
         x0 = initial_parameters(observations, homographies, seed_K, with_distortion)
+    free = np.ones(layout.size, bool)
+    if fixed_skew is not None:
+        free[_SKEW] = False
+        x0[_SKEW] = fixed_skew
+
+    def full(x_free: np.ndarray) -> np.ndarray:
+        x = x0.copy()
+        x[free] = x_free
+        return x
+
     seed_residuals = _residuals(x0, layout)
     result = least_squares(
-        _residuals,
-        x0,
-        jac=_jacobian,
+        lambda x_free: _residuals(full(x_free), layout),
+        x0[free],
+        jac=lambda x_free: _jacobian(full(x_free), layout)[:, free] if fixed_skew is not None else _jacobian(x_free, layout),
         method="trf",
         x_scale="jac",
-        args=(layout,),
         xtol=1e-10,
         ftol=1e-10,
         # lsmr's default tolerances (1e-6) leave the trust-region steps inexact: measured,
         # with distortion on, 109 iterations and a higher final cost instead of 4.
         tr_options={"atol": 1e-12, "btol": 1e-12},
     )
-    K, distortion, R, _, planes, _ = _unpack(result.x, layout)
+    K, distortion, R, _, planes, _ = _unpack(full(result.x), layout)
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
     dof = max(len(result.fun) - len(result.x), 1)
-    covariance = _covariance(result.jac, float(result.fun @ result.fun) / dof, len(names), layout.point_start)
+    free_names = int(free[: len(names)].sum())
+    covariance_free = _covariance(result.jac, float(result.fun @ result.fun) / dof, free_names, layout.point_start - int((~free).sum()))
+    covariance = np.zeros((len(names), len(names)))
+    kept = np.flatnonzero(free[: len(names)])
+    covariance[np.ix_(kept, kept)] = covariance_free
     std = dict(zip(names, np.sqrt(np.diag(covariance)).tolist(), strict=True))
     return RefinedSolution(
         K=K,

@@ -74,6 +74,13 @@ class SequenceCalibration(TranslationCalibration):
     messages: list[str] = field(default_factory=list)
     groups_used: list[int] = field(default_factory=list)
     image_size: tuple[int, int] = (0, 0)
+    observations: list[Observations] = field(default_factory=list)  # the tracks the refinement used
+    with_distortion: bool = False
+
+    def refit_without_skew(self) -> RefinedSolution:
+        """The refinement rerun with skew held at 0 on the same tracks, for the formats and
+        consumers (OpenCV's own functions, ROS, Kalibr, COLMAP, mrcal) that ignore K[0, 1]."""
+        return refine(self.observations, seed=self.refined, with_distortion=self.with_distortion, fixed_skew=0.0)
 
     @property
     def frames_used(self) -> int:
@@ -194,6 +201,8 @@ def calibrate_sequence(
     return SequenceCalibration(
         linear=linear,
         refined=refined,
+        observations=[t.observations() for t in accepted.values()],
+        with_distortion=with_distortion,
         frames=list(reports.values()),
         messages=messages,
         groups_used=list(accepted),

@@ -102,3 +102,19 @@ def test_the_refined_model_transfers_base_pixels_to_where_the_moved_frame_sees_t
         for move, expected in zip(group.moves_mm, group.true_moved_points, strict=True):
             predicted = refine_module.transfer_points(result.refined, index, group.true_base_points, move)
             np.testing.assert_allclose(predicted, expected, atol=1e-6)
+
+
+def test_a_zero_skew_refit_holds_skew_and_says_what_it_costs():
+    truth = camera_matrix(1400.0, 1395.0, 0.0, 960.0, 600.0)
+    scene = simulate_motion_set(truth, (0, 0, 1919, 1199), 8, seed=4, points_per_group=40, noise_px=0.1)
+    free = refine(scene.groups, seed=scene.K, with_distortion=True)
+    held = refine(scene.groups, seed=free, with_distortion=True, fixed_skew=0.0)
+    assert held.skew == 0.0 and held.std["skew"] == 0.0
+    assert np.all(held.covariance[2] == 0.0) and np.all(np.diag(held.covariance)[[0, 1, 3, 4]] > 0)
+    # Skew is truly 0 here: holding it costs almost nothing and moves nothing beyond its noise.
+    assert held.rms_px >= free.rms_px - 1e-12 and held.rms_px - free.rms_px < 1e-3
+    assert abs(held.fu - free.fu) < 3 * free.std["fu"]
+    skewed = simulate_motion_set(camera_matrix(1000.0, 1000.0, 2.0, 0.0, 0.0), PAPER_BOUNDS, 8, seed=5, noise_px=0.1)
+    free = refine(skewed.groups, seed=skewed.K)
+    held = refine(skewed.groups, seed=free, fixed_skew=0.0)
+    assert held.rms_px > 1.5 * free.rms_px  # a real skew of 2 px cannot be absorbed

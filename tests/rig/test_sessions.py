@@ -61,8 +61,17 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     import cv2
 
     storage = cv2.FileStorage(str(tmp_path / "camera.yaml"), cv2.FILE_STORAGE_READ)
-    assert storage.getNode("camera_matrix").mat().tolist() == report["K"]
+    # OpenCV ignores K[0,1], so the export is the refit with skew held at 0, and says what it cost.
+    assert storage.getNode("camera_matrix").mat().tolist() == report["zero_skew"]["K"] and report["zero_skew"]["skew"] == 0.0
     assert storage.getNode("distortion_coefficients").mat().shape == (1, 5)
+    assert "held at 0 and the model refitted" in result.stderr
+    refined = (out / "calibration.json").read_text()
+    result = runner.invoke(app, ["calibrate", str(out), "--method", "linear", "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["method"] == "linear" and json.loads((out / "calibration_linear.json").read_text())["std"] is None
+    assert (out / "calibration.json").read_text() == refined  # the linear result lands beside the refined one
+    result = runner.invoke(app, ["calibrate", str(out), "--export", "ros"])
+    assert result.exit_code == 1 and "give --out FILE too" in result.output
 
 
 def test_ctrl_c_mid_session_then_resume_gives_every_frame_once(tmp_path, small_rig_config):

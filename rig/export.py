@@ -1,0 +1,188 @@
+"""Exports of a calibrated camera in the formats other tools read.
+
+OpenCV's own functions (``projectPoints``, ``undistort``, ``initUndistortRectifyMap``) and
+every downstream format here ignore K[0, 1]; a calibration with skew would be read as a
+different camera. So every export writes the refit with skew held at 0
+(``SelfcalResult.zero_skew``: the bundle adjustment rerun with that constraint, not the skew
+dropped) and says what that cost in reprojection RMS. Only the OpenCV export can keep the
+skew (``keep_skew``), for code that applies K[0, 1] itself; ``json`` is the whole record.
+
+Pixel conventions: ours, OpenCV's, ROS's, Kalibr's and mrcal's put the centre of the
+top-left pixel at (0, 0); COLMAP puts it at (0.5, 0.5), so its principal point is +0.5.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+import numpy as np
+import yaml
+
+from rig.records import SelfcalResult
+from rig.storage import write_file_storage_atomic, write_text_atomic
+
+
+class ExportFormat(str, Enum):
+    OPENCV = "opencv"
+    ROS = "ros"
+    KALIBR = "kalibr"
+    COLMAP = "colmap"
+    MRCAL = "mrcal"
+    JSON = "json"
+
+
+class ExportError(ValueError):
+    """An export that cannot be made as asked, with the reason and the fix."""
+
+
+@dataclass(frozen=True)
+class ExportedModel:
+    """What an export writes: K (3, 3), distortion (5,) k1 k2 p1 p2 k3, the image size
+    (width, height) and a line saying which model it is."""
+
+    K: np.ndarray
+    distortion: np.ndarray
+    image_size: tuple[int, int]
+    note: str
+
+
+def exported_model(result: SelfcalResult, keep_skew: bool = False) -> ExportedModel:
+    """The model an export writes: the zero-skew refit, or the free model with ``keep_skew``."""
+    if result.zero_skew is None:
+        raise ExportError("exports are made from the refined calibration; run 'rig calibrate SESSION' without --method linear")
+    if keep_skew:
+        return ExportedModel(
+            result.camera_matrix,
+            result.distortion_coefficients,
+            result.image_size,
+            f"skew kept (K[0,1] = {result.skew:.4f} px): only code that applies K[0,1] projects with this model as calibrated",
+        )
+    refit = result.zero_skew
+    d = refit.distortion or {}
+    distortion = np.array([d.get("k1", 0.0), d.get("k2", 0.0), d.get("p1", 0.0), d.get("p2", 0.0), 0.0])
+    return ExportedModel(
+        np.asarray(refit.K, float),
+        distortion,
+        result.image_size,
+        f"skew {result.skew:.4f} px held at 0 and the model refitted for consumers that ignore K[0,1]:"
+        f" reprojection RMS {refit.rms_reprojection_px:.4f} px ({refit.rms_increase_px:+.4f} px)",
+    )
+
+
+def export(
+    result: SelfcalResult, fmt: ExportFormat | str, path: str | os.PathLike[str], keep_skew: bool = False, camera_name: str = "camera"
+) -> str:
+    """Write ``result`` as ``fmt`` to ``path`` atomically; returns the line describing the model."""
+    fmt = check_export_request(fmt, keep_skew)
+    if fmt is ExportFormat.JSON:
+        result.save(path)
+        return "the whole calibration record, with the free model, its covariance and the zero-skew refit"
+    model = exported_model(result, keep_skew)
+    WRITERS[fmt](model, path, camera_name)
+    return model.note
+
+
+def check_export_request(fmt: ExportFormat | str, keep_skew: bool) -> ExportFormat:
+    """The format, or ExportError for one that does not exist or cannot keep the skew (checked
+    before a calibration runs, so a typo costs nothing)."""
+    try:
+        chosen = ExportFormat(fmt)
+    except ValueError:
+        raise ExportError(f"--export must be one of {', '.join(f.value for f in ExportFormat)}, got {fmt!r}") from None
+    if keep_skew and chosen is not ExportFormat.OPENCV:
+        raise ExportError(f"{chosen.value} consumers ignore skew, so --keep-skew is only for --export opencv")
+    return chosen
+
+
+def _floats(values: np.ndarray) -> list[float]:
+    return [float(v) for v in np.ravel(values)]
+
+
+def write_opencv(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
+    """cv2.FileStorage YAML: image_width, image_height, camera_matrix, distortion_coefficients."""
+    write_file_storage_atomic(
+        path,
+        {
+            "image_width": int(model.image_size[0]),
+            "image_height": int(model.image_size[1]),
+            "camera_matrix": model.K,
+            "distortion_coefficients": model.distortion.reshape(1, 5),
+        },
+    )
+
+
+def _matrix(rows: int, cols: int, values: np.ndarray) -> dict[str, Any]:
+    return {"rows": rows, "cols": cols, "data": _floats(values)}
+
+
+def write_ros(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
+    """ROS camera_info YAML as camera_calibration_parsers writes it (plumb_bob). A single
+    camera is not rectified: R is the identity and P = [K | 0]."""
+    projection = np.hstack([model.K, np.zeros((3, 1))])
+    document = {
+        "image_width": int(model.image_size[0]),
+        "image_height": int(model.image_size[1]),
+        "camera_name": camera_name,
+        "camera_matrix": _matrix(3, 3, model.K),
+        "distortion_model": "plumb_bob",
+        "distortion_coefficients": _matrix(1, 5, model.distortion),
+        "rectification_matrix": _matrix(3, 3, np.eye(3)),
+        "projection_matrix": _matrix(3, 4, projection),
+    }
+    write_text_atomic(path, yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+
+
+def write_kalibr(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
+    """Kalibr camchain.yaml with one camera: pinhole intrinsics, radtan distortion."""
+    document = {
+        "cam0": {
+            "camera_model": "pinhole",
+            "intrinsics": _floats(model.K[[0, 1, 0, 1], [0, 1, 2, 2]]),
+            "distortion_model": "radtan",
+            "distortion_coeffs": _floats(model.distortion[:4]),
+            "resolution": [int(model.image_size[0]), int(model.image_size[1])],
+            "rostopic": f"/{camera_name}/image_raw",
+        }
+    }
+    write_text_atomic(path, yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+
+
+def write_colmap(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
+    """COLMAP cameras.txt, OPENCV model (fx fy cx cy k1 k2 p1 p2), principal point +0.5."""
+    K = model.K
+    params = [K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5, *model.distortion[:4]]
+    text = (
+        "# Camera list with one line of data per camera:\n"
+        "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
+        "# Number of cameras: 1\n"
+        f"1 OPENCV {int(model.image_size[0])} {int(model.image_size[1])} " + " ".join(repr(float(p)) for p in params) + "\n"
+    )
+    write_text_atomic(path, text)
+
+
+def write_mrcal(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
+    """mrcal .cameramodel (LENSMODEL_OPENCV4: fx fy cx cy k1 k2 p1 p2), the camera at the reference."""
+    K = model.K
+    intrinsics = [K[0, 0], K[1, 1], K[0, 2], K[1, 2], *model.distortion[:4]]
+    text = (
+        f"# {camera_name}, written by activecal\n"
+        "{\n"
+        "    'lensmodel':  'LENSMODEL_OPENCV4',\n"
+        f"    'intrinsics': [ {', '.join(repr(float(v)) for v in intrinsics)} ],\n"
+        "    'extrinsics': [ 0.0, 0.0, 0.0, 0.0, 0.0, 0.0 ],\n"
+        f"    'imagersize': [ {int(model.image_size[0])}, {int(model.image_size[1])} ],\n"
+        "}\n"
+    )
+    write_text_atomic(path, text)
+
+
+WRITERS = {
+    ExportFormat.OPENCV: write_opencv,
+    ExportFormat.ROS: write_ros,
+    ExportFormat.KALIBR: write_kalibr,
+    ExportFormat.COLMAP: write_colmap,
+    ExportFormat.MRCAL: write_mrcal,
+}
