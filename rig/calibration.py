@@ -10,6 +10,7 @@ import numpy as np
 
 from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
 from calib.methods import parse_method
+from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
 from rig.plan import Plan
 from rig.records import SelfcalResult, SessionDirectory, SessionError
@@ -27,9 +28,11 @@ def read_image(path: Path) -> np.ndarray:
     return image
 
 
-def load_frames(session: SessionDirectory) -> list[CapturedFrame]:
+def load_frames(session: SessionDirectory, progress: ProgressCallback = no_progress) -> list[CapturedFrame]:
     frames = []
-    for record in session.frames():
+    records = session.frames()
+    for number, record in enumerate(records):
+        progress("reading frames", number, len(records))
         if record.role == "extra" or record.group is None:
             continue  # frames a script grabbed outside self-calibration groups
         path = session.verify_image(record.image, record.sha256, f"frame {record.index}")
@@ -45,13 +48,19 @@ def load_frames(session: SessionDirectory) -> list[CapturedFrame]:
     return frames
 
 
-def calibrate_session(root: str | Path, method: SelfcalMethod | str = SelfcalMethod.REFINED) -> tuple[SelfcalResult, SequenceCalibration]:
+def calibrate_session(
+    root: str | Path, method: SelfcalMethod | str = SelfcalMethod.REFINED, progress: ProgressCallback = no_progress
+) -> tuple[SelfcalResult, SequenceCalibration]:
     """Calibrate a complete session; write ``calibration.json`` into it; return the result."""
     method = parse_method(SelfcalMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("selfcal")
-    sequence = calibrate_sequence(load_frames(session), with_distortion=ESTIMATE_DISTORTION)
-    zero_skew = sequence.refit_without_skew() if method is SelfcalMethod.REFINED else None
+    sequence = calibrate_sequence(load_frames(session, progress), with_distortion=ESTIMATE_DISTORTION, progress=progress)
+    zero_skew = None
+    if method is SelfcalMethod.REFINED:
+        progress("refitting with skew held at 0", 0, 1)
+        zero_skew = sequence.refit_without_skew()
+        progress("refitting with skew held at 0", 1, 1)
     result = selfcal_result(sequence, method, plan=data.plan, script=data.script, zero_skew=zero_skew)
     result.save(session.root / RESULT_FILES[method])
     return result, sequence

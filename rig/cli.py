@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from calib import PARAMETER_NAMES, CalibrationError, SelfcalMethod, WandMethod
 from calib.methods import MethodT, parse_method
+from calib.progress import ProgressCallback
 from drivers.camera import CameraError
 from drivers.stage import StageError
 from rig.config import ConfigError, FakeRigConfig, RigConfig, load_config
@@ -90,6 +92,20 @@ def plan_selfcal_command(
 
 
 # -- acquisition ---------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _stages() -> Iterator[ProgressCallback]:
+    """A bar on stderr that follows a long computation's stages (calib's progress callback)."""
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=errors, transient=False
+    ) as bar:
+        task = bar.add_task("starting", total=None)
+
+        def report(stage: str, done: int, total: int) -> None:
+            bar.update(task, description=stage, completed=done, total=total)
+
+        yield report
 
 
 def _progress() -> Progress:
@@ -170,7 +186,8 @@ def run_command(
 
     rig_config = _config(config)
     try:
-        status = run_script(load_script(script), out, rig_config, dry_run)
+        with _stages() as progress:
+            status = run_script(load_script(script), out, rig_config, dry_run, progress)
     except USER_ERRORS as error:
         fail(str(error))
     if status == "interrupted":
@@ -225,7 +242,8 @@ def calibrate(
         except ExportError as error:
             fail(str(error))
     try:
-        result, _ = calibrate_session(session, chosen)
+        with _stages() as progress:
+            result, _ = calibrate_session(session, chosen, progress)
         note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
     except USER_ERRORS as error:
         fail(str(error))
@@ -263,7 +281,8 @@ def demo(
         status = run_acquisition(config, plan, out, dry_run=True, resume=False)
         if status != "complete":
             _report_status(status, out)
-        result, _ = calibrate_session(out)
+        with _stages() as progress:
+            result, _ = calibrate_session(out, progress=progress)
     except USER_ERRORS as error:
         fail(str(error))
     from rig.hardware import simulated_world
@@ -411,7 +430,8 @@ def wand_calibrate(
 
     chosen = _method(WandMethod, method)
     try:
-        result = calibrate_wand_session(session, chosen, out)
+        with _stages() as progress:
+            result = calibrate_wand_session(session, chosen, out, progress)
     except USER_ERRORS as error:
         fail(str(error))
     if as_json:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Annotated, Any, Literal
@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from calib.progress import ProgressCallback, no_progress
 from drivers.stage import StageError
 from drivers.stage.base import Millimetres
 from rig.config import RigConfig, tomllib
@@ -184,7 +185,12 @@ def load_script(path: str | Path) -> Script:
         ) from None
 
 
-def run_steps(session: Session, steps: Sequence[Step]) -> None:
+def count_steps(steps: Sequence[Step]) -> int:
+    """How many steps a script runs, repeats unrolled."""
+    return sum(step.count * count_steps(step.steps) if isinstance(step, RepeatStep) else 1 for step in steps)
+
+
+def run_steps(session: Session, steps: Sequence[Step], on_step: Callable[[], None] = lambda: None) -> None:
     for step in steps:
         if step.type == "home":
             session.home()
@@ -200,14 +206,25 @@ def run_steps(session: Session, steps: Sequence[Step]) -> None:
             session.selfcal_group(step.base_mm, step.moves_mm)
         elif step.type == "repeat":
             for _ in range(step.count):
-                run_steps(session, step.steps)
+                run_steps(session, step.steps, on_step)
+        if step.type != "repeat":
+            on_step()
 
 
-def run_script(script: Script, out: str | Path, config: RigConfig, dry_run: bool) -> str:
+def run_script(script: Script, out: str | Path, config: RigConfig, dry_run: bool, progress: ProgressCallback = no_progress) -> str:
     """Run a script into a new session; returns its final status."""
+    total = count_steps(script.steps)
+    done = 0
+
+    def on_step() -> None:
+        nonlocal done
+        done += 1
+        progress("script steps", done, total)
+
     try:
         with Session(out, config, dry_run, script=script.model_dump(mode="json")) as session:
-            run_steps(session, script.steps)
+            progress("script steps", 0, total)
+            run_steps(session, script.steps, on_step)
     except (Interrupted, KeyboardInterrupt):
         return "interrupted"
     except StageError:

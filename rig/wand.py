@@ -15,6 +15,7 @@ import numpy as np
 
 from calib import WandMethod, calibrate_wand
 from calib.methods import parse_method
+from calib.progress import ProgressCallback, no_progress
 from calib.wand.markers import detect_blobs, label_markers
 from drivers.camera import Camera, CameraError
 from fakes.wand import BAR_LENGTH_MM, fake_wand_cameras
@@ -90,7 +91,9 @@ def store_pair(session: SessionDirectory, index: int, left: np.ndarray, right: n
     )
 
 
-def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMethod.BA, yaml_out: str | Path | None = None) -> WandResult:
+def calibrate_wand_session(
+    root: str | Path, method: WandMethod | str = WandMethod.BA, yaml_out: str | Path | None = None, progress: ProgressCallback = no_progress
+) -> WandResult:
     """Detect and label the markers of every pair, calibrate the pair, write
     ``wand_calibration.json`` (and the OpenCV YAML when asked)."""
     method = parse_method(WandMethod, method)
@@ -100,7 +103,9 @@ def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMeth
     views: dict[str, list[np.ndarray]] = {"left": [], "right": []}
     dropped: dict[str, int] = {}
     sizes: set[tuple[int, int]] = set()
-    for record in session.wand_frames():
+    records = session.wand_frames()
+    for number, record in enumerate(records):
+        progress("finding markers", number, len(records))
         for side, image_name, sha256 in (
             ("left", record.left_image, record.left_sha256),
             ("right", record.right_image, record.right_sha256),
@@ -117,7 +122,7 @@ def calibrate_wand_session(root: str | Path, method: WandMethod | str = WandMeth
         raise SessionError(f"{session.root}: the frames are not all one size ({sorted(sizes)}); the session is damaged")
     size = sizes.pop()
     left, right = np.array(views["left"]), np.array(views["right"])
-    result = calibrate_wand(left, right, data.bar_length_mm, size, size, method=method, seed=data.seed or 0)
+    result = calibrate_wand(left, right, data.bar_length_mm, size, size, method=method, seed=data.seed or 0, progress=progress)
     calibration = WandResult(
         method=method,
         image_size=size,

@@ -18,6 +18,7 @@ import numpy as np
 
 from calib.errors import CalibrationError, DegenerateMotionError
 from calib.geometry.normalization import normalizing_transform
+from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.pipeline import TranslationCalibration
@@ -134,7 +135,10 @@ def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
 
 
 def calibrate_sequence(
-    frames: Sequence[CapturedFrame], with_distortion: bool = False, max_tracks_per_group: int = 800
+    frames: Sequence[CapturedFrame],
+    with_distortion: bool = False,
+    max_tracks_per_group: int = 800,
+    progress: ProgressCallback = no_progress,
 ) -> SequenceCalibration:
     """Track, check, solve linearly and refine; see the module docstring.
 
@@ -152,7 +156,8 @@ def calibrate_sequence(
     reports = _screen_frames(frames)
     accepted: dict[int, _GroupTracks] = {}
     messages: list[str] = []
-    for group, (base, moves, moves_mm) in sorted(groups.items()):
+    for number, (group, (base, moves, moves_mm)) in enumerate(sorted(groups.items())):
+        progress("tracking features", number, len(groups))
         tracks = _track_group(base, moves, moves_mm, reports, image_size, max_tracks_per_group)
         if tracks is None:
             messages.append(f"group {group} dropped: {reports[base.name].reason or 'none of its moved frames is usable'}")
@@ -176,6 +181,7 @@ def calibrate_sequence(
         except DegenerateMotionError as error:
             raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
         observations = [t.observations() for t in accepted.values()]
+        progress("refining", 0, 2)
         refined = refine(
             observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()]
         )
@@ -185,13 +191,16 @@ def calibrate_sequence(
     # bias homography-guided tracking leaves where the lens bends lines (measured on the
     # realistic benchmark camera: fu off by 4e-5 of f before, within its 1-sigma after).
     for index, tracks in enumerate(accepted.values()):
+        progress("tracking through the refined model", index, len(accepted))
         tracks.retrack(refined, index, image_size)
+    progress("refining", 1, 2)
     refined = refine(
         [t.observations() for t in accepted.values()],
         seed=refined,
         with_distortion=with_distortion,
         homographies=[t.homographies for t in accepted.values()],
     )
+    progress("refining", 2, 2)
     for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
         for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
             reports[name].residual_rms_px = float(rms)

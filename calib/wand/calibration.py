@@ -13,6 +13,7 @@ import numpy as np
 from calib.errors import CalibrationError
 from calib.geometry.two_view import triangulate
 from calib.methods import WandMethod, parse_method
+from calib.progress import ProgressCallback, no_progress
 from calib.wand.adjust import adjust
 from calib.wand.evolution import EvolutionSettings, evolve_principal_points
 from calib.wand.motion import check_wand_motion
@@ -58,6 +59,7 @@ def calibrate(
     method: WandMethod | str = WandMethod.BA,
     with_distortion: bool = False,
     seed: int = 0,
+    progress: ProgressCallback = no_progress,
 ) -> WandCalibration:
     """Stereo calibration from (N, 3, 2) labelled A, B, C pixels per camera (NaN where
     missing); image sizes are (width, height) pixels. ``method`` "es" is the paper
@@ -72,7 +74,7 @@ def calibrate(
         raise CalibrationError(f"only {int(complete.sum())} frames show all three markers in both cameras; at least 8 are needed")
     check_wand_motion(left, right, image_size_left, image_size_right)
     es = evolve_principal_points(
-        left[complete], right[complete], bar_length_mm, image_size_left, image_size_right, EvolutionSettings(seed=seed)
+        left[complete], right[complete], bar_length_mm, image_size_left, image_size_right, EvolutionSettings(seed=seed), progress
     )
     if method is WandMethod.ES:
         solution = es.solution
@@ -90,7 +92,9 @@ def calibrate(
             int(complete.sum()),
             es.cost,
         )
+    progress("bundle adjustment", 0, 1)
     refined = adjust(left, right, bar_length_mm, es.solution, with_distortion=with_distortion)
+    progress("bundle adjustment", 1, 1)
     return WandCalibration(
         refined.K_left,
         refined.K_right,

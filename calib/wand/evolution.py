@@ -21,6 +21,7 @@ import numpy as np
 
 from calib.errors import CalibrationError
 from calib.geometry.two_view import fundamental_matrix
+from calib.progress import ProgressCallback, no_progress
 from calib.wand.closed_form import WandSolution, solve_for_principal_points
 
 
@@ -85,6 +86,7 @@ def evolve_principal_points(
     image_size_left: tuple[int, int],
     image_size_right: tuple[int, int],
     settings: EvolutionSettings = EvolutionSettings(),
+    progress: ProgressCallback = no_progress,
 ) -> EvolutionResult:
     """Search the principal-point pair minimising equation (17) on (N, 3, 2) labelled views."""
     rng = np.random.default_rng(settings.seed)
@@ -151,6 +153,7 @@ def evolve_principal_points(
         else:
             stale += 1
         history.append(best_cost)
+        progress("evolution strategy generations", generation, settings.generations)
         if stale >= settings.patience:
             break
     solution = solve_for_principal_points(left, right, best_pair[:2], best_pair[2:], bar_length_mm)

@@ -28,9 +28,13 @@ def triples():
 def test_a_rendered_sequence_gives_the_camera_within_the_benchmark_tolerance():
     world = small_world(7)
     frames = render_sequence(world, random_translation_groups(8, seed=7))
-    result = calibrate_sequence(frames, with_distortion=False)
+    events = []
+    result = calibrate_sequence(frames, with_distortion=False, progress=lambda *event: events.append(event))
     error = result.refined.parameters() - TRUTH
     assert np.all(np.abs(error[:2]) < 1e-3 * TRUTH[:2]), error
+    stages = list(dict.fromkeys(stage for stage, _, _ in events))
+    assert stages == ["tracking features", "refining", "tracking through the refined model"] and events[-1] == ("refining", 2, 2)
+    assert ("tracking features", 7, 8) in events
     assert np.all(np.abs(error[3:]) < 1.0), error
     assert result.frames_used == 24 and result.frames_rejected == 0 and result.messages == []
     assert result.refined.rms_px < 0.1

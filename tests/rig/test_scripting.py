@@ -20,6 +20,7 @@ def test_the_example_script_runs_and_its_groups_calibrate(tmp_path, small_rig_co
         app, ["run", str(EXAMPLES / "selfcal_script.toml"), "--out", str(out), "--config", str(small_rig_config), "--dry-run"]
     )
     assert result.exit_code == 0, result.output
+    assert "script steps" in result.stderr and "14/14" in result.stderr  # 10 steps and a repeat of 2 x 2
     records = SessionDirectory(out).frames()
     # A reference grab, six groups of three, then two grabs from the repeat.
     assert len(records) == 1 + 18 + 2

@@ -65,6 +65,7 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     assert storage.getNode("camera_matrix").mat().tolist() == report["zero_skew"]["K"] and report["zero_skew"]["skew"] == 0.0
     assert storage.getNode("distortion_coefficients").mat().shape == (1, 5)
     assert "held at 0 and the model refitted" in result.stderr
+    assert "refitting with skew held at 0" in result.stderr and json.loads(result.stdout)  # progress on stderr, stdout stays JSON
     refined = (out / "calibration.json").read_text()
     result = runner.invoke(app, ["calibrate", str(out), "--method", "linear", "--json"])
     assert result.exit_code == 0, result.output

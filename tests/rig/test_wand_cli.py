@@ -17,6 +17,7 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
     result = runner.invoke(app, ["wand", "calibrate", str(out), "--json", "--out", str(tmp_path / "stereo.yaml")])
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
+    assert "bundle adjustment" in result.stderr
     assert abs(report["K_left"][0][0] - 1200.0) / 1200.0 < 5e-3
     assert report["wand_score"] < 0.2 and report["frames"] == 150 and report["std"]["left.fu"] > 0
     storage = cv2.FileStorage(str(tmp_path / "stereo.yaml"), cv2.FILE_STORAGE_READ)
