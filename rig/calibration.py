@@ -9,11 +9,13 @@ import cv2
 import numpy as np
 
 from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
+from calib.compare import CameraModel, compare
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
+from calib.selfcal.split import calibrate_halves
 from rig.plan import Plan
-from rig.records import SelfcalResult, SessionDirectory, SessionError
+from rig.records import HalfCalibration, SelfcalResult, SessionDirectory, SessionError, SplitCheck
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
 ESTIMATE_DISTORTION = True
@@ -49,7 +51,7 @@ def load_frames(session: SessionDirectory, progress: ProgressCallback = no_progr
 
 
 def calibrate_session(
-    root: str | Path, method: SelfcalMethod | str = SelfcalMethod.REFINED, progress: ProgressCallback = no_progress
+    root: str | Path, method: SelfcalMethod | str = SelfcalMethod.REFINED, progress: ProgressCallback = no_progress, split: bool = False
 ) -> tuple[SelfcalResult, SequenceCalibration]:
     """Calibrate a complete session; write ``calibration.json`` into it; return the result."""
     method = parse_method(SelfcalMethod, method)
@@ -62,6 +64,10 @@ def calibrate_session(
         zero_skew = sequence.refit_without_skew()
         progress("refitting with skew held at 0", 1, 1)
     result = selfcal_result(sequence, method, plan=data.plan, script=data.script, zero_skew=zero_skew)
+    if split:
+        progress("calibrating two halves of the groups", 0, 1)
+        result = result.model_copy(update={"split": split_check(sequence)})
+        progress("calibrating two halves of the groups", 1, 1)
     result.save(session.root / RESULT_FILES[method])
     return result, sequence
 
@@ -110,6 +116,23 @@ def selfcal_result(
             "plan": plan,
             "script": script,
         }
+    )
+
+
+def split_check(sequence: SequenceCalibration) -> SplitCheck:
+    """Calibrate the even and the odd groups apart and compare them where it matters: in the image."""
+    split = calibrate_halves(sequence)
+    halves = [CameraModel(s.K, s.distortion, sequence.image_size, s.covariance, tuple(s.std)) for s in (split.a, split.b)]
+    comparison = compare(halves[0], halves[1])
+    ratio = comparison.ratio
+    return SplitCheck(
+        a=HalfCalibration.model_validate({**_estimate(split.a), "groups": split.groups_a, "std": split.a.std}),
+        b=HalfCalibration.model_validate({**_estimate(split.b), "groups": split.groups_b, "std": split.b.std}),
+        median_difference_px=float(np.median(comparison.difference_px)),
+        max_difference_px=float(comparison.difference_px.max()),
+        max_sigmas=float(ratio[np.isfinite(ratio)].max(initial=0.0)),
+        consistent=comparison.consistent,
+        verdict=f"the two halves ({len(split.groups_a)} and {len(split.groups_b)} groups): {comparison.verdict()}",
     )
 
 

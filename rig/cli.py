@@ -22,7 +22,7 @@ from drivers.camera import CameraError
 from drivers.stage import StageError
 from rig.config import ConfigError, FakeRigConfig, RigConfig, load_config
 from rig.plan import Plan, PlanError, PlanStep, load_plan, plan_selfcal
-from rig.records import SelfcalResult, SessionDirectory, SessionError
+from rig.records import SelfcalResult, SessionDirectory, SessionError, SplitCheck
 
 if TYPE_CHECKING:
     from rig.hardware import Rig
@@ -224,6 +224,7 @@ def calibrate(
     keep_skew: bool = typer.Option(
         False, "--keep-skew", help="opencv only: keep K[0,1] (OpenCV's own functions ignore it; the default is the zero-skew refit)."
     ),
+    split: bool = typer.Option(False, "--split", help="Also calibrate two disjoint halves of the groups and compare them."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Calibrate the camera from a session's frames; writes calibration.json into it
@@ -243,7 +244,7 @@ def calibrate(
             fail(str(error))
     try:
         with _stages() as progress:
-            result, _ = calibrate_session(session, chosen, progress)
+            result, _ = calibrate_session(session, chosen, progress, split=split)
         note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
     except USER_ERRORS as error:
         fail(str(error))
@@ -259,6 +260,20 @@ def calibrate(
         console.print(
             f"RMS reprojection {result.rms_reprojection_px:.3f} px; {result.frames_used} frames used, {result.frames_rejected} rejected"
         )
+    if result.split is not None:
+        console.print(_split_table(result.split))
+        console.print(result.split.verdict, markup=False)
+
+
+def _split_table(split: SplitCheck) -> Table:
+    table = Table(title=f"Split check: groups {split.a.groups} against {split.b.groups}")
+    for column in ("parameter", "half A", "half B", "A - B", "1-sigma of A - B", "sigmas"):
+        table.add_column(column, justify="right")
+    for name in PARAMETER_NAMES:
+        a, b = getattr(split.a, name), getattr(split.b, name)
+        sigma = float(np.hypot(split.a.std[name], split.b.std[name]))
+        table.add_row(name, f"{a:.3f}", f"{b:.3f}", f"{a - b:+.4f}", f"{sigma:.4f}", f"{abs(a - b) / sigma:.1f}" if sigma else "-")
+    return table
 
 
 # -- the demo ------------------------------------------------------------------------
@@ -376,6 +391,44 @@ def camera_snap(out: Path = typer.Option(..., "--out", help="PNG file to write."
     except USER_ERRORS as error:
         fail(str(error))
     console.print(f"{frame.image.shape[1]}x{frame.image.shape[0]} {frame.bit_depth}-bit frame: {out}")
+
+
+@app.command("compare")
+def compare_command(
+    first: Path = typer.Argument(..., help="A calibrated session, a calibration JSON, or an OpenCV or ROS YAML."),
+    second: Path = typer.Argument(..., help="The calibration to compare it with (same kinds)."),
+    out: Path | None = typer.Option(None, "--out", help="Also draw the projection-difference map as PNG."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Two calibrations of one camera side by side: how far apart they project each ray,
+    against what their uncertainties allow (a check for drift after a bump or a refocus)."""
+    from calib.compare import compare
+    from rig.export import load_camera_model
+
+    try:
+        (model_a, read_a), (model_b, read_b) = load_camera_model(first), load_camera_model(second)
+        comparison = compare(model_a, model_b)
+        if out is not None:
+            from rig.figures import projection_difference_figure
+
+            projection_difference_figure(comparison, out, f"{first.name} against {second.name}")
+    except USER_ERRORS as error:
+        fail(str(error))
+    summary = {
+        "a": read_a,
+        "b": read_b,
+        "median_difference_px": float(np.median(comparison.difference_px)),
+        "max_difference_px": float(comparison.difference_px.max()),
+        "consistent": comparison.consistent,
+        "verdict": comparison.verdict(),
+    }
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+        return
+    console.print(f"A: {read_a}\nB: {read_b}", markup=False)
+    console.print(comparison.verdict(), markup=False)
+    if out is not None:
+        console.print(f"map: {out}", markup=False)
 
 
 @config_app.command("check")

@@ -16,11 +16,14 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from enum import Enum
+from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import yaml
 
+from calib.compare import CameraModel
 from rig.records import SelfcalResult
 from rig.storage import write_file_storage_atomic, write_text_atomic
 
@@ -177,6 +180,36 @@ def write_mrcal(model: ExportedModel, path: str | os.PathLike[str], camera_name:
         "}\n"
     )
     write_text_atomic(path, text)
+
+
+def load_camera_model(path: str | os.PathLike[str]) -> tuple[CameraModel, str]:
+    """A calibrated camera from a session directory, a calibration JSON, or an OpenCV or ROS
+    YAML export (these carry no covariance); with a line saying what was read."""
+    source = Path(path)
+    if source.is_dir():
+        source = source / "calibration.json"
+        if not source.exists():
+            raise ExportError(f"{path} has no calibration.json; run 'rig calibrate {path}' first")
+    if not source.exists():
+        raise ExportError(f"{source} does not exist; give a session directory, a calibration JSON or an OpenCV/ROS YAML")
+    if source.suffix == ".json":
+        result = SelfcalResult.load(source)
+        return result.camera_model(), f"{source} ({result.method.value}, with its covariance)"
+    text = source.read_text(errors="replace")
+    if text.startswith("%YAML"):
+        storage = cv2.FileStorage(str(source), cv2.FILE_STORAGE_READ)
+        K, distortion = storage.getNode("camera_matrix").mat(), storage.getNode("distortion_coefficients").mat()
+        size = (int(storage.getNode("image_width").real()), int(storage.getNode("image_height").real()))
+        storage.release()
+        if K is None or distortion is None:
+            raise ExportError(f"{source} is FileStorage YAML without camera_matrix and distortion_coefficients")
+        return CameraModel(K, np.ravel(distortion)[:4], size), f"{source} (OpenCV YAML, no covariance)"
+    info = yaml.safe_load(text)
+    if not isinstance(info, dict) or "camera_matrix" not in info:
+        raise ExportError(f"{source} is neither a calibration JSON nor an OpenCV or ROS camera YAML")
+    K = np.reshape(info["camera_matrix"]["data"], (3, 3))
+    distortion = np.ravel(info["distortion_coefficients"]["data"])[:4]
+    return CameraModel(K, distortion, (int(info["image_width"]), int(info["image_height"]))), f"{source} (ROS camera_info, no covariance)"
 
 
 WRITERS = {

@@ -23,6 +23,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from calib import PARAMETER_NAMES, SelfcalMethod, WandMethod
+from calib.compare import CameraModel
 from rig.plan import Plan
 from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_model_atomic
 from rig.version import __version__
@@ -236,6 +237,26 @@ class ZeroSkewModel(Estimate):
     rms_increase_px: float
 
 
+class HalfCalibration(Estimate):
+    """One half of a --split: its groups and the refinement of them alone."""
+
+    groups: list[int]
+    std: dict[str, float]
+
+
+class SplitCheck(Record):
+    """``rig calibrate --split``: the groups calibrated as two disjoint halves (mrcal's
+    cross-validation); their projection difference beside their combined 1-sigma."""
+
+    a: HalfCalibration
+    b: HalfCalibration
+    median_difference_px: float
+    max_difference_px: float
+    max_sigmas: float = Field(description="the largest difference over the image, in combined sigmas")
+    consistent: bool
+    verdict: str
+
+
 class SelfcalResult(VersionedRecord, Estimate):
     """``calibration.json``: a calibrated camera (paper 000's method) that loads and saves.
 
@@ -259,6 +280,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     messages: list[str]
     linear: LinearEstimate
     zero_skew: ZeroSkewModel | None = Field(None, description="the refit with skew 0 that exports use (refined only)")
+    split: SplitCheck | None = Field(None, description="the split-halves check, when asked for (--split)")
     stage_to_camera: Matrix
     plan: Plan | None = None
     script: dict[str, Any] | None = None
@@ -275,6 +297,12 @@ class SelfcalResult(VersionedRecord, Estimate):
 
     def parameters(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in PARAMETER_NAMES}
+
+    def camera_model(self) -> CameraModel:
+        """The calibrated camera as ``calib.compare`` takes it (with its covariance if refined)."""
+        covariance = np.asarray(self.covariance, float) if self.covariance is not None else None
+        names = tuple(self.parameter_names) if covariance is not None else ()
+        return CameraModel(self.camera_matrix, self.distortion_coefficients[:4], self.image_size, covariance, names)
 
 
 class WandResult(VersionedRecord):

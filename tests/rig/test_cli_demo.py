@@ -3,6 +3,7 @@ import shutil
 import subprocess
 import sys
 
+import pytest
 from typer.testing import CliRunner
 
 from rig.cli import app
@@ -17,11 +18,16 @@ def run_rig(*arguments: str, timeout: float = 180) -> subprocess.CompletedProces
     return subprocess.run(command + list(arguments), capture_output=True, text=True, timeout=timeout)
 
 
-def test_demo_plans_acquires_on_the_fake_rig_and_calibrates_near_the_truth(tmp_path):
-    out = tmp_path / "demo"
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "session"
     result = runner.invoke(app, ["demo", "--json", "--out", str(out), "--seed", "3"])
     assert result.exit_code == 0, result.output
-    report = json.loads(result.stdout)
+    return out, json.loads(result.stdout)
+
+
+def test_demo_plans_acquires_on_the_fake_rig_and_calibrates_near_the_truth(demo):
+    out, report = demo
     for name in ("fu", "fv"):
         assert abs(report[name] - report["truth"][name]) / report["truth"][name] < 1e-3, name
     for name in ("u0", "v0"):
@@ -39,3 +45,23 @@ def test_bad_demo_input_gets_one_line_and_a_nonzero_exit():
     assert result.returncode == 1
     assert result.stderr.strip() == "error: 3 groups requested; at least 5 are needed (8 or more give steady results)"
     assert "Traceback" not in result.stderr + result.stdout
+
+
+def test_split_halves_and_compare_say_in_words_whether_calibrations_agree(demo, tmp_path):
+    out, _ = demo
+    result = runner.invoke(app, ["calibrate", str(out), "--split", "--json", "--out", str(tmp_path / "camera.yaml")])
+    assert result.exit_code == 0, result.output
+    split = json.loads(result.stdout)["split"]
+    assert split["a"]["groups"] == [1, 3, 5, 7] and split["b"]["groups"] == [2, 4, 6, 8]
+    assert split["verdict"].startswith("the two halves (4 and 4 groups): projections differ by")
+    assert split["verdict"].endswith("consistent") and split["max_difference_px"] < 0.5
+    result = runner.invoke(app, ["compare", str(out), str(out / "calibration.json"), "--json"])
+    same = json.loads(result.stdout)
+    assert result.exit_code == 0 and same["consistent"] and same["max_difference_px"] < 1e-6
+    # The zero-skew export is a different model (skew 0.2 px held at 0): the comparison sees it.
+    result = runner.invoke(app, ["compare", str(out), str(tmp_path / "camera.yaml"), "--out", str(tmp_path / "map.png")])
+    assert result.exit_code == 0, result.output
+    assert "OpenCV YAML, no covariance" in result.stdout and "not consistent" in result.stdout
+    assert (tmp_path / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    result = runner.invoke(app, ["compare", str(out), str(tmp_path / "missing.json")])
+    assert result.exit_code == 1 and "does not exist" in result.output
