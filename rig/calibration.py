@@ -8,7 +8,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
+from calib import CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
 from calib.compare import CameraModel, compare
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
@@ -16,6 +16,7 @@ from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
 from calib.selfcal.split import calibrate_halves
 from rig.plan import Plan
 from rig.records import HalfCalibration, SelfcalResult, SessionDirectory, SessionError, SplitCheck
+from rig.report import build_report, save_residuals
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
 ESTIMATE_DISTORTION = True
@@ -69,6 +70,11 @@ def calibrate_session(
         result = result.model_copy(update={"split": split_check(sequence)})
         progress("calibrating two halves of the groups", 1, 1)
     result.save(session.root / RESULT_FILES[method])
+    if method is SelfcalMethod.REFINED:
+        progress("writing the report", 0, 1)
+        save_residuals(session.root, sequence.observation_names(), sequence.refined.observed_px, sequence.refined.residual_px)
+        build_report(session.root)
+        progress("writing the report", 1, 1)
     return result, sequence
 
 
@@ -89,7 +95,7 @@ def selfcal_result(
             "method": method,
             "image_size": sequence.image_size,
             **_estimate(chosen),
-            "std": {name: refined.std[name] for name in PARAMETER_NAMES} if is_refined else None,
+            "std": dict(refined.std) if is_refined else None,  # the five and, when estimated, k1 k2 p1 p2
             "parameter_names": list(refined.std),  # the covariance's order
             "covariance": np.asarray(refined.covariance).tolist() if is_refined else None,
             "distortion": _distortion(refined) if is_refined else None,

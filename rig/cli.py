@@ -263,6 +263,8 @@ def calibrate(
     if result.split is not None:
         console.print(_split_table(result.split))
         console.print(result.split.verdict, markup=False)
+    if chosen is SelfcalMethod.REFINED:
+        console.print(f"report: {session / 'report.html'}", markup=False)
 
 
 def _split_table(split: SplitCheck) -> Table:
@@ -391,6 +393,18 @@ def camera_snap(out: Path = typer.Option(..., "--out", help="PNG file to write."
     except USER_ERRORS as error:
         fail(str(error))
     console.print(f"{frame.image.shape[1]}x{frame.image.shape[0]} {frame.bit_depth}-bit frame: {out}")
+
+
+@app.command("report")
+def report_command(session: Path = typer.Argument(..., help="A calibrated session.")) -> None:
+    """Rebuild the HTML report of a calibrated session (report.html, figures in report/)."""
+    from rig.report import build_report
+
+    try:
+        page = build_report(session)
+    except USER_ERRORS as error:
+        fail(str(error))
+    console.print(f"report: {page}", markup=False)
 
 
 @app.command("compare")

@@ -11,7 +11,7 @@ OpenCV's convention), R, one plane per group and the points on it; the known sta
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import cv2
@@ -90,6 +90,12 @@ class RefinedSolution(Intrinsics):
     seed: Intrinsics
     seed_rms_px: float
     evaluations: int
+    # Every observation: its group (index into the refined groups), frame (0 the base, then
+    # each move), observed pixel (N, 2) and reprojection residual, model - observed (N, 2).
+    observation_group: np.ndarray = field(default_factory=lambda: np.empty(0, int))
+    observation_frame: np.ndarray = field(default_factory=lambda: np.empty(0, int))
+    observed_px: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+    residual_px: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
 
 
 class _Layout:
@@ -433,6 +439,10 @@ def refine(
         seed=Intrinsics(seed_K),
         seed_rms_px=float(np.sqrt(np.mean(seed_residuals.reshape(-1, 2) ** 2) * 2)),
         evaluations=int(result.nfev),
+        observation_group=layout.group,
+        observation_frame=layout.frame,
+        observed_px=layout.pixels,
+        residual_px=result.fun.reshape(-1, 2),
     )
 
 

@@ -77,6 +77,11 @@ class SequenceCalibration(TranslationCalibration):
     image_size: tuple[int, int] = (0, 0)
     observations: list[Observations] = field(default_factory=list)  # the tracks the refinement used
     with_distortion: bool = False
+    frame_names: list[list[str]] = field(default_factory=list)  # per refined group: its base frame, then its moves
+
+    def observation_names(self) -> list[str]:
+        """The frame name of every observation of ``refined`` (its ``observed_px`` rows)."""
+        return [self.frame_names[g][f] for g, f in zip(self.refined.observation_group, self.refined.observation_frame, strict=True)]
 
     def refit_without_skew(self) -> RefinedSolution:
         """The refinement rerun with skew held at 0 on the same tracks, for the formats and
@@ -212,6 +217,7 @@ def calibrate_sequence(
         refined=refined,
         observations=[t.observations() for t in accepted.values()],
         with_distortion=with_distortion,
+        frame_names=[[t.base_name, *t.names] for t in accepted.values()],
         frames=list(reports.values()),
         messages=messages,
         groups_used=list(accepted),

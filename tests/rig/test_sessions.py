@@ -56,7 +56,7 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert abs(report["fu"] - 640.0) < 0.64 and abs(report["u0"] - 319.5) < 1.0
-    assert report["frames_used"] == 18 and set(report["std"]) == {"fu", "fv", "skew", "u0", "v0"}
+    assert report["frames_used"] == 18 and set(report["std"]) == {"fu", "fv", "skew", "u0", "v0", "k1", "k2", "p1", "p2"}
     assert json.loads((out / "calibration.json").read_text())["K"] == report["K"]
     import cv2
 
@@ -65,7 +65,7 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     assert storage.getNode("camera_matrix").mat().tolist() == report["zero_skew"]["K"] and report["zero_skew"]["skew"] == 0.0
     assert storage.getNode("distortion_coefficients").mat().shape == (1, 5)
     assert "held at 0 and the model refitted" in result.stderr
-    assert "refitting with skew held at 0" in result.stderr and json.loads(result.stdout)  # progress on stderr, stdout stays JSON
+    assert "writing the report" in result.stderr and json.loads(result.stdout)  # progress on stderr, stdout stays JSON
     refined = (out / "calibration.json").read_text()
     result = runner.invoke(app, ["calibrate", str(out), "--method", "linear", "--json"])
     assert result.exit_code == 0, result.output

@@ -1,0 +1,115 @@
+"""The self-calibration report's figures (matplotlib, Agg), each returned as PNG bytes."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; never a window
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+
+
+def _png(figure: Figure) -> bytes:
+    buffer = io.BytesIO()
+    try:
+        figure.savefig(buffer, format="png", bbox_inches="tight", dpi=90)
+    finally:
+        plt.close(figure)
+    return buffer.getvalue()
+
+
+def _image_axes(axes: plt.Axes, image_size: tuple[int, int]) -> None:
+    axes.set_xlim(0, image_size[0] - 1)
+    axes.set_ylim(image_size[1] - 1, 0)
+    axes.set_aspect("equal")
+
+
+def residual_vectors(
+    names: Sequence[str], frame_of: np.ndarray, observed: np.ndarray, residual: np.ndarray, image_size: tuple[int, int]
+) -> tuple[bytes, float]:
+    """One panel per frame with its residual vectors, all drawn at one scale (returned)."""
+    magnitude = np.linalg.norm(residual, axis=1)
+    typical = float(np.percentile(magnitude, 95)) if len(magnitude) else 1.0
+    scale = 0.04 * image_size[0] / max(typical, 1e-9)  # a 95th-percentile residual spans 4% of the width
+    columns = min(6, len(names))
+    rows = int(np.ceil(len(names) / columns))
+    figure, grid = plt.subplots(rows, columns, figsize=(2.2 * columns, 2.2 * rows * image_size[1] / image_size[0] + 0.6), squeeze=False)
+    for index, axes in enumerate(grid.ravel()):
+        axes.set_xticks([])
+        axes.set_yticks([])
+        if index >= len(names):
+            axes.axis("off")
+            continue
+        chosen = frame_of == index
+        axes.quiver(
+            observed[chosen, 0],
+            observed[chosen, 1],
+            scale * residual[chosen, 0],
+            -scale * residual[chosen, 1],
+            angles="xy",
+            scale_units="xy",
+            scale=1.0,
+            width=0.004,
+            color="tab:red",
+        )
+        _image_axes(axes, image_size)
+        rms = float(np.sqrt(np.mean(np.sum(residual[chosen] ** 2, axis=1)))) if chosen.any() else float("nan")
+        axes.set_title(f"{names[index]}: {rms:.3f} px", fontsize=7)
+    figure.suptitle(f"residual vectors, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)", fontsize=9)
+    return _png(figure), scale
+
+
+def residual_histogram(residual: np.ndarray) -> bytes:
+    magnitude = np.linalg.norm(residual, axis=1)
+    rms = float(np.sqrt(np.mean(magnitude**2)))
+    figure, axes = plt.subplots(figsize=(6, 3))
+    axes.hist(magnitude, bins=60, color="tab:blue")
+    axes.axvline(rms, color="tab:red", label=f"RMS {rms:.4f} px")
+    axes.set_xlabel("|residual| (px)")
+    axes.set_ylabel("observations")
+    axes.legend()
+    return _png(figure)
+
+
+def coverage(observed: np.ndarray, image_size: tuple[int, int]) -> bytes:
+    figure, axes = plt.subplots(figsize=(6, 6 * image_size[1] / image_size[0] + 0.5))
+    counts = axes.hexbin(
+        observed[:, 0], observed[:, 1], gridsize=30, extent=(0, image_size[0] - 1, 0, image_size[1] - 1), mincnt=1, cmap="Greens"
+    )
+    figure.colorbar(counts, ax=axes, label="observations")
+    _image_axes(axes, image_size)
+    axes.set_title("where the features were", fontsize=10)
+    return _png(figure)
+
+
+def uncertainty_map(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, int]) -> bytes:
+    figure, axes = plt.subplots(figsize=(6, 6 * image_size[1] / image_size[0] + 0.5))
+    image = axes.pcolormesh(grid[..., 0], grid[..., 1], sigma, shading="gouraud", cmap="magma")
+    figure.colorbar(image, ax=axes, label="projection 1-sigma (px)")
+    lines = axes.contour(grid[..., 0], grid[..., 1], sigma, levels=5, colors="white", linewidths=0.7)
+    axes.clabel(lines, fmt="%.3f", fontsize=7)
+    _image_axes(axes, image_size)
+    axes.set_title("projection uncertainty from the covariance", fontsize=10)
+    return _png(figure)
+
+
+def motion_plan(bases_mm: np.ndarray, moves_mm: Sequence[np.ndarray], axes_names: Sequence[str], observability: float | None) -> bytes:
+    figure = plt.figure(figsize=(6, 5))
+    axes = figure.add_subplot(projection="3d")
+    for number, (base, moves) in enumerate(zip(bases_mm, moves_mm, strict=True), start=1):
+        axes.scatter(*base, color="black", s=8)
+        for move in moves:
+            axes.quiver(*base, *move, color=f"C{number % 10}", arrow_length_ratio=0.1)
+        axes.text(*base, str(number), fontsize=7)
+    labels = [*axes_names, "", ""][:3]
+    axes.set_xlabel(f"{labels[0]} (mm)")
+    axes.set_ylabel(f"{labels[1]} (mm)")
+    axes.set_zlabel(f"{labels[2]} (mm)")
+    figure_text = f"observability {observability:.3f}" if observability is not None else "scripted session"
+    axes.set_title(f"the groups of orthogonal moves in stage coordinates ({figure_text})", fontsize=9)
+    return _png(figure)
