@@ -423,9 +423,10 @@ def compare_command(
         (model_a, read_a), (model_b, read_b) = load_camera_model(first), load_camera_model(second)
         comparison = compare(model_a, model_b)
         if out is not None:
-            from rig.figures import projection_difference_figure
+            from rig.report.figures import projection_difference
+            from rig.storage import write_bytes_atomic
 
-            projection_difference_figure(comparison, out, f"{first.name} against {second.name}")
+            write_bytes_atomic(out, projection_difference(comparison, f"{first.name} against {second.name}"))
     except USER_ERRORS as error:
         fail(str(error))
     summary = {

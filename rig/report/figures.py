@@ -13,6 +13,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from calib.compare import CONSISTENT_SIGMAS, Comparison
+
 
 def _png(figure: Figure) -> bytes:
     buffer = io.BytesIO()
@@ -112,4 +114,25 @@ def motion_plan(bases_mm: np.ndarray, moves_mm: Sequence[np.ndarray], axes_names
     axes.set_zlabel(f"{labels[2]} (mm)")
     figure_text = f"observability {observability:.3f}" if observability is not None else "scripted session"
     axes.set_title(f"the groups of orthogonal moves in stage coordinates ({figure_text})", fontsize=9)
+    return _png(figure)
+
+
+def projection_difference(comparison: Comparison, title: str) -> bytes:
+    """The projection difference of two calibrations over the image, with the line where it
+    reaches CONSISTENT_SIGMAS of what their uncertainties allow."""
+    grid = comparison.grid
+    u, v = grid[..., 0], grid[..., 1]
+    figure, axes = plt.subplots(figsize=(8, 8 * (v.max() + 1) / (u.max() + 1) + 1.2), dpi=100)
+    image = axes.pcolormesh(u, v, comparison.difference_px, shading="gouraud", cmap="viridis")
+    figure.colorbar(image, ax=axes, label="projection difference (px)")
+    if np.any(comparison.allowed_px > 0):
+        ratio = np.where(np.isfinite(comparison.ratio), comparison.ratio, 0.0)
+        lines = axes.contour(u, v, ratio, levels=[CONSISTENT_SIGMAS], colors="white", linewidths=1.5)
+        axes.clabel(lines, fmt=f"{CONSISTENT_SIGMAS:g} sigma")
+    axes.set_xlim(u.min(), u.max())
+    axes.set_ylim(v.max(), v.min())
+    axes.set_aspect("equal")
+    axes.set_xlabel("u (px)")
+    axes.set_ylabel("v (px)")
+    axes.set_title(title, fontsize=10)
     return _png(figure)
