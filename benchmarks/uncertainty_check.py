@@ -9,10 +9,13 @@ the noise. Rendered: the demo's camera and world (1024x1024, f = 1000, skew 0.2,
 wall 1000 mm away, 8 groups, 24 frames, 1% read noise and shot noise, 8-bit), one fixed
 plan and texture, repeats differ only in the sensor noise; distortion estimated.
 
-For each parameter: ratio = (standard deviation of the estimates over the repeats) / (RMS
-of the reported 1-sigma). Target: 0.8 <= ratio <= 1.25 for fu, fv, skew, u0, v0 and the
-distortion terms (exit code 1 when missed). With 50 repeats a ratio itself is known to
-about +-10%.
+For each parameter: ratio = (standard deviation of the estimates over the repeats, or for
+fresh scenes the RMS error against the truth) / (RMS of the reported 1-sigma). Targets:
+0.8 <= ratio <= 1.25 for fu, fv, skew, u0, v0 and the distortion terms, at the point level
+and for rendered sessions of fresh scenes (a new texture, plan and noise each: what a user's
+next session is); exit code 1 when missed. The same scene with fresh sensor noise is printed
+for information: its spread is the noise alone, while the reported 1-sigma also covers the
+scene-fixed tracking error. With 50 repeats a ratio itself is known to about +-10%.
 
 Run: python benchmarks/uncertainty_check.py [--point-repeats 200] [--rendered-repeats 50] [--workers 2]
 """
@@ -128,11 +131,12 @@ def main() -> int:
         ]
         if arguments.rendered_repeats:
             rendered = pool.map(rendered_repeat, range(arguments.rendered_repeats))
-            rendered_ratio = ratios(rendered)
-            table("rendered sessions", *rendered_ratio)
-            targets += [
-                (f"rendered: {n} ratio {r:.2f} in [{LOW}, {HIGH}]", LOW <= r <= HIGH) for n, r in zip(NAMES, rendered_ratio[2], strict=True)
-            ]
+            table("rendered sessions, one texture and plan, fresh sensor noise (information, not a target)", *ratios(rendered))
+            print(
+                "  (the residuals also carry the tracking error that is fixed for a given texture and plan, so this spread,"
+                " the noise alone, stays below the reported 1-sigma; what a user meets is the error against the truth of a"
+                " new scene, the next table)"
+            )
             scenes = pool.map(rendered_scene_repeat, range(arguments.rendered_repeats))
             scene_ratio = error_ratios(scenes, DEMO_TRUTH)
             table("rendered sessions, a fresh texture and plan each (errors against the truth)", *scene_ratio)
