@@ -490,18 +490,31 @@ def wand_acquire(
 def wand_calibrate(
     session: Path = typer.Argument(..., help="A wand session."),
     method: str = typer.Option(WandMethod.BA.value, help="es (paper 002's evolution strategy) or ba (bundle adjustment)."),
-    out: Path | None = typer.Option(None, "--out", help="Also write K1 D1 K2 D2 R T as OpenCV FileStorage YAML."),
+    out: Path | None = typer.Option(None, "--out", help="Also write the pair to this file, as --export says."),
+    export_format: str = typer.Option(
+        "opencv", "--export", help="Format of --out: opencv (K1 D1 K2 D2 R T), ros (<out>_left/_right camera_info), kalibr, json."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Calibrate both cameras, their relative pose and the scale from a wand session."""
+    from rig.export import ExportError, check_pair_format, export_pair
     from rig.wand import calibrate_wand_session
 
     chosen = _method(WandMethod, method)
+    if out is None and export_format != "opencv":
+        fail("--export says how to write --out; give --out FILE too")
+    try:
+        check_pair_format(export_format)
+    except ExportError as error:
+        fail(str(error))
     try:
         with _stages() as progress:
-            result = calibrate_wand_session(session, chosen, out, progress)
+            result = calibrate_wand_session(session, chosen, progress)
+        written = export_pair(result, export_format, out) if out is not None else []
     except USER_ERRORS as error:
         fail(str(error))
+    for file in written:
+        errors.print(f"wrote {file}", markup=False, highlight=False)
     if as_json:
         typer.echo(result.model_dump_json(indent=2))
         return

@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from calib.compare import CameraModel
-from rig.records import SelfcalResult
+from rig.records import SelfcalResult, WandResult
 from rig.storage import write_file_storage_atomic, write_text_atomic
 
 
@@ -180,6 +180,80 @@ def write_mrcal(model: ExportedModel, path: str | os.PathLike[str], camera_name:
         "}\n"
     )
     write_text_atomic(path, text)
+
+
+PAIR_FORMATS = (ExportFormat.OPENCV, ExportFormat.ROS, ExportFormat.KALIBR, ExportFormat.JSON)
+
+
+def check_pair_format(fmt: ExportFormat | str) -> ExportFormat:
+    chosen = check_export_request(fmt, keep_skew=False)
+    if chosen not in PAIR_FORMATS:
+        raise ExportError(f"a camera pair exports as {', '.join(f.value for f in PAIR_FORMATS)}, not {chosen.value}")
+    return chosen
+
+
+def export_pair(result: WandResult, fmt: ExportFormat | str, path: str | os.PathLike[str], camera_name: str = "stereo") -> list[Path]:
+    """Write a calibrated pair for another tool; returns the files written. ``ros`` writes
+    ``<stem>_left.yaml`` and ``<stem>_right.yaml`` (camera_info with the rectification of
+    ``cv2.stereoRectify``), ``kalibr`` one camchain with cam0 and cam1 (T_cn_cnm1 in metres),
+    ``opencv`` K1 D1 K2 D2 R T (mm) as ``cv2.stereoCalibrate`` users keep them."""
+    fmt = check_pair_format(fmt)
+    target = Path(path)
+    K1, K2, R = (np.asarray(m, float) for m in (result.K_left, result.K_right, result.R))
+    D1, D2 = (np.array([*d, 0.0, 0.0, 0.0]) for d in (result.distortion_left, result.distortion_right))
+    T = np.asarray(result.T_mm, float)
+    width, height = int(result.image_size[0]), int(result.image_size[1])
+    if fmt is ExportFormat.JSON:
+        result.save(target)
+        return [target]
+    if fmt is ExportFormat.OPENCV:
+        write_file_storage_atomic(
+            target,
+            {
+                "image_width": width,
+                "image_height": height,
+                "K1": K1,
+                "K2": K2,
+                "R": R,
+                "D1": D1.reshape(1, 5),
+                "D2": D2.reshape(1, 5),
+                "T": T.reshape(3, 1),
+            },
+        )
+        return [target]
+    if fmt is ExportFormat.KALIBR:
+        transform = np.eye(4)
+        transform[:3, :3], transform[:3, 3] = R, T / 1000.0
+        cameras = {}
+        for index, (K, D) in enumerate(((K1, D1), (K2, D2))):
+            cameras[f"cam{index}"] = {
+                "camera_model": "pinhole",
+                "intrinsics": _floats(K[[0, 1, 0, 1], [0, 1, 2, 2]]),
+                "distortion_model": "radtan",
+                "distortion_coeffs": _floats(D[:4]),
+                "resolution": [width, height],
+                "rostopic": f"/{camera_name}/{('left', 'right')[index]}/image_raw",
+            }
+        cameras["cam1"]["T_cn_cnm1"] = [_floats(row) for row in transform]
+        write_text_atomic(target, yaml.safe_dump(cameras, sort_keys=False, default_flow_style=None))
+        return [target]
+    R1, R2, P1, P2, _, _, _ = cv2.stereoRectify(K1, D1, K2, D2, (width, height), R, T.reshape(3, 1), alpha=0)
+    written = []
+    for side, K, D, rectification, projection in (("left", K1, D1, R1, P1), ("right", K2, D2, R2, P2)):
+        file = target.with_name(f"{target.stem}_{side}{target.suffix or '.yaml'}")
+        document = {
+            "image_width": width,
+            "image_height": height,
+            "camera_name": f"{camera_name}/{side}",
+            "camera_matrix": _matrix(3, 3, K),
+            "distortion_model": "plumb_bob",
+            "distortion_coefficients": _matrix(1, 5, D),
+            "rectification_matrix": _matrix(3, 3, rectification),
+            "projection_matrix": _matrix(3, 4, projection),
+        }
+        write_text_atomic(file, yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+        written.append(file)
+    return written
 
 
 def load_camera_model(path: str | os.PathLike[str]) -> tuple[CameraModel, str]:

@@ -23,7 +23,7 @@ from rig.calibration import read_image
 from rig.config import RigConfig, WandConfig
 from rig.devices import CAMERA_KINDS
 from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord, WandResult
-from rig.storage import write_file_storage_atomic, write_png_atomic
+from rig.storage import write_png_atomic
 
 NO_PAIR = "the config has no [wand] section with the left and right cameras; see docs/config.md, or use --dry-run"
 
@@ -92,10 +92,10 @@ def store_pair(session: SessionDirectory, index: int, left: np.ndarray, right: n
 
 
 def calibrate_wand_session(
-    root: str | Path, method: WandMethod | str = WandMethod.BA, yaml_out: str | Path | None = None, progress: ProgressCallback = no_progress
+    root: str | Path, method: WandMethod | str = WandMethod.BA, progress: ProgressCallback = no_progress
 ) -> WandResult:
     """Detect and label the markers of every pair, calibrate the pair, write
-    ``wand_calibration.json`` (and the OpenCV YAML when asked)."""
+    ``wand_calibration.json``; ``rig.export.export_pair`` writes it for other tools."""
     method = parse_method(WandMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("wand")
@@ -143,23 +143,4 @@ def calibrate_wand_session(
         markers_dropped=dropped,
     )
     calibration.save(session.root / "wand_calibration.json")
-    if yaml_out is not None:
-        export_stereo_yaml(calibration, yaml_out)
     return calibration
-
-
-def export_stereo_yaml(result: WandResult, path: str | Path) -> None:
-    """K1, D1, K2, D2, R, T as ``cv2.stereoCalibrate`` users keep them (FileStorage YAML)."""
-    write_file_storage_atomic(
-        path,
-        {
-            "image_width": int(result.image_size[0]),
-            "image_height": int(result.image_size[1]),
-            "K1": np.asarray(result.K_left, float),
-            "K2": np.asarray(result.K_right, float),
-            "R": np.asarray(result.R, float),
-            "D1": np.array([[*result.distortion_left, 0.0, 0.0, 0.0]]),
-            "D2": np.array([[*result.distortion_right, 0.0, 0.0, 0.0]]),
-            "T": np.asarray(result.T_mm, float).reshape(3, 1),
-        },
-    )

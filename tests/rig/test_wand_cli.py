@@ -2,9 +2,13 @@ import json
 
 import cv2
 import numpy as np
+import pytest
+import yaml
 from typer.testing import CliRunner
 
 from rig.cli import app
+from rig.export import ExportError, export_pair
+from rig.records import WandResult
 
 runner = CliRunner()
 
@@ -25,6 +29,41 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
     np.testing.assert_allclose(storage.getNode("T").mat().ravel(), report["T_mm"])
     assert storage.getNode("D2").mat().shape == (1, 5)
     assert json.loads((out / "wand_calibration.json").read_text())["R"] == report["R"]
+    check_pair_exports(WandResult.load(out / "wand_calibration.json"), tmp_path)
+
+
+def check_pair_exports(record, tmp_path):
+    """ROS camera_info pair (rectified rows agree) and Kalibr camchain (the pose in metres), read with PyYAML."""
+    K1, K2, R, T = (np.asarray(m, float) for m in (record.K_left, record.K_right, record.R, record.T_mm))
+    D1, D2 = (np.array([*d, 0.0, 0.0, 0.0]) for d in (record.distortion_left, record.distortion_right))
+    rng = np.random.default_rng(1)
+    points = np.column_stack([rng.uniform(-500, 900, 50), rng.uniform(-300, 300, 50), rng.uniform(3000, 4200, 50)])
+    left_px = cv2.projectPoints(points, np.zeros(3), np.zeros(3), K1, D1)[0]
+    right_px = cv2.projectPoints(points @ R.T + T, np.zeros(3), np.zeros(3), K2, D2)[0]
+    files = export_pair(record, "ros", tmp_path / "pair.yaml")
+    assert [f.name for f in files] == ["pair_left.yaml", "pair_right.yaml"]
+    rectified = []
+    for file, pixels in zip(files, (left_px, right_px), strict=True):
+        info = yaml.safe_load(file.read_text())
+        K = np.reshape(info["camera_matrix"]["data"], (3, 3))
+        D = np.asarray(info["distortion_coefficients"]["data"])
+        R_rect = np.reshape(info["rectification_matrix"]["data"], (3, 3))
+        P = np.reshape(info["projection_matrix"]["data"], (3, 4))
+        rectified.append(cv2.undistortPoints(pixels, K, D, R=R_rect, P=P).reshape(-1, 2))
+        np.testing.assert_allclose(R_rect @ R_rect.T, np.eye(3), atol=1e-9)
+    assert P[0, 3] == pytest.approx(-P[0, 0] * np.linalg.norm(T), rel=1e-6)  # ROS: Tx = -fx' * baseline
+    np.testing.assert_allclose(rectified[0][:, 1], rectified[1][:, 1], atol=1e-4)  # rectified: same row in both
+    (file,) = export_pair(record, "kalibr", tmp_path / "camchain.yaml")
+    chain = yaml.safe_load(file.read_text())
+    transform = np.asarray(chain["cam1"]["T_cn_cnm1"])
+    np.testing.assert_allclose(transform[:3, :3], R, atol=1e-12)
+    np.testing.assert_allclose(transform[:3, 3] * 1000.0, T, atol=1e-9)
+    fu, fv, pu, pv = chain["cam1"]["intrinsics"]
+    K = np.array([[fu, 0, pu], [0, fv, pv], [0, 0, 1.0]])
+    read_back = cv2.projectPoints(points @ R.T + T, np.zeros(3), np.zeros(3), K, np.asarray(chain["cam1"]["distortion_coeffs"]))[0]
+    np.testing.assert_allclose(read_back, right_px, atol=1e-6)
+    with pytest.raises(ExportError, match="a camera pair exports as opencv, ros, kalibr, json, not colmap"):
+        export_pair(record, "colmap", tmp_path / "cameras.txt")
 
 
 def test_wand_commands_refuse_what_they_cannot_do(tmp_path):
