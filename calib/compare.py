@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.camera import camera_matrix, ideal_coordinates, project
+from calib.camera import PARAMETER_NAMES, camera_matrix, ideal_coordinates, intrinsic_parameters, project
+from calib.selfcal.refine import RefinedSolution
 
 CONSISTENT_SIGMAS = 3.0
 
@@ -31,6 +32,13 @@ class CameraModel:
     image_size: tuple[int, int]
     covariance: np.ndarray | None = None
     parameter_names: tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, solution: RefinedSolution, image_size: tuple[int, int]) -> CameraModel:
+        """A refinement's camera with its covariance (``std`` names its parameters, in order)."""
+        return cls(
+            solution.K, np.asarray(solution.distortion, float), image_size, np.asarray(solution.covariance, float), tuple(solution.std)
+        )
 
 
 def image_grid(image_size: tuple[int, int], columns: int = 24) -> np.ndarray:
@@ -62,8 +70,8 @@ def _with_parameters(model: CameraModel, values: np.ndarray) -> tuple[np.ndarray
 
 
 def _parameter_values(model: CameraModel) -> np.ndarray:
-    K, d = model.K, np.asarray(model.distortion, float)
-    known = {"fu": K[0, 0], "fv": K[1, 1], "skew": K[0, 1], "u0": K[0, 2], "v0": K[1, 2]}
+    d = np.asarray(model.distortion, float)
+    known = dict(zip(PARAMETER_NAMES, intrinsic_parameters(model.K), strict=True))
     known.update({name: d[i] for i, name in enumerate(("k1", "k2", "p1", "p2")) if i < len(d)})
     return np.array([known[name] for name in model.parameter_names], float)
 
@@ -109,11 +117,25 @@ class Comparison:
     def consistent(self) -> bool:
         return bool(np.all(self.ratio <= CONSISTENT_SIGMAS))
 
+    @property
+    def median_px(self) -> float:
+        return float(np.median(self.difference_px))
+
+    @property
+    def max_px(self) -> float:
+        return float(self.difference_px.max())
+
+    @property
+    def max_sigmas(self) -> float:
+        """The largest difference over the image in sigmas, where an uncertainty exists (0 where none does)."""
+        finite = self.ratio[np.isfinite(self.ratio)]
+        return float(finite.max(initial=0.0))
+
     def verdict(self) -> str:
         worst = np.unravel_index(int(np.argmax(self.difference_px)), self.difference_px.shape)
         where = self.grid[worst]
         text = (
-            f"projections differ by {np.median(self.difference_px):.4f} px (median) and at most {self.difference_px.max():.4f} px"
+            f"projections differ by {self.median_px:.4f} px (median) and at most {self.max_px:.4f} px"
             f" (at pixel {where[0]:.0f}, {where[1]:.0f})"
         )
         if not np.any(self.allowed_px > 0):
@@ -123,7 +145,7 @@ class Comparison:
             return text + f", within {CONSISTENT_SIGMAS:g} sigma of their uncertainty everywhere: consistent"
         return (
             text + f"; beyond {CONSISTENT_SIGMAS:g} sigma of their uncertainty over {100 * outside:.0f}% of the image"
-            f" (up to {float(np.max(self.ratio[np.isfinite(self.ratio)], initial=0.0)):.1f} sigma): not consistent"
+            f" (up to {self.max_sigmas:.1f} sigma): not consistent"
         )
 
 

@@ -128,15 +128,14 @@ def selfcal_result(
 def split_check(sequence: SequenceCalibration) -> SplitCheck:
     """Calibrate the even and the odd groups apart and compare them where it matters: in the image."""
     split = calibrate_halves(sequence)
-    halves = [CameraModel(s.K, s.distortion, sequence.image_size, s.covariance, tuple(s.std)) for s in (split.a, split.b)]
+    halves = [CameraModel.of(s, sequence.image_size) for s in (split.a, split.b)]
     comparison = compare(halves[0], halves[1])
-    ratio = comparison.ratio
     return SplitCheck(
         a=HalfCalibration.model_validate({**_estimate(split.a), "groups": split.groups_a, "std": split.a.std}),
         b=HalfCalibration.model_validate({**_estimate(split.b), "groups": split.groups_b, "std": split.b.std}),
-        median_difference_px=float(np.median(comparison.difference_px)),
-        max_difference_px=float(comparison.difference_px.max()),
-        max_sigmas=float(ratio[np.isfinite(ratio)].max(initial=0.0)),
+        median_difference_px=comparison.median_px,
+        max_difference_px=comparison.max_px,
+        max_sigmas=comparison.max_sigmas,
         consistent=comparison.consistent,
         verdict=f"the two halves ({len(split.groups_a)} and {len(split.groups_b)} groups): {comparison.verdict()}",
     )

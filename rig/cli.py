@@ -432,8 +432,9 @@ def compare_command(
     summary = {
         "a": read_a,
         "b": read_b,
-        "median_difference_px": float(np.median(comparison.difference_px)),
-        "max_difference_px": float(comparison.difference_px.max()),
+        "median_difference_px": comparison.median_px,
+        "max_difference_px": comparison.max_px,
+        "max_sigmas": comparison.max_sigmas,
         "consistent": comparison.consistent,
         "verdict": comparison.verdict(),
     }

@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from calib.compare import CameraModel
-from rig.records import SelfcalResult, WandResult
+from rig.records import SelfcalResult, WandResult, opencv_coefficients
 from rig.storage import write_file_storage_atomic, write_text_atomic
 
 
@@ -64,11 +64,9 @@ def exported_model(result: SelfcalResult, keep_skew: bool = False) -> ExportedMo
             f"skew kept (K[0,1] = {result.skew:.4f} px): only code that applies K[0,1] projects with this model as calibrated",
         )
     refit = result.zero_skew
-    d = refit.distortion or {}
-    distortion = np.array([d.get("k1", 0.0), d.get("k2", 0.0), d.get("p1", 0.0), d.get("p2", 0.0), 0.0])
     return ExportedModel(
         np.asarray(refit.K, float),
-        distortion,
+        opencv_coefficients(refit.distortion),
         result.image_size,
         f"skew {result.skew:.4f} px held at 0 and the model refitted for consumers that ignore K[0,1]:"
         f" reprojection RMS {refit.rms_reprojection_px:.4f} px ({refit.rms_increase_px:+.4f} px)",
@@ -121,36 +119,47 @@ def _matrix(rows: int, cols: int, values: np.ndarray) -> dict[str, Any]:
     return {"rows": rows, "cols": cols, "data": _floats(values)}
 
 
-def write_ros(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
-    """ROS camera_info YAML as camera_calibration_parsers writes it (plumb_bob). A single
-    camera is not rectified: R is the identity and P = [K | 0]."""
-    projection = np.hstack([model.K, np.zeros((3, 1))])
-    document = {
-        "image_width": int(model.image_size[0]),
-        "image_height": int(model.image_size[1]),
-        "camera_name": camera_name,
-        "camera_matrix": _matrix(3, 3, model.K),
+def _write_yaml(path: str | os.PathLike[str], document: dict[str, Any]) -> None:
+    write_text_atomic(path, yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+
+
+def _camera_info(
+    image_size: tuple[int, int], name: str, K: np.ndarray, distortion: np.ndarray, rectification: np.ndarray, projection: np.ndarray
+) -> dict[str, Any]:
+    """One ROS camera_info document as camera_calibration_parsers writes it (plumb_bob)."""
+    return {
+        "image_width": int(image_size[0]),
+        "image_height": int(image_size[1]),
+        "camera_name": name,
+        "camera_matrix": _matrix(3, 3, K),
         "distortion_model": "plumb_bob",
-        "distortion_coefficients": _matrix(1, 5, model.distortion),
-        "rectification_matrix": _matrix(3, 3, np.eye(3)),
+        "distortion_coefficients": _matrix(1, 5, distortion),
+        "rectification_matrix": _matrix(3, 3, rectification),
         "projection_matrix": _matrix(3, 4, projection),
     }
-    write_text_atomic(path, yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+
+
+def _kalibr_camera(image_size: tuple[int, int], K: np.ndarray, distortion: np.ndarray, topic: str) -> dict[str, Any]:
+    """One camera of a Kalibr camchain: pinhole intrinsics, radtan distortion."""
+    return {
+        "camera_model": "pinhole",
+        "intrinsics": _floats(K[[0, 1, 0, 1], [0, 1, 2, 2]]),
+        "distortion_model": "radtan",
+        "distortion_coeffs": _floats(distortion[:4]),
+        "resolution": [int(image_size[0]), int(image_size[1])],
+        "rostopic": topic,
+    }
+
+
+def write_ros(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
+    """ROS camera_info YAML. A single camera is not rectified: R is the identity, P = [K | 0]."""
+    projection = np.hstack([model.K, np.zeros((3, 1))])
+    _write_yaml(path, _camera_info(model.image_size, camera_name, model.K, model.distortion, np.eye(3), projection))
 
 
 def write_kalibr(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
-    """Kalibr camchain.yaml with one camera: pinhole intrinsics, radtan distortion."""
-    document = {
-        "cam0": {
-            "camera_model": "pinhole",
-            "intrinsics": _floats(model.K[[0, 1, 0, 1], [0, 1, 2, 2]]),
-            "distortion_model": "radtan",
-            "distortion_coeffs": _floats(model.distortion[:4]),
-            "resolution": [int(model.image_size[0]), int(model.image_size[1])],
-            "rostopic": f"/{camera_name}/image_raw",
-        }
-    }
-    write_text_atomic(path, yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+    """Kalibr camchain.yaml with one camera."""
+    _write_yaml(path, {"cam0": _kalibr_camera(model.image_size, model.K, model.distortion, f"/{camera_name}/image_raw")})
 
 
 def write_colmap(model: ExportedModel, path: str | os.PathLike[str], camera_name: str) -> None:
@@ -224,34 +233,18 @@ def export_pair(result: WandResult, fmt: ExportFormat | str, path: str | os.Path
     if fmt is ExportFormat.KALIBR:
         transform = np.eye(4)
         transform[:3, :3], transform[:3, 3] = R, T / 1000.0
-        cameras = {}
-        for index, (K, D) in enumerate(((K1, D1), (K2, D2))):
-            cameras[f"cam{index}"] = {
-                "camera_model": "pinhole",
-                "intrinsics": _floats(K[[0, 1, 0, 1], [0, 1, 2, 2]]),
-                "distortion_model": "radtan",
-                "distortion_coeffs": _floats(D[:4]),
-                "resolution": [width, height],
-                "rostopic": f"/{camera_name}/{('left', 'right')[index]}/image_raw",
-            }
+        cameras = {
+            f"cam{index}": _kalibr_camera(result.image_size, K, D, f"/{camera_name}/{side}/image_raw")
+            for index, (side, K, D) in enumerate((("left", K1, D1), ("right", K2, D2)))
+        }
         cameras["cam1"]["T_cn_cnm1"] = [_floats(row) for row in transform]
-        write_text_atomic(target, yaml.safe_dump(cameras, sort_keys=False, default_flow_style=None))
+        _write_yaml(target, cameras)
         return [target]
     R1, R2, P1, P2, _, _, _ = cv2.stereoRectify(K1, D1, K2, D2, (width, height), R, T.reshape(3, 1), alpha=0)
     written = []
     for side, K, D, rectification, projection in (("left", K1, D1, R1, P1), ("right", K2, D2, R2, P2)):
         file = target.with_name(f"{target.stem}_{side}{target.suffix or '.yaml'}")
-        document = {
-            "image_width": width,
-            "image_height": height,
-            "camera_name": f"{camera_name}/{side}",
-            "camera_matrix": _matrix(3, 3, K),
-            "distortion_model": "plumb_bob",
-            "distortion_coefficients": _matrix(1, 5, D),
-            "rectification_matrix": _matrix(3, 3, rectification),
-            "projection_matrix": _matrix(3, 4, projection),
-        }
-        write_text_atomic(file, yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+        _write_yaml(file, _camera_info(result.image_size, f"{camera_name}/{side}", K, D, rectification, projection))
         written.append(file)
     return written
 

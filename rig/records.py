@@ -58,9 +58,14 @@ class Record(BaseModel):
         except FileNotFoundError:
             raise SessionError(f"{path} does not exist; check the path") from None
         except ValidationError as error:
-            first = error.errors()[0]
-            where = ".".join(str(p) for p in first["loc"]) or "(top level)"
-            raise SessionError(f"{path} is not a valid {cls.__name__} ({where}: {first['msg']})") from None
+            raise invalid_record(path, cls, error) from None
+
+
+def invalid_record(path: Path, model: type[BaseModel], error: ValidationError) -> SessionError:
+    """The one line for a file that is not the record it should be: its first problem."""
+    first = error.errors()[0]
+    where = ".".join(str(p) for p in first["loc"]) or "(top level)"
+    return SessionError(f"{path} is not a valid {model.__name__} ({where}: {first['msg']})")
 
 
 class VersionedRecord(Record):
@@ -145,9 +150,13 @@ class SessionDirectory:
             data = json.loads(self.session_json.read_text())
         except json.JSONDecodeError as error:
             raise SessionError(f"{self.session_json} is not valid JSON ({error})") from None
-        if data.get("schema_version") != SCHEMA_VERSION:
-            raise SessionError(f"{self.root}: session format {data.get('schema_version')} is not supported by this version")
-        return SessionRecord.load(self.session_json)
+        if not isinstance(data, dict) or data.get("schema_version") != SCHEMA_VERSION:
+            version = data.get("schema_version") if isinstance(data, dict) else None
+            raise SessionError(f"{self.root}: session format {version} is not supported by this version")
+        try:
+            return SessionRecord.model_validate(data)
+        except ValidationError as error:
+            raise invalid_record(self.session_json, SessionRecord, error) from None
 
     def read_complete(self, kind: Literal["selfcal", "wand"]) -> SessionRecord:
         """session.json of a complete session of ``kind``; SessionError saying what to do otherwise."""
@@ -207,6 +216,12 @@ class SessionDirectory:
 
 
 # -- calibration results -------------------------------------------------------------------
+
+
+def opencv_coefficients(distortion: dict[str, float] | None) -> np.ndarray:
+    """(5,) k1 k2 p1 p2 k3 as OpenCV takes them, from a record's distortion (k3 is not estimated: 0)."""
+    d = distortion or {}
+    return np.array([d.get("k1", 0.0), d.get("k2", 0.0), d.get("p1", 0.0), d.get("p2", 0.0), 0.0])
 
 
 class Estimate(Record):
@@ -291,9 +306,7 @@ class SelfcalResult(VersionedRecord, Estimate):
 
     @property
     def distortion_coefficients(self) -> np.ndarray:
-        """(5,) k1 k2 p1 p2 k3 as OpenCV takes them (k3 is not estimated: 0)."""
-        d = self.distortion or {}
-        return np.array([d.get("k1", 0.0), d.get("k2", 0.0), d.get("p1", 0.0), d.get("p2", 0.0), 0.0])
+        return opencv_coefficients(self.distortion)
 
     def parameters(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in PARAMETER_NAMES}

@@ -401,15 +401,21 @@ def refine(
         x0[_SKEW] = fixed_skew
 
     def full(x_free: np.ndarray) -> np.ndarray:
+        if fixed_skew is None:
+            return x_free  # every unknown is free: no copy on the solver's hot path
         x = x0.copy()
         x[free] = x_free
         return x
+
+    def jacobian(x_free: np.ndarray) -> scipy.sparse.csr_matrix:
+        full_jacobian = _jacobian(full(x_free), layout)
+        return full_jacobian if fixed_skew is None else full_jacobian[:, free]
 
     seed_residuals = _residuals(x0, layout)
     result = least_squares(
         lambda x_free: _residuals(full(x_free), layout),
         x0[free],
-        jac=lambda x_free: _jacobian(full(x_free), layout)[:, free] if fixed_skew is not None else _jacobian(x_free, layout),
+        jac=jacobian,
         method="trf",
         x_scale="jac",
         xtol=1e-10,
