@@ -23,6 +23,7 @@ from rig.calibration import read_image
 from rig.config import RigConfig, WandConfig
 from rig.devices import CAMERA_KINDS
 from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord, WandResult
+from rig.report import build_report, save_wand_observations
 from rig.storage import write_png_atomic
 
 NO_PAIR = "the config has no [wand] section with the left and right cameras; see docs/config.md, or use --dry-run"
@@ -95,7 +96,7 @@ def calibrate_wand_session(
     root: str | Path, method: WandMethod | str = WandMethod.BA, progress: ProgressCallback = no_progress
 ) -> WandResult:
     """Detect and label the markers of every pair, calibrate the pair, write
-    ``wand_calibration.json``; ``rig.export.export_pair`` writes it for other tools."""
+    ``wand_calibration.json`` and the report; ``rig.export.export_pair`` writes it for other tools."""
     method = parse_method(WandMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("wand")
@@ -143,4 +144,6 @@ def calibrate_wand_session(
         markers_dropped=dropped,
     )
     calibration.save(session.root / "wand_calibration.json")
+    save_wand_observations(session.root, left, right, result.residuals_px, result.residual_camera, result.observed_px)
+    build_report(session.root)
     return calibration

@@ -16,13 +16,14 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from calib.camera import PARAMETER_NAMES
 from calib.errors import CalibrationError, DegenerateMotionError
 from calib.geometry.normalization import normalizing_transform
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.pipeline import TranslationCalibration
-from calib.selfcal.refine import Observations, RefinedSolution, refine, transfer_points
+from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, refine, transfer_points
 from calib.selfcal.screening import blur_problem, exposure_problem, sharpness
 
 MIN_TRACKS = 30
@@ -38,6 +39,10 @@ MAX_NON_TRANSLATION = 0.25
 OUTLIER_FRAME_FACTOR = 4.0
 OUTLIER_FRAME_FLOOR_PX = 0.3
 MAX_ORTHOGONALITY_ERROR_DEG = 0.5
+# Retracking stops when no parameter moved by more than this fraction of its 1-sigma (the
+# bias shrinks about fourfold a pass: two or three passes), or after MAX_RETRACK_PASSES.
+RETRACK_CONVERGED_SIGMAS = 0.1
+MAX_RETRACK_PASSES = 5
 
 
 @dataclass(frozen=True)
@@ -186,26 +191,34 @@ def calibrate_sequence(
         except DegenerateMotionError as error:
             raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
         observations = [t.observations() for t in accepted.values()]
-        progress("refining", 0, 2)
+        progress("refining", 0, 1)
         refined = refine(
             observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()]
         )
         if not _reject_inconsistent_frames(refined, accepted, reports):
             break
-    # Second pass: track again through the refined model of each move, which removes the
-    # bias homography-guided tracking leaves where the lens bends lines (measured on the
-    # realistic benchmark camera: fu off by 4e-5 of f before, within its 1-sigma after).
-    for index, tracks in enumerate(accepted.values()):
-        progress("tracking through the refined model", index, len(accepted))
-        tracks.retrack(refined, index, image_size)
-    progress("refining", 1, 2)
-    refined = refine(
-        [t.observations() for t in accepted.values()],
-        seed=refined,
-        with_distortion=with_distortion,
-        homographies=[t.homographies for t in accepted.values()],
-    )
-    progress("refining", 2, 2)
+    # Track again through each refined model until the refinement stops moving. Tracking
+    # through a homography bends where the lens does (measured on the realistic benchmark
+    # camera: fu off by 4e-5 of f), and Lucas-Kanade on the warped frame overstates the
+    # model's remaining error by about a quarter (measured on the demo's rendered scenes: fu
+    # -0.015 px after the first pass, +0.004 after one retrack, 0.7 sigma on every scene
+    # alike), so one retrack leaves a bias; at the fixed point the model and the tracks agree
+    # and that bias is gone.
+    for retrack in range(1, MAX_RETRACK_PASSES + 1):
+        for index, tracks in enumerate(accepted.values()):
+            progress(f"tracking through the refined model (pass {retrack})", index, len(accepted))
+            tracks.retrack(refined, index, image_size)
+        progress(f"refining (pass {retrack})", 0, 1)
+        previous = refined
+        refined = refine(
+            [t.observations() for t in accepted.values()],
+            seed=refined,
+            with_distortion=with_distortion,
+            homographies=[t.homographies for t in accepted.values()],
+        )
+        if _shift_in_sigmas(previous, refined) < RETRACK_CONVERGED_SIGMAS:
+            break
+    progress("refining", 1, 1)
     for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
         for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
             reports[name].residual_rms_px = float(rms)
@@ -382,6 +395,15 @@ def _reject_inconsistent_frames(refined: RefinedSolution, accepted: dict[int, _G
             _reject(reports[tracks.names[position - 1]], reason)
         changed = True
     return changed
+
+
+def _shift_in_sigmas(previous: RefinedSolution, current: RefinedSolution) -> float:
+    """The largest change of an estimated parameter between two refinements, in its 1-sigma."""
+    before = np.concatenate([previous.parameters(), previous.distortion])
+    after = np.concatenate([current.parameters(), current.distortion])
+    sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *DISTORTION_NAMES)])
+    estimated = sigma > 0
+    return float(np.max(np.abs(after - before)[estimated] / sigma[estimated])) if estimated.any() else 0.0
 
 
 def _reject(report: FrameReport, reason: str) -> None:

@@ -11,7 +11,7 @@ sparse Jacobian pattern does the rest, started from the evolution strategy's sol
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -41,6 +41,9 @@ class WandAdjustment:
     residuals_px: np.ndarray
     parameter_names: tuple[str, ...] = ()
     covariance: np.ndarray | None = None  # of ``parameter_names``, in that order
+    # Per row of ``residuals_px`` (model - observed): the camera (0 left, 1 right) and the observed pixel.
+    residual_camera: np.ndarray = field(default_factory=lambda: np.empty(0, int))
+    observed_px: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
 
 
 def _direction(angles: np.ndarray) -> np.ndarray:
@@ -179,4 +182,6 @@ def adjust(
         residuals.reshape(-1, 2),
         tuple(names),
         covariance,
+        np.concatenate([np.zeros(int(model.seen_left.sum()), int), np.ones(int(model.seen_right.sum()), int)]),
+        np.concatenate([left[model.seen_left], right[model.seen_right]]),
     )

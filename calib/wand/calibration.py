@@ -6,10 +6,11 @@ adjustment with the bar length.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from calib.camera import ideal_coordinates, pixels_from_normalised
 from calib.errors import CalibrationError
 from calib.geometry.two_view import triangulate
 from calib.methods import WandMethod, parse_method
@@ -39,13 +40,50 @@ class WandCalibration:
     es_cost: float
     parameter_names: tuple[str, ...] = ()
     covariance: np.ndarray | None = None  # of ``parameter_names`` (bundle adjustment only)
+    # Per row of ``residuals_px``: the camera (0 left, 1 right) and the observed pixel.
+    residual_camera: np.ndarray = field(default_factory=lambda: np.empty(0, int))
+    observed_px: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
 
 
-def wand_score(K_left: np.ndarray, K_right: np.ndarray, R: np.ndarray, T: np.ndarray, left: np.ndarray, right: np.ndarray) -> float:
-    """100 x std / mean of the reconstructed |AC| over frames seeing A and C in both views."""
+def wand_ends_mm(
+    K_left: np.ndarray,
+    K_right: np.ndarray,
+    R: np.ndarray,
+    T: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    distortion_left: np.ndarray | None = None,
+    distortion_right: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Markers A and C, (F, 3) each in the left camera's frame (mm), triangulated freely (the
+    bar length not imposed) from every frame that sees both ends in both views."""
     ends = np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))
-    A = triangulate(K_left, K_right, R, T, left[ends, 0], right[ends, 0])
-    C = triangulate(K_left, K_right, R, T, left[ends, 2], right[ends, 2])
+
+    def ideal_pixels(pixels: np.ndarray, K: np.ndarray, distortion: np.ndarray | None) -> np.ndarray:
+        # Triangulation is linear in undistorted pixels: take the lens out first.
+        return np.asarray(pixels_from_normalised(K, ideal_coordinates(pixels, K, distortion)))
+
+    A = triangulate(
+        K_left, K_right, R, T, ideal_pixels(left[ends, 0], K_left, distortion_left), ideal_pixels(right[ends, 0], K_right, distortion_right)
+    )
+    C = triangulate(
+        K_left, K_right, R, T, ideal_pixels(left[ends, 2], K_left, distortion_left), ideal_pixels(right[ends, 2], K_right, distortion_right)
+    )
+    return A, C
+
+
+def wand_score(
+    K_left: np.ndarray,
+    K_right: np.ndarray,
+    R: np.ndarray,
+    T: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    distortion_left: np.ndarray | None = None,
+    distortion_right: np.ndarray | None = None,
+) -> float:
+    """100 x std / mean of the reconstructed |AC| over frames seeing A and C in both views."""
+    A, C = wand_ends_mm(K_left, K_right, R, T, left, right, distortion_left, distortion_right)
     lengths = np.linalg.norm(A - C, axis=1)
     return float(100.0 * lengths.std() / lengths.mean())
 
@@ -104,10 +142,13 @@ def calibrate(
         refined.distortion_right,
         refined.std,
         refined.residuals_px,
-        wand_score(refined.K_left, refined.K_right, refined.R, refined.T, left, right),
+        wand_score(refined.K_left, refined.K_right, refined.R, refined.T, left, right, refined.distortion_left, refined.distortion_right),
         method.value,
-        len(left),
+        # the frames the adjustment used: both ends of the wand seen in both views
+        int((np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))).sum()),
         es.cost,
         refined.parameter_names,
         refined.covariance,
+        refined.residual_camera,
+        refined.observed_px,
     )

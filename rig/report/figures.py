@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from calib.compare import CONSISTENT_SIGMAS, Comparison
 
 
-def _png(figure: Figure) -> bytes:
+def png(figure: Figure) -> bytes:
     buffer = io.BytesIO()
     try:
         figure.savefig(buffer, format="png", bbox_inches="tight", dpi=90)
@@ -25,7 +25,7 @@ def _png(figure: Figure) -> bytes:
     return buffer.getvalue()
 
 
-def _image_axes(axes: plt.Axes, image_size: tuple[int, int]) -> None:
+def image_axes(axes: plt.Axes, image_size: tuple[int, int]) -> None:
     axes.set_xlim(0, image_size[0] - 1)
     axes.set_ylim(image_size[1] - 1, 0)
     axes.set_aspect("equal")
@@ -59,11 +59,11 @@ def residual_vectors(
             width=0.004,
             color="tab:red",
         )
-        _image_axes(axes, image_size)
+        image_axes(axes, image_size)
         rms = float(np.sqrt(np.mean(np.sum(residual[chosen] ** 2, axis=1)))) if chosen.any() else float("nan")
         axes.set_title(f"{names[index]}: {rms:.3f} px", fontsize=7)
     figure.suptitle(f"residual vectors, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)", fontsize=9)
-    return _png(figure), scale
+    return png(figure), scale
 
 
 def residual_histogram(residual: np.ndarray) -> bytes:
@@ -75,7 +75,7 @@ def residual_histogram(residual: np.ndarray) -> bytes:
     axes.set_xlabel("|residual| (px)")
     axes.set_ylabel("observations")
     axes.legend()
-    return _png(figure)
+    return png(figure)
 
 
 def coverage(observed: np.ndarray, image_size: tuple[int, int]) -> bytes:
@@ -84,9 +84,9 @@ def coverage(observed: np.ndarray, image_size: tuple[int, int]) -> bytes:
         observed[:, 0], observed[:, 1], gridsize=30, extent=(0, image_size[0] - 1, 0, image_size[1] - 1), mincnt=1, cmap="Greens"
     )
     figure.colorbar(counts, ax=axes, label="observations")
-    _image_axes(axes, image_size)
+    image_axes(axes, image_size)
     axes.set_title("where the features were", fontsize=10)
-    return _png(figure)
+    return png(figure)
 
 
 def uncertainty_map(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, int]) -> bytes:
@@ -95,9 +95,9 @@ def uncertainty_map(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, 
     figure.colorbar(image, ax=axes, label="projection 1-sigma (px)")
     lines = axes.contour(grid[..., 0], grid[..., 1], sigma, levels=5, colors="white", linewidths=0.7)
     axes.clabel(lines, fmt="%.3f", fontsize=7)
-    _image_axes(axes, image_size)
+    image_axes(axes, image_size)
     axes.set_title("projection uncertainty from the covariance", fontsize=10)
-    return _png(figure)
+    return png(figure)
 
 
 def motion_plan(bases_mm: np.ndarray, moves_mm: Sequence[np.ndarray], axes_names: Sequence[str], observability: float | None) -> bytes:
@@ -114,7 +114,7 @@ def motion_plan(bases_mm: np.ndarray, moves_mm: Sequence[np.ndarray], axes_names
     axes.set_zlabel(f"{labels[2]} (mm)")
     figure_text = f"observability {observability:.3f}" if observability is not None else "scripted session"
     axes.set_title(f"the groups of orthogonal moves in stage coordinates ({figure_text})", fontsize=9)
-    return _png(figure)
+    return png(figure)
 
 
 def projection_difference(comparison: Comparison, title: str) -> bytes:
@@ -135,4 +135,4 @@ def projection_difference(comparison: Comparison, title: str) -> bytes:
     axes.set_xlabel("u (px)")
     axes.set_ylabel("v (px)")
     axes.set_title(title, fontsize=10)
-    return _png(figure)
+    return png(figure)

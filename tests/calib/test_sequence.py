@@ -33,7 +33,9 @@ def test_a_rendered_sequence_gives_the_camera_within_the_benchmark_tolerance():
     error = result.refined.parameters() - TRUTH
     assert np.all(np.abs(error[:2]) < 1e-3 * TRUTH[:2]), error
     stages = list(dict.fromkeys(stage for stage, _, _ in events))
-    assert stages == ["tracking features", "refining", "tracking through the refined model"] and events[-1] == ("refining", 2, 2)
+    assert stages[:4] == ["tracking features", "refining", "tracking through the refined model (pass 1)", "refining (pass 1)"]
+    assert set(stages[4:]) <= {f"{stage} (pass {n})" for n in range(2, 6) for stage in ("tracking through the refined model", "refining")}
+    assert events[-1] == ("refining", 1, 1)
     assert ("tracking features", 7, 8) in events
     assert np.all(np.abs(error[3:]) < 1.0), error
     assert result.frames_used == 24 and result.frames_rejected == 0 and result.messages == []

@@ -3,32 +3,17 @@
 import os
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from rig.cli import app
 from rig.report import weak_region
+from tests.rig.browser import headless, open_in_browser
 
 DOCS_SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "images" / "report.png"
 runner = CliRunner()
-
-
-def chromium() -> str:
-    executable = shutil.which("chromium") or shutil.which("chromium-browser")
-    if executable is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is not installed; .ci/run installs Debian's chromium package")
-        pytest.skip("headless Chromium is not installed here (apt-get install chromium); CI runs this test")
-    return executable
-
-
-def headless(*arguments: str) -> subprocess.CompletedProcess:
-    command = [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", *arguments]
-    return subprocess.run(command, capture_output=True, text=True, timeout=120)
 
 
 def test_the_demo_report_opens_in_a_browser_with_every_figure_and_the_verdict(tmp_path):
@@ -43,11 +28,8 @@ def test_the_demo_report_opens_in_a_browser_with_every_figure_and_the_verdict(tm
         "residual_histogram.png",
         "residual_vectors.png",
     ]
-    dom = headless("--dump-dom", page.as_uri()).stdout
-    body = re.search(r'<body data-figures="(\d+)" data-loaded="(\d+)">', dom)
-    assert body is not None, dom[:500]
-    assert body.group(1) == body.group(2) == "5"  # every figure decoded in the browser
-    verdict = re.search(r'<p id="verdict">(.*?)</p>', dom).group(1)
+    figures, loaded, verdict = open_in_browser(page)
+    assert figures == loaded == 5  # every figure decoded in the browser
     assert re.match(r"RMS 0\.0\d\d px over 24 frames; fu known to \+/-0\.0\d+ px; the ", verdict), verdict
     screenshot = tmp_path / "report.png"
     shot = headless("--window-size=1200,1400", f"--screenshot={screenshot}", page.as_uri())

@@ -1,4 +1,5 @@
 import json
+import re
 
 import cv2
 import numpy as np
@@ -9,6 +10,7 @@ from typer.testing import CliRunner
 from rig.cli import app
 from rig.export import ExportError, export_pair
 from rig.records import WandResult
+from tests.rig.browser import open_in_browser
 
 runner = CliRunner()
 
@@ -29,6 +31,19 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
     np.testing.assert_allclose(storage.getNode("T").mat().ravel(), report["T_mm"])
     assert storage.getNode("D2").mat().shape == (1, 5)
     assert json.loads((out / "wand_calibration.json").read_text())["R"] == report["R"]
+    figures, loaded, verdict = open_in_browser(out / "report.html")
+    assert figures == loaded == 3 and sorted(p.name for p in (out / "report").iterdir()) == [
+        "bar_length.png",
+        "camera_pair_and_wand_volume.png",
+        "reprojection_per_camera.png",
+    ]
+    match = re.match(r"RMS (0\.\d+) px \(left 0\.\d+, right 0\.\d+\) over (\d+) of 150 frame pairs; wand score (0\.\d+)%", verdict)
+    assert match is not None, verdict
+    assert float(match.group(1)) == pytest.approx(report["rms_reprojection_px"], abs=1e-3)
+    assert int(match.group(2)) == report["frames_used"] and float(match.group(3)) == pytest.approx(report["wand_score"], abs=1e-3)
+    (out / "report.html").unlink()
+    result = runner.invoke(app, ["report", str(out)])  # rebuilt from what the calibration stored
+    assert result.exit_code == 0 and (out / "report.html").exists(), result.output
     check_pair_exports(WandResult.load(out / "wand_calibration.json"), tmp_path)
 
 

@@ -1,0 +1,110 @@
+"""The self-calibration report, built from ``calibration.json``, ``residuals.npz`` and the
+session's plan, so ``rig report SESSION`` rebuilds it without calibrating again."""
+
+from __future__ import annotations
+
+import html
+import io
+from pathlib import Path
+
+import numpy as np
+
+from calib import PARAMETER_NAMES
+from calib.compare import image_grid, projection_uncertainty
+from rig.records import SelfcalResult, SessionDirectory, SessionError, SessionRecord
+from rig.report import figures, page
+from rig.storage import write_bytes_atomic
+
+RESIDUALS_FILE = "residuals.npz"
+# Beyond this multiple of the centre's projection 1-sigma, a region is called weakly constrained.
+WEAK_FACTOR = 2.0
+
+
+def save_residuals(root: Path, names: list[str], observed: np.ndarray, residual: np.ndarray) -> None:
+    """Every observation of the refinement (frame name, pixel, residual) for the report."""
+    unique = sorted(set(names), key=lambda name: (len(name), name))
+    index = {name: i for i, name in enumerate(unique)}
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, frames=np.array(unique), frame_of=np.array([index[n] for n in names]), observed=observed, residual=residual)
+    write_bytes_atomic(root / RESIDUALS_FILE, buffer.getvalue())
+
+
+def _load_residuals(root: Path) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    path = root / RESIDUALS_FILE
+    if not path.exists():
+        raise SessionError(f"{root} has no {RESIDUALS_FILE}; run 'rig calibrate {root}' first")
+    with np.load(path) as data:
+        return [str(n) for n in data["frames"]], data["frame_of"], data["observed"], data["residual"]
+
+
+def weak_region(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, int]) -> str:
+    """Where the projection is weakly constrained, in words."""
+    centre = np.array([(image_size[0] - 1) / 2.0, (image_size[1] - 1) / 2.0])
+    radius = np.linalg.norm(grid - centre, axis=-1) / np.linalg.norm(centre)
+    centre_sigma = float(sigma.flat[np.argmin(radius)])
+    weak = sigma > WEAK_FACTOR * centre_sigma
+    if not weak.any():
+        return f"the projection is constrained evenly across the image (1-sigma {sigma.min():.4f}-{sigma.max():.4f} px)"
+    beyond = float(radius[weak].min())
+    return (
+        f"the image beyond {100 * beyond:.0f}% of its radius is weakly constrained (projection 1-sigma up to"
+        f" {sigma.max():.4f} px, against {centre_sigma:.4f} px at the centre)"
+    )
+
+
+def verdict(result: SelfcalResult, weak: str) -> str:
+    rms = result.rms_reprojection_px or 0.0
+    fu = (result.std or {}).get("fu", float("nan"))
+    return f"RMS {rms:.3f} px over {result.frames_used} frames; fu known to +/-{fu:.4f} px; {weak}"
+
+
+def build_selfcal_report(session: SessionDirectory, record: SessionRecord) -> Path:
+    """Write ``report.html`` and ``report/*.png`` into a calibrated self-calibration session."""
+    result_path = session.root / "calibration.json"
+    if not result_path.exists():
+        raise SessionError(f"{session.root} has no calibration.json; run 'rig calibrate {session.root}' first")
+    result = SelfcalResult.load(result_path)
+    names, frame_of, observed, residual = _load_residuals(session.root)
+    size = result.image_size
+    grid = image_grid(size, 32)
+    sigma = projection_uncertainty(result.camera_model(), grid)
+    weak = weak_region(grid, sigma, size)
+    pictures: dict[str, bytes] = {}
+    pictures["residual vectors"], _ = figures.residual_vectors(names, frame_of, observed, residual, size)
+    pictures["residual histogram"] = figures.residual_histogram(residual)
+    pictures["feature coverage"] = figures.coverage(observed, size)
+    pictures["projection uncertainty"] = figures.uncertainty_map(grid, sigma, size)
+    if record.plan is not None:
+        bases = np.array([g.base_mm for g in record.plan.groups])
+        moves = [np.array(g.moves_mm) for g in record.plan.groups]
+        pictures["motion plan"] = figures.motion_plan(bases, moves, record.plan.axes, record.plan.observability)
+    return page.write(session.root, _page(session.root, result, pictures, weak), pictures)
+
+
+def _page(root: Path, result: SelfcalResult, pictures: dict[str, bytes], weak: str) -> str:
+    std = result.std or {}
+    rows = [(n, f"{getattr(result, n):.4f}", f"{std.get(n, float('nan')):.4f}") for n in PARAMETER_NAMES]
+    rows += [(n, f"{v:.6g}", f"{std.get(n, float('nan')):.2g}") for n, v in (result.distortion or {}).items()]
+    worst = sorted(result.frame_rms_px.items(), key=lambda item: -item[1])[:5]
+    zero_skew = (
+        f"<p>Exports carry the refit with skew held at 0: RMS {result.zero_skew.rms_reprojection_px:.4f} px"
+        f" ({result.zero_skew.rms_increase_px:+.4f} px).</p>"
+        if result.zero_skew
+        else ""
+    )
+    split = f"<p>Split check: {html.escape(result.split.verdict)}</p>" if result.split else ""
+    messages = "".join(f"<li>{html.escape(m)}</li>" for m in result.messages)
+    body = f"""<p>{result.method.value} calibration, image {result.image_size[0]}x{result.image_size[1]}, software {html.escape(result.software_version)},
+{result.frames_used} frames used, {result.frames_rejected} rejected.</p>
+{zero_skew}{split}
+<h2>Parameters</h2>
+{page.table(("parameter", "estimate", "1-sigma"), rows)}
+<h2>Largest correlations</h2>
+{page.correlation_table(result.parameter_names, result.covariance)}
+<h2>Worst frames</h2>
+{page.table(("frame", "reprojection RMS (px)"), [(n, f"{v:.4f}") for n, v in worst])}
+<h2>Rejected frames</h2>
+{page.table(("frame", "reason"), [(n, r or "") for n, r in result.rejected.items()])}
+<ul>{messages}</ul>
+"""
+    return page.document(f"Calibration of {root}", verdict(result, weak), body, pictures)

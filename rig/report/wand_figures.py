@@ -1,0 +1,129 @@
+"""The wand report's figures (matplotlib, Agg), each returned as PNG bytes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; never a window
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from rig.report.figures import image_axes, png
+
+SIDES = ("left", "right")
+
+
+def bar_lengths(lengths_mm: np.ndarray, bar_length_mm: float) -> bytes:
+    """The |AC| distance of every frame, triangulated freely, against the wand's length."""
+    figure, axes = plt.subplots(figsize=(6, 3))
+    axes.hist(lengths_mm, bins=40, color="tab:blue")
+    axes.axvline(bar_length_mm, color="black", linestyle="--", label=f"wand {bar_length_mm:g} mm")
+    axes.axvline(
+        float(np.mean(lengths_mm)),
+        color="tab:red",
+        label=f"reconstructed {np.mean(lengths_mm):.2f} +/- {np.std(lengths_mm):.2f} mm",
+    )
+    axes.set_xlabel("|AC| triangulated without the bar-length constraint (mm)")
+    axes.set_ylabel("frames")
+    axes.legend(fontsize=8)
+    return png(figure)
+
+
+def reprojection_per_camera(residual: np.ndarray, camera: np.ndarray, observed: np.ndarray, image_size: tuple[int, int]) -> bytes:
+    """Per camera: the residual vectors where the markers were (one scale for both), and the
+    histogram of their lengths with the RMS."""
+    magnitude = np.linalg.norm(residual, axis=1)
+    typical = float(np.percentile(magnitude, 95)) if len(magnitude) else 1.0
+    scale = 0.04 * image_size[0] / max(typical, 1e-9)
+    figure, grid = plt.subplots(
+        2, 2, figsize=(10, 5 * image_size[1] / image_size[0] + 3.2), height_ratios=[image_size[1] / image_size[0], 0.45]
+    )
+    for index, side in enumerate(SIDES):
+        chosen = camera == index
+        vectors, histogram = grid[0, index], grid[1, index]
+        vectors.quiver(
+            observed[chosen, 0],
+            observed[chosen, 1],
+            scale * residual[chosen, 0],
+            -scale * residual[chosen, 1],
+            angles="xy",
+            scale_units="xy",
+            scale=1.0,
+            width=0.002,
+            color="tab:red",
+        )
+        image_axes(vectors, image_size)
+        rms = float(np.sqrt(np.mean(magnitude[chosen] ** 2))) if chosen.any() else float("nan")
+        vectors.set_title(f"{side} camera: {int(chosen.sum())} markers, RMS {rms:.3f} px", fontsize=9)
+        histogram.hist(magnitude[chosen], bins=40, color="tab:blue")
+        histogram.axvline(rms, color="tab:red", label=f"RMS {rms:.4f} px")
+        histogram.set_xlabel("|residual| (px)")
+        histogram.legend(fontsize=8)
+    figure.suptitle(
+        f"reprojection residuals, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)", fontsize=9
+    )
+    return png(figure)
+
+
+def _frustum(
+    axes: Any,  # a 3-D Axes; mplot3d ships no type information
+    centre: np.ndarray,
+    camera_to_left: np.ndarray,
+    K: np.ndarray,
+    image_size: tuple[int, int],
+    depth_mm: float,
+    colour: str,
+    label: str,
+) -> None:
+    """A camera drawn as the pyramid of its field of view, cut at ``depth_mm``."""
+    width, height = image_size
+    corners_px = np.array([[0.0, 0.0], [width - 1.0, 0.0], [width - 1.0, height - 1.0], [0.0, height - 1.0]])
+    rays = np.column_stack([corners_px, np.ones(4)]) @ np.linalg.inv(K).T
+    corners = centre + (rays * depth_mm) @ camera_to_left.T
+    for corner in corners:
+        axes.plot(*np.column_stack([centre, corner]), color=colour, linewidth=0.8)
+    loop = np.vstack([corners, corners[:1]])
+    axes.plot(loop[:, 0], loop[:, 1], loop[:, 2], color=colour, linewidth=0.8)
+    axes.text(*centre, label, color=colour, fontsize=8)
+
+
+def pair_and_volume(
+    K_left: np.ndarray,
+    K_right: np.ndarray,
+    R: np.ndarray,
+    T_mm: np.ndarray,
+    image_size: tuple[int, int],
+    ends_a: np.ndarray,
+    ends_c: np.ndarray,
+) -> bytes:
+    """Both cameras (left camera's frame, mm) with the wand's ends where they were seen, and
+    the box they fill: the volume the calibration is supported in."""
+    figure = plt.figure(figsize=(7, 6))
+    axes = figure.add_subplot(projection="3d")
+    ends = np.vstack([ends_a, ends_c])
+    depth = 0.35 * float(np.median(ends[:, 2])) if len(ends) else 500.0
+    right_centre = -R.T @ T_mm
+    _frustum(axes, np.zeros(3), np.eye(3), K_left, image_size, depth, "tab:blue", "left")
+    _frustum(axes, right_centre, R.T, K_right, image_size, depth, "tab:orange", "right")
+    if len(ends):
+        shown = np.linspace(0, len(ends_a) - 1, min(len(ends_a), 150)).astype(int)
+        for a, c in zip(ends_a[shown], ends_c[shown], strict=True):
+            axes.plot(*np.column_stack([a, c]), color="0.6", linewidth=0.5)
+        axes.scatter(*ends_a[shown].T, s=3, color="tab:green", label="marker A")
+        axes.scatter(*ends_c[shown].T, s=3, color="tab:purple", label="marker C")
+        low, high = ends.min(axis=0), ends.max(axis=0)
+        # The box's twelve edges join the corners that differ in one coordinate.
+        corners = np.array([[(low, high)[(k >> axis) & 1][axis] for axis in range(3)] for k in range(8)])
+        for k in range(8):
+            for axis in range(3):
+                if not (k >> axis) & 1:
+                    axes.plot(*corners[[k, k | (1 << axis)]].T, color="0.3", linewidth=0.6, linestyle=":")
+        axes.legend(fontsize=8, loc="upper left")
+    axes.set_xlabel("x (mm)")
+    axes.set_ylabel("y (mm)")
+    axes.set_zlabel("z (mm)")
+    axes.set_title(f"the camera pair (baseline {np.linalg.norm(T_mm):.1f} mm) and the wand volume", fontsize=9)
+    return png(figure)
