@@ -17,7 +17,7 @@ next session is); exit code 1 when missed. The same scene with fresh sensor nois
 for information: its spread is the noise alone, while the reported 1-sigma also covers the
 scene-fixed tracking error. With 50 repeats a ratio itself is known to about +-10%.
 
-Run: python benchmarks/uncertainty_check.py [--point-repeats 200] [--rendered-repeats 50] [--workers 2]
+Run: python benchmarks/uncertainty_check.py [--point-repeats 200] [--rendered-repeats 50] [--same-scene-repeats 20] [--workers 2]
 """
 
 from __future__ import annotations
@@ -110,7 +110,8 @@ def table(title: str, spread: np.ndarray, typical: np.ndarray, ratio: np.ndarray
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--point-repeats", type=int, default=200)
-    parser.add_argument("--rendered-repeats", type=int, default=50)
+    parser.add_argument("--rendered-repeats", type=int, default=50, help="fresh rendered scenes (the target)")
+    parser.add_argument("--same-scene-repeats", type=int, default=20, help="one rendered scene with fresh noise (information)")
     parser.add_argument("--workers", type=int, default=2)
     arguments = parser.parse_args()
     print("Reported 1-sigma against the spread over seeded repeats of one geometry (fresh noise each time).")
@@ -119,7 +120,10 @@ def main() -> int:
         f"point level: 1920x1200, f=1400, distortion {REALISTIC_DISTORTION.tolist()}, 8 groups x 40 points, Gaussian"
         f" {POINT_NOISE_PX} px, geometry seed {GEOMETRY_SEED}, {arguments.point_repeats} repeats"
     )
-    print(f"rendered: the demo's world and camera, 8 groups (plan seed {GEOMETRY_SEED}), {arguments.rendered_repeats} noise seeds")
+    print(
+        f"rendered: the demo's world and camera, 8 groups; {arguments.rendered_repeats} fresh scenes (texture, plan and noise"
+        f" seeds 0-{arguments.rendered_repeats - 1}); {arguments.same_scene_repeats} noise seeds on one scene (plan seed {GEOMETRY_SEED})"
+    )
     targets = []
     started = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(arguments.workers) as pool:
@@ -129,14 +133,15 @@ def main() -> int:
         targets += [
             (f"point level: {n} ratio {r:.2f} in [{LOW}, {HIGH}]", LOW <= r <= HIGH) for n, r in zip(NAMES, point_ratio[2], strict=True)
         ]
-        if arguments.rendered_repeats:
-            rendered = pool.map(rendered_repeat, range(arguments.rendered_repeats))
+        if arguments.same_scene_repeats:
+            rendered = pool.map(rendered_repeat, range(arguments.same_scene_repeats))
             table("rendered sessions, one texture and plan, fresh sensor noise (information, not a target)", *ratios(rendered))
             print(
                 "  (the residuals also carry the tracking error that is fixed for a given texture and plan, so this spread,"
                 " the noise alone, stays below the reported 1-sigma; what a user meets is the error against the truth of a"
                 " new scene, the next table)"
             )
+        if arguments.rendered_repeats:
             scenes = pool.map(rendered_scene_repeat, range(arguments.rendered_repeats))
             scene_ratio = error_ratios(scenes, DEMO_TRUTH)
             table("rendered sessions, a fresh texture and plan each (errors against the truth)", *scene_ratio)
