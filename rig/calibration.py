@@ -8,15 +8,19 @@ from typing import Any
 import cv2
 import numpy as np
 
-from calib import CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
+from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
 from calib.compare import CameraModel, compare
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
+from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
 from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
 from calib.selfcal.split import calibrate_halves
+from calib.selfcal.stage_geometry import StageGeometry
+from rig.devices.models import StageGeometryConfig
 from rig.plan import Plan
-from rig.records import HalfCalibration, SelfcalResult, SessionDirectory, SessionError, SplitCheck
+from rig.records import ErrorBudgetRecord, HalfCalibration, SelfcalResult, SessionDirectory, SessionError, SplitCheck
 from rig.report import build_report, save_residuals
+from rig.stage_geometry import recorded_geometry, stage_geometry, stage_uncertainty
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
 ESTIMATE_DISTORTION = True
@@ -31,7 +35,12 @@ def read_image(path: Path) -> np.ndarray:
     return image
 
 
-def load_frames(session: SessionDirectory, progress: ProgressCallback = no_progress) -> list[CapturedFrame]:
+def load_frames(
+    session: SessionDirectory, progress: ProgressCallback = no_progress, geometry: StageGeometry | None = None
+) -> list[CapturedFrame]:
+    """The session's self-calibration frames, at the stage positions ``geometry`` says the
+    read-backs really were (the read-backs themselves when it is omitted)."""
+    geometry = geometry or StageGeometry()
     frames = []
     records = session.frames()
     for number, record in enumerate(records):
@@ -42,7 +51,7 @@ def load_frames(session: SessionDirectory, progress: ProgressCallback = no_progr
         frames.append(
             CapturedFrame(
                 image=read_image(path),
-                stage_position_mm=np.asarray(record.readback_mm, float),
+                stage_position_mm=geometry.true_displacements(np.asarray(record.readback_mm, float)),
                 group=record.group,
                 role=record.role,
                 name=f"frame {record.index}",
@@ -52,19 +61,29 @@ def load_frames(session: SessionDirectory, progress: ProgressCallback = no_progr
 
 
 def calibrate_session(
-    root: str | Path, method: SelfcalMethod | str = SelfcalMethod.REFINED, progress: ProgressCallback = no_progress, split: bool = False
+    root: str | Path,
+    method: SelfcalMethod | str = SelfcalMethod.REFINED,
+    progress: ProgressCallback = no_progress,
+    split: bool = False,
+    geometry: StageGeometryConfig | None = None,
 ) -> tuple[SelfcalResult, SequenceCalibration]:
-    """Calibrate a complete session; write ``calibration.json`` into it; return the result."""
+    """Calibrate a complete session; write ``calibration.json`` into it; return the result.
+    ``geometry`` is the stage's ``[stage.geometry]`` (the one the session recorded, else the
+    default, when omitted)."""
     method = parse_method(SelfcalMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("selfcal")
-    sequence = calibrate_sequence(load_frames(session, progress), with_distortion=ESTIMATE_DISTORTION, progress=progress)
-    zero_skew = None
+    geometry = geometry or recorded_geometry(data.config)
+    axis_map = stage_geometry(geometry)
+    sequence = calibrate_sequence(load_frames(session, progress, axis_map), with_distortion=ESTIMATE_DISTORTION, progress=progress)
+    zero_skew = budget = None
     if method is SelfcalMethod.REFINED:
         progress("refitting with skew held at 0", 0, 1)
         zero_skew = sequence.refit_without_skew()
-        progress("refitting with skew held at 0", 1, 1)
-    result = selfcal_result(sequence, method, plan=data.plan, script=data.script, zero_skew=zero_skew)
+        progress("error budget", 0, 1)
+        budget = budget_record(sequence, geometry)
+        progress("error budget", 1, 1)
+    result = selfcal_result(sequence, method, plan=data.plan, script=data.script, zero_skew=zero_skew, budget=budget)
     if split:
         progress("calibrating two halves of the groups", 0, 1)
         result = result.model_copy(update={"split": split_check(sequence)})
@@ -78,12 +97,47 @@ def calibrate_session(
     return result, sequence
 
 
+def budget_record(sequence: SequenceCalibration, geometry: StageGeometryConfig) -> ErrorBudgetRecord:
+    """The refined estimate's error budget under the stage's stated geometry uncertainty."""
+    axis_map = stage_geometry(geometry).axis_map()
+    reported = [np.linalg.solve(axis_map, np.asarray(g.moves_mm, float).T).T for g in sequence.observations]
+    budget = error_budget(sequence.observations, sequence.refined, sequence.with_distortion, stage_uncertainty(geometry), reported)
+
+    def named(values: np.ndarray) -> dict[str, float]:
+        return dict(zip(budget.names, (float(v) for v in values), strict=True))
+
+    return ErrorBudgetRecord(
+        stage_geometry=geometry,
+        statistical=named(budget.statistical),
+        terms={term: named(values) for term, values in budget.terms.items()},
+        systematic=named(budget.systematic),
+        total=named(budget.total),
+        total_covariance=budget.total_covariance.tolist(),
+    )
+
+
+def budget_note(budget: ErrorBudgetRecord) -> str:
+    """Which part of the 1-sigma dominates, in words, with what to do about it."""
+    name = max(PARAMETER_NAMES, key=lambda n: budget.total[n])
+    term, value = max(((t, values[name]) for t, values in budget.terms.items()), key=lambda item: item[1])
+    statistical = budget.statistical[name]
+    if value <= statistical:
+        return f"the 1-sigma is mostly statistical ({name}: {statistical:.4f} of {budget.total[name]:.4f} px): more groups would narrow it"
+    advice = {
+        GEOMETRY_TERM: "measure the stage's squareness and scale (rig stage check-geometry) and put them in [stage.geometry]",
+        REPEATABILITY_TERM: "approach every position from one side, or use a stage that repeats better",
+        ROTATION_TERM: "stiffen the mount, or measure the stage's error motion and state it in [stage.geometry]",
+    }[term]
+    return f"the {term} dominates the 1-sigma ({name}: {value:.4f} of {budget.total[name]:.4f} px): {advice}"
+
+
 def selfcal_result(
     sequence: SequenceCalibration,
     method: SelfcalMethod,
     plan: Plan | None = None,
     script: dict[str, Any] | None = None,
     zero_skew: RefinedSolution | None = None,
+    budget: ErrorBudgetRecord | None = None,
 ) -> SelfcalResult:
     """The calibration record of a sequence: the chosen estimate, and the refinement's
     uncertainty, distortion and residuals where the method is ``refined``."""
@@ -118,6 +172,7 @@ def selfcal_result(
                 "rms_reprojection_px": zero_skew.rms_px,
                 "rms_increase_px": zero_skew.rms_px - refined.rms_px,
             },
+            "budget": budget,
             "stage_to_camera": refined.stage_to_camera.tolist(),
             "plan": plan,
             "script": script,

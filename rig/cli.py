@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 import numpy as np
 import typer
+from rich import box
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
@@ -22,7 +23,7 @@ from drivers.camera import CameraError
 from drivers.stage import StageError
 from rig.config import ConfigError, FakeRigConfig, RigConfig, load_config
 from rig.plan import Plan, PlanError, PlanStep, load_plan, plan_selfcal
-from rig.records import SelfcalResult, SessionDirectory, SessionError, SplitCheck
+from rig.records import ErrorBudgetRecord, SelfcalResult, SessionDirectory, SessionError, SplitCheck
 
 if TYPE_CHECKING:
     from rig.hardware import Rig
@@ -200,13 +201,15 @@ def run_command(
 
 def _intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] | None = None) -> Table:
     table = Table(title=title)
-    columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma"] + (["error"] if truth else [])
-    for column in columns:
+    budget = result.budget
+    columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma" + (" (total)" if budget else "")]
+    for column in columns + (["error"] if truth else []):
         table.add_column(column, justify="right")
     estimate, linear = result.parameters(), result.linear.model_dump()
+    sigma = budget.total if budget else result.std
     for name in PARAMETER_NAMES:
         row = [name] + ([f"{truth[name]:.3f}"] if truth else []) + [f"{linear[name]:.3f}", f"{estimate[name]:.3f}"]
-        row.append(f"{result.std[name]:.4f}" if result.std else "-")
+        row.append(f"{sigma[name]:.4f}" if sigma else "-")
         if truth:
             row.append(f"{estimate[name] - truth[name]:+.4f}")
         table.add_row(*row)
@@ -225,14 +228,19 @@ def calibrate(
         False, "--keep-skew", help="opencv only: keep K[0,1] (OpenCV's own functions ignore it; the default is the zero-skew refit)."
     ),
     split: bool = typer.Option(False, "--split", help="Also calibrate two disjoint halves of the groups and compare them."),
+    config: Path | None = typer.Option(
+        None, "--config", help="rig.toml whose [stage.geometry] to use (default: the one the session recorded)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Calibrate the camera from a session's frames; writes calibration.json into it
-    (calibration_linear.json for --method linear)."""
+    (calibration_linear.json for --method linear). The stage's [stage.geometry] gives the
+    true displacements and the systematic part of the 1-sigma."""
     from rig.calibration import calibrate_session
     from rig.export import ExportError, check_export_request, export
 
     chosen = _method(SelfcalMethod, method)
+    geometry = _config(config).stage.geometry if config is not None else None
     if out is None and (keep_skew or export_format != "opencv"):
         fail("--export and --keep-skew say how to write --out; give --out FILE too")
     if out is not None:
@@ -244,7 +252,7 @@ def calibrate(
             fail(str(error))
     try:
         with _stages() as progress:
-            result, _ = calibrate_session(session, chosen, progress, split=split)
+            result, _ = calibrate_session(session, chosen, progress, split=split, geometry=geometry)
         note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
     except USER_ERRORS as error:
         fail(str(error))
@@ -260,11 +268,26 @@ def calibrate(
         console.print(
             f"RMS reprojection {result.rms_reprojection_px:.3f} px; {result.frames_used} frames used, {result.frames_rejected} rejected"
         )
+    if result.budget is not None:
+        from rig.calibration import budget_note
+
+        console.print(_budget_table(result.budget))
+        console.print(budget_note(result.budget), markup=False)
     if result.split is not None:
         console.print(_split_table(result.split))
         console.print(result.split.verdict, markup=False)
     if chosen is SelfcalMethod.REFINED:
         console.print(f"report: {session / 'report.html'}", markup=False)
+
+
+def _budget_table(budget: ErrorBudgetRecord) -> Table:
+    table = Table(title="Error budget (1-sigma, px)", box=box.SIMPLE_HEAD)  # no side rules: it fits 80 columns
+    for column in ("parameter", "statistical", *budget.terms, "total"):
+        table.add_column(column, justify="right", min_width=max(len(word) for word in column.split()))
+    for name in PARAMETER_NAMES:
+        terms = [f"{values[name]:.4f}" for values in budget.terms.values()]
+        table.add_row(name, f"{budget.statistical[name]:.4f}", *terms, f"{budget.total[name]:.4f}")
+    return table
 
 
 def _split_table(split: SplitCheck) -> Table:
@@ -313,6 +336,14 @@ def demo(
         return
     console.print(_intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", result, truth))
     console.print(f"RMS reprojection {result.rms_reprojection_px or 0.0:.3f} px; {result.frames_used} frames used; session kept in {out}")
+    if result.budget is not None:
+        from rig.calibration import budget_note
+
+        console.print(
+            "The total 1-sigma covers the stage's stated uncertainty ([stage.geometry], docs/stage-geometry.md), not only the"
+            " noise; " + budget_note(result.budget),
+            markup=False,
+        )
 
 
 # -- manual control ------------------------------------------------------------------

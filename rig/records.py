@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from calib import PARAMETER_NAMES, SelfcalMethod, WandMethod
 from calib.compare import CameraModel
+from rig.devices.models import StageGeometryConfig
 from rig.plan import Plan
 from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_model_atomic
 from rig.version import __version__
@@ -272,6 +273,20 @@ class SplitCheck(Record):
     verdict: str
 
 
+class ErrorBudgetRecord(Record):
+    """What the estimate's 1-sigma is made of: per parameter the statistical part (the
+    refinement's covariance), each systematic term propagated from the stage's stated
+    uncertainty (``stage_geometry``: the axis map used and what is not known of it), and the
+    total, sqrt(statistical^2 + systematic^2); ``total_covariance`` in ``parameter_names``' order."""
+
+    stage_geometry: StageGeometryConfig
+    statistical: dict[str, float]
+    terms: dict[str, dict[str, float]]
+    systematic: dict[str, float]
+    total: dict[str, float]
+    total_covariance: Matrix
+
+
 class SelfcalResult(VersionedRecord, Estimate):
     """``calibration.json``: a calibrated camera (paper 000's method) that loads and saves.
 
@@ -296,6 +311,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     linear: LinearEstimate
     zero_skew: ZeroSkewModel | None = Field(None, description="the refit with skew 0 that exports use (refined only)")
     split: SplitCheck | None = Field(None, description="the split-halves check, when asked for (--split)")
+    budget: ErrorBudgetRecord | None = Field(None, description="statistical and systematic 1-sigma (refined only)")
     stage_to_camera: Matrix
     plan: Plan | None = None
     script: dict[str, Any] | None = None

@@ -96,6 +96,9 @@ class RefinedSolution(Intrinsics):
     observation_frame: np.ndarray = field(default_factory=lambda: np.empty(0, int))
     observed_px: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
     residual_px: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+    # The whole solution vector (intrinsics, distortion, rotation, planes, points), for
+    # ``input_sensitivities``.
+    unknowns: np.ndarray = field(default_factory=lambda: np.empty(0))
 
 
 class _Layout:
@@ -162,14 +165,21 @@ def transfer_points(solution: RefinedSolution, group: int, base_pixels: np.ndarr
     return project(solution.K, points, solution.distortion)
 
 
+def _camera_points(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per observation: the base-frame ray (x, y, 1) of its point, the point's depth along it
+    and the point in its own frame's camera coordinates (mm), (n, 3), (n,), (n, 3)."""
+    _, _, R, _, planes, points = _unpack(x, layout)
+    rays = np.column_stack([points[layout.point], np.ones(len(layout.point))])
+    depth = 1.0 / np.sum(rays * planes[layout.group], axis=1)
+    # The camera rides the stage: a stage move delta shifts scene points by -R delta.
+    return rays, depth, rays * depth[:, None] - layout.moves @ R.T
+
+
 def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.ndarray, scipy.sparse.csr_matrix | None]:
     """Pixels of every observation, and optionally the sparse Jacobian (2 rows each)."""
-    K, distortion, R, dR, planes, points = _unpack(x, layout)
-    rays = np.column_stack([points[layout.point], np.ones(len(layout.point))])
+    K, distortion, _, dR, planes, _ = _unpack(x, layout)
+    rays, depth, camera_points = _camera_points(x, layout)
     plane = planes[layout.group]
-    depth = 1.0 / np.sum(rays * plane, axis=1)
-    # The camera rides the stage: a stage move delta shifts scene points by -R delta.
-    camera_points = rays * depth[:, None] - layout.moves @ R.T
     inverse_z = 1.0 / camera_points[:, 2]
     x_n = camera_points[:, 0] * inverse_z
     y_n = camera_points[:, 1] * inverse_z
@@ -180,14 +190,8 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.nd
         return pixels, None
     count = len(layout.point)
     x_d, y_d = distorted[:, 0], distorted[:, 1]
-    d_distorted, d_coefficients = distortion_jacobian(normalised, distortion)
+    d_point3, d_coefficients = _pixel_derivatives(K, distortion, camera_points)
     d_pixel = np.array([[K[0, 0], K[0, 1]], [0.0, K[1, 1]]])
-    d_normalised = np.zeros((count, 2, 3))
-    d_normalised[:, 0, 0] = inverse_z
-    d_normalised[:, 1, 1] = inverse_z
-    d_normalised[:, 0, 2] = -x_n * inverse_z
-    d_normalised[:, 1, 2] = -y_n * inverse_z
-    d_point3 = np.einsum("ij,njk,nkl->nil", d_pixel, d_distorted, d_normalised)
     # X = r / (q . r): derivatives of the scene point w.r.t. the point's (x, y) and the plane q.
     d_depth = -(depth**2)[:, None] * rays
     d_scene_plane = d_depth[:, :, None] * rays[:, None, :]
@@ -211,6 +215,20 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.nd
     values = np.concatenate([global_block, plane_block, point_block], axis=1).ravel()
     jacobian = scipy.sparse.csr_matrix((values, layout.jacobian_columns, layout.jacobian_rowptr), shape=(2 * count, layout.size))
     return pixels, jacobian
+
+
+def _pixel_derivatives(K: np.ndarray, distortion: np.ndarray, camera_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 2, 3) derivative of each pixel with respect to its camera-frame point, and the
+    (n, 2, 4) derivative of the distorted normalised point with respect to k1 k2 p1 p2."""
+    inverse_z = 1.0 / camera_points[:, 2]
+    normalised = camera_points[:, :2] * inverse_z[:, None]
+    d_distorted, d_coefficients = distortion_jacobian(normalised, distortion)
+    d_normalised = np.zeros((len(camera_points), 2, 3))
+    d_normalised[:, 0, 0] = inverse_z
+    d_normalised[:, 1, 1] = inverse_z
+    d_normalised[:, :, 2] = -normalised * inverse_z[:, None]
+    d_pixel = np.array([[K[0, 0], K[0, 1]], [0.0, K[1, 1]]])
+    return np.einsum("ij,njk,nkl->nil", d_pixel, d_distorted, d_normalised), d_coefficients
 
 
 def _residuals(x: np.ndarray, layout: _Layout) -> np.ndarray:
@@ -312,42 +330,65 @@ def _as_observations(groups: Sequence[TranslationGroup]) -> list[Observations]:
     return converted
 
 
+class _ReducedSystem:
+    """The normal equations J^T J of the refinement with the points eliminated by the Schur
+    complement: each point's two columns touch only the unknowns before ``point_start`` and
+    itself, so its 2x2 block is eliminated in closed form and only the small global-and-plane
+    system is factored. Columns are scaled to unit norm first so that pixel-scale and
+    plane-scale unknowns do not ruin the conditioning."""
+
+    def __init__(self, jacobian: scipy.sparse.csr_matrix, point_start: int) -> None:
+        column_norms = np.sqrt(np.asarray(jacobian.multiply(jacobian).sum(axis=0))).ravel()
+        if np.any(column_norms == 0):
+            raise CalibrationError("an unknown of the refinement touches no observation")
+        self.column_norms = column_norms
+        self.point_start = point_start
+        self.scaled = (jacobian @ scipy.sparse.diags(1.0 / column_norms)).tocsc()
+        globals_part = self.scaled[:, :point_start].toarray()
+        points_part = self.scaled[:, point_start:]
+        self.cross = (points_part.T @ globals_part).reshape(-1, 2, point_start)  # (P, 2, G)
+        point_normal = (points_part.T @ points_part).tocsr()
+        first = np.arange(0, point_normal.shape[0], 2)
+        blocks = np.empty((len(first), 2, 2))
+        blocks[:, 0, 0] = np.asarray(point_normal[first, first]).ravel()
+        blocks[:, 0, 1] = blocks[:, 1, 0] = np.asarray(point_normal[first, first + 1]).ravel()
+        blocks[:, 1, 1] = np.asarray(point_normal[first + 1, first + 1]).ravel()
+        determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
+        if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
+            raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
+        self.inverse_blocks = np.empty_like(blocks)
+        self.inverse_blocks[:, 0, 0] = blocks[:, 1, 1] / determinant
+        self.inverse_blocks[:, 1, 1] = blocks[:, 0, 0] / determinant
+        self.inverse_blocks[:, 0, 1] = self.inverse_blocks[:, 1, 0] = -blocks[:, 0, 1] / determinant
+        reduced = globals_part.T @ globals_part - np.einsum("pig,pij,pjh->gh", self.cross, self.inverse_blocks, self.cross)
+        try:
+            self.factor = scipy.linalg.cho_factor(reduced)
+        except np.linalg.LinAlgError as error:
+            raise CalibrationError("the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns") from error
+
+    def covariance(self, variance: float, count: int) -> np.ndarray:
+        """variance (J^T J)^-1 for the first ``count`` unknowns."""
+        selector = np.zeros((self.point_start, count))
+        selector[:count, :count] = np.eye(count)
+        inverse_columns = scipy.linalg.cho_solve(self.factor, selector)[:count]
+        scale = 1.0 / self.column_norms[:count]
+        return variance * inverse_columns * np.outer(scale, scale)
+
+    def influence(self, model_derivatives: np.ndarray | scipy.sparse.spmatrix, count: int) -> np.ndarray:
+        """(count, k): the error of the first ``count`` unknowns, to first order, per unit of
+        error in each of k inputs the model takes as exact, given how the model's pixels
+        depend on them (rows, k): (J^T J)^-1 J^T D, the least-squares fit of J dx = D."""
+        right = self.scaled.T @ model_derivatives  # (unknowns, k), scaled columns
+        right = right.toarray() if scipy.sparse.issparse(right) else np.asarray(right)
+        globals_right, points_right = right[: self.point_start], right[self.point_start :].reshape(-1, 2, right.shape[1])
+        reduced_right = globals_right - np.einsum("pig,pij,pjk->gk", self.cross, self.inverse_blocks, points_right)
+        solution = scipy.linalg.cho_solve(self.factor, reduced_right)[:count]
+        return solution / self.column_norms[:count, None]
+
+
 def _covariance(jacobian: scipy.sparse.csr_matrix, variance: float, count: int, point_start: int) -> np.ndarray:
-    """Covariance of the first ``count`` unknowns, variance (J^T J)^-1, marginalised over the
-    points by the Schur complement: each point's two columns touch only the unknowns before
-    ``point_start`` and itself, so its 2x2 block is eliminated in closed form and only the
-    small global-and-plane system is factored. Columns are scaled to unit norm first so that
-    pixel-scale and plane-scale unknowns do not ruin the conditioning."""
-    column_norms = np.sqrt(np.asarray(jacobian.multiply(jacobian).sum(axis=0))).ravel()
-    if np.any(column_norms == 0):
-        raise CalibrationError("an unknown of the refinement touches no observation")
-    scaled = (jacobian @ scipy.sparse.diags(1.0 / column_norms)).tocsc()
-    globals_part = scaled[:, :point_start].toarray()
-    points_part = scaled[:, point_start:]
-    cross = (points_part.T @ globals_part).reshape(-1, 2, point_start)  # (P, 2, G)
-    point_normal = (points_part.T @ points_part).tocsr()
-    first = np.arange(0, point_normal.shape[0], 2)
-    blocks = np.empty((len(first), 2, 2))
-    blocks[:, 0, 0] = np.asarray(point_normal[first, first]).ravel()
-    blocks[:, 0, 1] = blocks[:, 1, 0] = np.asarray(point_normal[first, first + 1]).ravel()
-    blocks[:, 1, 1] = np.asarray(point_normal[first + 1, first + 1]).ravel()
-    determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
-    if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
-        raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
-    inverse_blocks = np.empty_like(blocks)
-    inverse_blocks[:, 0, 0] = blocks[:, 1, 1] / determinant
-    inverse_blocks[:, 1, 1] = blocks[:, 0, 0] / determinant
-    inverse_blocks[:, 0, 1] = inverse_blocks[:, 1, 0] = -blocks[:, 0, 1] / determinant
-    reduced = globals_part.T @ globals_part - np.einsum("pig,pij,pjh->gh", cross, inverse_blocks, cross)
-    try:
-        factor = scipy.linalg.cho_factor(reduced)
-    except np.linalg.LinAlgError as error:
-        raise CalibrationError("the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns") from error
-    selector = np.zeros((point_start, count))
-    selector[:count, :count] = np.eye(count)
-    inverse_columns = scipy.linalg.cho_solve(factor, selector)[:count]
-    scale = 1.0 / column_norms[:count]
-    return variance * inverse_columns * np.outer(scale, scale)
+    """Covariance of the first ``count`` unknowns, variance (J^T J)^-1, marginalised over the points."""
+    return _ReducedSystem(jacobian, point_start).covariance(variance, count)
 
 
 def frame_rms(residuals: np.ndarray, layout: _Layout, group_count: int) -> list[np.ndarray]:
@@ -449,6 +490,58 @@ def refine(
         observation_frame=layout.frame,
         observed_px=layout.pixels,
         residual_px=result.fun.reshape(-1, 2),
+        unknowns=full(result.x),
+    )
+
+
+@dataclass(frozen=True)
+class InputSensitivities:
+    """The error of the refined intrinsics (fu fv skew u0 v0, then k1..p2 when estimated), to
+    first order, when what the refinement took as exact is not, per unit of that input's error
+    (what happened minus what the refinement was told): per group, ``move`` (M, count, 3) per
+    mm of each moved frame's stage move along each stage axis, and ``rotation`` (M + 1, count,
+    3) per radian of a small rotation of each frame's camera (the base frame first) about the
+    camera's x, y and z axes."""
+
+    move: list[np.ndarray]
+    rotation: list[np.ndarray]
+
+
+def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSolution, with_distortion: bool) -> InputSensitivities:
+    """The refinement's sensitivity to its inputs at ``solution`` (a refinement of ``groups``
+    without fixed skew): (J^T J)^-1 J^T D, D the pixels' derivative with respect to the input."""
+    observations = _as_observations(groups)
+    layout = _Layout(observations, with_distortion)
+    if len(solution.unknowns) != layout.size:
+        raise ValueError("the solution is not a refinement of these groups")
+    x = solution.unknowns
+    _, distortion, R, _, _, _ = _unpack(x, layout)
+    _, _, camera_points = _camera_points(x, layout)
+    K = camera_matrix(*x[:_GLOBAL_INTRINSIC])
+    d_point3, _ = _pixel_derivatives(K, distortion, camera_points)
+    d_move = -np.einsum("nij,jk->nik", d_point3, R)
+    # A small rotation w of the camera takes a point X to X + w x X = X - [X]x w.
+    cross = np.zeros((len(camera_points), 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -camera_points[:, 2], camera_points[:, 1], -camera_points[:, 0]
+    cross -= cross.transpose(0, 2, 1)
+    d_rotation = -np.einsum("nij,njk->nik", d_point3, cross)
+    # One block of three input columns per (group, frame): moves for the moved frames,
+    # rotations for every frame.
+    frame_count = [len(g.moves_mm) + 1 for g in observations]
+    frame_start = np.cumsum([0, *frame_count])[:-1]
+    column_block = frame_start[layout.group] + layout.frame
+    blocks = int(sum(frame_count))
+    rows = np.repeat(np.arange(2 * len(layout.point)), 3)
+    columns = (3 * column_block[:, None, None] + np.arange(3)[None, None, :]).repeat(2, axis=1).ravel()
+    system = _ReducedSystem(_jacobian(x, layout), layout.point_start)
+    count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
+    per_input = {}
+    for name, derivative in (("move", d_move), ("rotation", d_rotation)):
+        matrix = scipy.sparse.csr_matrix((derivative.ravel(), (rows, columns)), shape=(2 * len(layout.point), 3 * blocks))
+        per_input[name] = system.influence(matrix, count).reshape(count, blocks, 3).transpose(1, 0, 2)
+    return InputSensitivities(
+        move=[per_input["move"][start + 1 : start + frames] for start, frames in zip(frame_start, frame_count, strict=True)],
+        rotation=[per_input["rotation"][start : start + frames] for start, frames in zip(frame_start, frame_count, strict=True)],
     )
 
 

@@ -33,12 +33,43 @@ def default_axes() -> list[AxisConfig]:
     return [AxisConfig(name=n, minimum_mm=-300.0, maximum_mm=0.0) for n in "XYZ"]
 
 
+Triple = tuple[float, float, float]
+
+
+class StageGeometryConfig(StrictModel):
+    """``[stage.geometry]``: the stage's true axis map and what is not known of it.
+
+    The axis map is given either as squareness angles (XY, XZ, YZ: the deviation from 90
+    degrees, positive when the pair's angle is below 90) and scale errors per axis, or as a
+    full 3x3 ``matrix`` (true displacement = matrix @ reported). The default is the ideal stage,
+    known to the stated 1-sigma uncertainties below: measure it with ``rig stage
+    check-geometry`` to do better.
+    """
+
+    squareness_deg: Triple = (0.0, 0.0, 0.0)
+    scale_error_percent: Triple = (0.0, 0.0, 0.0)
+    matrix: tuple[Triple, Triple, Triple] | None = Field(None, description="instead of squareness_deg and scale_error_percent")
+    squareness_sigma_deg: Triple = Field((0.05, 0.05, 0.05), description="1-sigma of each squareness angle")
+    scale_sigma_percent: Triple = Field((0.05, 0.05, 0.05), description="1-sigma of each axis's scale")
+    repeatability_mm: float = Field(0.01, ge=0, description="1-sigma of a position along each axis, approached as the rig approaches it")
+    rotation_sigma_deg: float = Field(
+        0.001, ge=0, description="1-sigma of the camera's tilt about each axis from frame to frame (error motion)"
+    )
+
+    @model_validator(mode="after")
+    def _one_description(self) -> StageGeometryConfig:
+        if self.matrix is not None and (any(self.squareness_deg) or any(self.scale_error_percent)):
+            raise ValueError("give the axis map as matrix or as squareness_deg and scale_error_percent, not both")
+        return self
+
+
 class StageCommon(StrictModel):
     """What every stage section has besides its driver and axes."""
 
     settle_s: float = Field(0.05, ge=0, description="wait after every move before a frame is grabbed")
     tolerance_mm: float = Field(0.005, gt=0, description="the read-back must be this close to the target")
     reply_timeout_s: float = Field(2.0, gt=0)
+    geometry: StageGeometryConfig = Field(default_factory=StageGeometryConfig)
 
     @model_validator(mode="after")
     def _unique_axis_names(self) -> StageCommon:

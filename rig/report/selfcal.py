@@ -55,7 +55,10 @@ def weak_region(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, int]
 def verdict(result: SelfcalResult, weak: str) -> str:
     rms = result.rms_reprojection_px or 0.0
     fu = (result.std or {}).get("fu", float("nan"))
-    return f"RMS {rms:.3f} px over {result.frames_used} frames; fu known to +/-{fu:.4f} px; {weak}"
+    known = f"fu known to +/-{fu:.4f} px"
+    if result.budget is not None:
+        known = f"fu known to +/-{result.budget.total['fu']:.4f} px ({fu:.4f} statistical, the rest the stage's stated uncertainty)"
+    return f"RMS {rms:.3f} px over {result.frames_used} frames; {known}; {weak}"
 
 
 def build_selfcal_report(session: SessionDirectory, record: SessionRecord) -> Path:
@@ -81,6 +84,31 @@ def build_selfcal_report(session: SessionDirectory, record: SessionRecord) -> Pa
     return page.write(session.root, _page(session.root, result, pictures, weak), pictures)
 
 
+def budget_section(result: SelfcalResult) -> str:
+    """The error budget as a table, with the stage geometry it assumed."""
+    budget = result.budget
+    if budget is None:
+        return ""
+    rows = [
+        (n, f"{budget.statistical[n]:.4f}", *(f"{values[n]:.4f}" for values in budget.terms.values()), f"{budget.total[n]:.4f}")
+        for n in budget.statistical
+        if n in PARAMETER_NAMES
+    ]
+    geometry = budget.stage_geometry
+    stated = (
+        f"squareness {list(geometry.squareness_deg)} +/- {list(geometry.squareness_sigma_deg)} degrees, scale errors"
+        f" {list(geometry.scale_error_percent)} +/- {list(geometry.scale_sigma_percent)} %"
+        if geometry.matrix is None
+        else f"axis map {[list(r) for r in geometry.matrix]}, squareness +/- {list(geometry.squareness_sigma_deg)} degrees,"
+        f" scale +/- {list(geometry.scale_sigma_percent)} %"
+    )
+    return f"""<h2>Error budget (1-sigma, px)</h2>
+{page.table(("parameter", "statistical", *budget.terms, "total"), rows)}
+<p>Stage geometry used: {html.escape(stated)}; repeatability {geometry.repeatability_mm} mm, rotation during moves
+{geometry.rotation_sigma_deg} degrees ([stage.geometry]; docs/stage-geometry.md).</p>
+"""
+
+
 def _page(root: Path, result: SelfcalResult, pictures: dict[str, bytes], weak: str) -> str:
     std = result.std or {}
     rows = [(n, f"{getattr(result, n):.4f}", f"{std.get(n, float('nan')):.4f}") for n in PARAMETER_NAMES]
@@ -99,6 +127,7 @@ def _page(root: Path, result: SelfcalResult, pictures: dict[str, bytes], weak: s
 {zero_skew}{split}
 <h2>Parameters</h2>
 {page.table(("parameter", "estimate", "1-sigma"), rows)}
+{budget_section(result)}
 <h2>Largest correlations</h2>
 {page.correlation_table(result.parameter_names, result.covariance)}
 <h2>Worst frames</h2>

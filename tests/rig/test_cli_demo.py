@@ -65,3 +65,28 @@ def test_split_halves_and_compare_say_in_words_whether_calibrations_agree(demo, 
     assert (tmp_path / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     result = runner.invoke(app, ["compare", str(out), str(tmp_path / "missing.json")])
     assert result.exit_code == 1 and "does not exist" in result.output
+
+
+def test_the_stage_geometry_feeds_the_true_displacements_and_the_budget(demo, tmp_path):
+    out, report = demo
+    budget = report["budget"]
+    assert budget["stage_geometry"]["squareness_sigma_deg"] == [0.05, 0.05, 0.05]  # the stated default, never silence
+    for name in ("fu", "fv", "skew", "u0", "v0"):
+        assert budget["total"][name] ** 2 == pytest.approx(budget["statistical"][name] ** 2 + budget["systematic"][name] ** 2)
+        assert budget["terms"]["stage geometry"][name] > 10 * budget["statistical"][name]
+    measured = tmp_path / "rig.toml"
+    measured.write_text(
+        "[stage.geometry]\nsquareness_deg = [0.1, 0.0, 0.0]\nsquareness_sigma_deg = [0.0, 0.0, 0.0]\n"
+        "scale_sigma_percent = [0.0, 0.0, 0.0]\nrepeatability_mm = 0.0\nrotation_sigma_deg = 0.0\n"
+    )
+    result = runner.invoke(app, ["calibrate", str(out), "--config", str(measured), "--json"])
+    assert result.exit_code == 0, result.output
+    told = json.loads(result.stdout)
+    assert told["budget"]["stage_geometry"]["squareness_deg"] == [0.1, 0.0, 0.0]
+    assert told["budget"]["total"] == pytest.approx(told["budget"]["statistical"])  # nothing left unknown
+    # The fake stage is square: telling the calibration it is not moves the estimate by far more than its noise.
+    assert max(abs(told[n] - report[n]) / report["std"][n] for n in ("fu", "skew", "v0")) > 20
+    both = tmp_path / "both.toml"
+    both.write_text("[stage.geometry]\nsquareness_deg = [0.1, 0.0, 0.0]\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n")
+    result = runner.invoke(app, ["config", "check", str(both)])
+    assert result.exit_code == 1 and "stage.fake-grbl.geometry" in result.output and "not both" in result.output

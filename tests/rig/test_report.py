@@ -30,7 +30,9 @@ def test_the_demo_report_opens_in_a_browser_with_every_figure_and_the_verdict(tm
     ]
     figures, loaded, verdict = open_in_browser(page)
     assert figures == loaded == 5  # every figure decoded in the browser
-    assert re.match(r"RMS 0\.0\d\d px over 24 frames; fu known to \+/-0\.0\d+ px; the ", verdict), verdict
+    match = re.match(r"RMS 0\.0\d\d px over 24 frames; fu known to \+/-(\d\.\d+) px \((0\.0\d+) statistical, the rest the stage's", verdict)
+    assert match is not None, verdict
+    assert float(match.group(1)) > 10 * float(match.group(2))  # the default stage uncertainty dominates a perfect fake rig's noise
     screenshot = tmp_path / "report.png"
     shot = headless("--window-size=1200,1400", f"--screenshot={screenshot}", page.as_uri())
     assert screenshot.exists() and screenshot.stat().st_size > 50_000, shot.stderr[-500:]
