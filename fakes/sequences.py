@@ -53,7 +53,7 @@ def render_sequence(world: World, plans: list[TranslationGroupPlan], camera: Fak
     for group, plan in enumerate(plans, start=1):
         positions = [plan.base_mm] + [plan.base_mm + move for move in plan.moves_mm]
         for step, position in enumerate(positions):
-            world.stage_position_mm = (float(position[0]), float(position[1]), float(position[2]))
+            world.move_stage(position)
             grabbed = camera.grab()
             frames.append(
                 CapturedFrame(

@@ -21,6 +21,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
+from calib.selfcal.stage_geometry import StageGeometry
+
 WORLD_SCHEMA_VERSION: Literal[1] = 1
 
 Vector3 = tuple[float, float, float]
@@ -137,6 +139,47 @@ class Photometry(_Model):
     background: float = Field(0.03, ge=0, le=1)
 
 
+class StageImperfection(_Model):
+    """How the simulated stage differs from the ideal stage it reports: its axis map
+    (squareness XY, XZ, YZ in degrees, deviation from 90, and per-axis scale errors in percent;
+    ``calib.selfcal.stage_geometry``), backlash (the carriage lags the command by half of it
+    against the direction the axis last moved), a positioning error of ``repeatability_mm``
+    (1-sigma per axis) and a tilt of the carriage of ``error_motion_deg`` (1-sigma about each
+    camera axis), both drawn afresh, from ``seed``, for every position the stage stops at."""
+
+    squareness_deg: Vector3 = (0.0, 0.0, 0.0)
+    scale_error_percent: Vector3 = (0.0, 0.0, 0.0)
+    backlash_mm: Vector3 = (0.0, 0.0, 0.0)
+    repeatability_mm: float = Field(0.0, ge=0)
+    error_motion_deg: float = Field(0.0, ge=0)
+    seed: int = 0
+
+    def geometry(self) -> StageGeometry:
+        squareness = np.radians(self.squareness_deg)
+        scale = np.asarray(self.scale_error_percent, float) / 100.0
+        return StageGeometry(squareness_rad=(squareness[0], squareness[1], squareness[2]), scale_error=(scale[0], scale[1], scale[2]))
+
+    def _draw(self, position_mm: np.ndarray) -> np.random.Generator:
+        # The same stop, the same draw: a pure function of where the stage stopped (to 1 um).
+        micrometres = np.round(np.asarray(position_mm, float) * 1000.0).astype(np.int64) + 2**40
+        return np.random.default_rng([self.seed, *micrometres.tolist()])
+
+    def true_position(self, position_mm: np.ndarray, last_direction: np.ndarray) -> np.ndarray:
+        """Where the carriage really is when the stage reports ``position_mm`` having last
+        moved each axis in the direction ``last_direction`` (-1, 0 or +1)."""
+        position = np.asarray(position_mm, float)
+        lag = -0.5 * np.asarray(self.backlash_mm, float) * np.sign(last_direction)
+        error = self._draw(position).normal(0.0, self.repeatability_mm, 3) if self.repeatability_mm else np.zeros(3)
+        return self.geometry().true_displacements(position + lag + error)
+
+    def tilt(self, position_mm: np.ndarray) -> np.ndarray:
+        """The carriage's small rotation at ``position_mm``, (3, 3), about the camera's axes."""
+        if not self.error_motion_deg:
+            return np.eye(3)
+        angles = self._draw(position_mm).normal(0.0, np.radians(self.error_motion_deg), 6)[3:]
+        return Rotation.from_rotvec(angles).as_matrix()
+
+
 class World(_Model):
     """Everything the fakes need to produce what real hardware would."""
 
@@ -146,7 +189,9 @@ class World(_Model):
     seed: int = 0
     camera: CameraModel
     mount: Mount = Field(default_factory=Mount)
-    stage_position_mm: Vector3 = (0.0, 0.0, 0.0)
+    stage_position_mm: Vector3 = Field((0.0, 0.0, 0.0), description="where the stage says it is")
+    stage_last_direction: Vector3 = Field((0.0, 0.0, 0.0), description="sign of each axis's last motion (backlash)")
+    stage: StageImperfection = Field(default_factory=StageImperfection)
     planes: list[Plane] = Field(min_length=1)
     photometry: Photometry = Field(default_factory=Photometry)
 
@@ -158,9 +203,19 @@ class World(_Model):
         return self
 
     def camera_pose(self, stage_position_mm: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(R, centre): a world point X is R @ (X - centre) in camera coordinates."""
+        """(R, centre): a world point X is R @ (X - centre) in camera coordinates, with the
+        stage's imperfections (``stage``) applied to the position it reports."""
         position = np.asarray(self.stage_position_mm if stage_position_mm is None else stage_position_mm, float)
-        return self.mount.stage_to_camera, position + np.asarray(self.mount.offset_mm, float)
+        true_position = self.stage.true_position(position, np.asarray(self.stage_last_direction, float))
+        return self.stage.tilt(position) @ self.mount.stage_to_camera, true_position + np.asarray(self.mount.offset_mm, float)
+
+    def move_stage(self, position_mm: np.ndarray) -> None:
+        """The stage reports ``position_mm`` now; each axis that moved remembers its direction."""
+        position = np.asarray(position_mm, float)
+        step = position - np.asarray(self.stage_position_mm, float)
+        direction = np.where(np.abs(step) > 1e-9, np.sign(step), np.asarray(self.stage_last_direction, float))
+        self.stage_last_direction = (float(direction[0]), float(direction[1]), float(direction[2]))
+        self.stage_position_mm = (float(position[0]), float(position[1]), float(position[2]))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> World:

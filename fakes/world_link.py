@@ -27,4 +27,4 @@ class WorldLink:
         count = len(positions)
         stage = self.offset_mm.copy()
         stage[:count] += positions * self.mm_per_unit[:count]
-        self.world.stage_position_mm = (float(stage[0]), float(stage[1]), float(stage[2]))
+        self.world.move_stage(stage)

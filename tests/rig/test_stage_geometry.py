@@ -1,0 +1,48 @@
+"""A rendered dry run on a stage that is not square: the calibration is off by far more than
+its noise, the budget covers it, and stating the stage's true geometry brings it back."""
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from fakes.world import CameraModel, StageImperfection, default_world
+from rig.cli import app
+from rig.storage import write_model_atomic
+
+runner = CliRunner()
+NAMES = ("fu", "fv", "skew", "u0", "v0")
+
+
+def test_a_crooked_stage_is_covered_by_the_budget_and_corrected_by_its_geometry(tmp_path):
+    world = default_world(5)
+    world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
+    world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
+    world.stage = StageImperfection(squareness_deg=(0.08, 0.0, 0.05), scale_error_percent=(0.0, 0.0, 0.08))
+    write_model_atomic(tmp_path / "world.json", world)
+    config = tmp_path / "rig.toml"
+    config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n')
+    plan, out = tmp_path / "plan.json", tmp_path / "s"
+    assert runner.invoke(app, ["plan", "selfcal", "--out", str(plan), "--config", str(config), "--seed", "2"]).exit_code == 0
+    result = runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(config), "--dry-run"])
+    assert result.exit_code == 0, result.output
+    truth = {n: getattr(world.camera, n) for n in NAMES}
+
+    result = runner.invoke(app, ["calibrate", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    told_ideal = json.loads(result.stdout)
+    errors = {n: told_ideal[n] - truth[n] for n in NAMES}
+    assert max(abs(errors[n]) / told_ideal["std"][n] for n in NAMES) > 20  # the noise's 1-sigma would lie ...
+    assert all(abs(errors[n]) < 3 * told_ideal["budget"]["total"][n] for n in NAMES)  # ... the total does not
+
+    measured = tmp_path / "measured.toml"
+    measured.write_text(
+        "[stage.geometry]\nsquareness_deg = [0.08, 0.0, 0.05]\nscale_error_percent = [0.0, 0.0, 0.08]\n"
+        "squareness_sigma_deg = [0.005, 0.005, 0.005]\nscale_sigma_percent = [0.005, 0.005, 0.005]\n"
+    )
+    result = runner.invoke(app, ["calibrate", str(out), "--config", str(measured), "--json"])
+    assert result.exit_code == 0, result.output
+    told_truth = json.loads(result.stdout)
+    corrected = {n: told_truth[n] - truth[n] for n in NAMES}
+    assert all(abs(corrected[n]) < 0.2 * max(abs(errors[m]) for m in NAMES) for n in NAMES), (errors, corrected)
+    assert np.all([abs(corrected[n]) < 3 * told_truth["budget"]["total"][n] for n in NAMES])
