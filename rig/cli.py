@@ -26,6 +26,7 @@ from rig.plan import Plan, PlanError, PlanStep, load_plan, plan_selfcal
 from rig.records import ErrorBudgetRecord, SelfcalResult, SessionDirectory, SessionError, SplitCheck
 
 if TYPE_CHECKING:
+    from rig.geometry_check import GeometryCheck
     from rig.hardware import Rig
 
 T = TypeVar("T")
@@ -386,6 +387,84 @@ def stage_move(
         return rig.stage.move_by(position) if relative else rig.stage.move_to(position)
 
     console.print(f"at {np.round(_with_stage(config, move), 4).tolist()} mm")
+
+
+@stage_app.command("check-geometry")
+def stage_check_geometry(
+    board: str = typer.Option(..., "--board", help="The checkerboard's inner corners, COLUMNSxROWS (e.g. 9x6)."),
+    square_mm: float = typer.Option(..., "--square-mm", min=0.001, help="The side of one square, mm."),
+    intrinsics: Path = typer.Option(
+        ..., "--intrinsics", help="The camera's intrinsics from a checkerboard calibration (OpenCV or ROS YAML, calibration JSON)."
+    ),
+    travel_mm: float = typer.Option(50.0, "--travel-mm", min=1.0, help="How far from the centre each axis and diagonal goes."),
+    centre: str | None = typer.Option(
+        None, "--centre", help="Where to measure around, X,Y,Z in mm (e.g. --centre=-150,-150,-150); default: here."
+    ),
+    home: bool = typer.Option(False, "--home", help="Home the stage first."),
+    out: Path | None = typer.Option(None, "--out", help="Also write the [stage.geometry] section to this file."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Run on the simulators (the config's [fake] world must hold the board)."),
+    config: Path | None = CONFIG_OPTION,
+) -> None:
+    """Measure the stage's squareness and scale with the camera and a checkerboard: the
+    [stage.geometry] section to paste into rig.toml (docs/stage-geometry.md)."""
+    from calib.geometry.board import Checkerboard
+    from rig.export import load_camera_model
+    from rig.geometry_check import check_positions, measure_geometry
+    from rig.storage import write_text_atomic
+
+    try:
+        columns, rows = (int(n) for n in board.lower().split("x"))
+    except ValueError:
+        fail(f"--board {board!r} is not COLUMNSxROWS (inner corners, e.g. 9x6)")
+    if columns < 3 or rows < 3:
+        fail(f"--board {board}: at least 3x3 inner corners are needed")
+    try:
+        centre_mm = [float(v) for v in centre.split(",")] if centre else None
+    except ValueError:
+        fail(f"--centre {centre!r} is not X,Y,Z in mm (e.g. --centre=-150,-150,-150)")
+    rig_config = _config(config)
+    try:
+        camera, read = load_camera_model(intrinsics)
+    except USER_ERRORS as error:
+        fail(str(error))
+
+    def check(rig: Rig) -> GeometryCheck:
+        if home:
+            rig.stage.home()
+        if not rig.stage.status().homed:
+            fail("the stage is not homed; run 'rig stage home' first (or give --home)")
+        start = centre_mm if centre_mm is not None else rig.stage.position().tolist()
+        positions = check_positions(start, travel_mm, rig_config.stage.axes)
+        with _stages() as progress:
+            return measure_geometry(rig, Checkerboard((columns, rows), square_mm), camera, positions, progress)
+
+    result = _with_stage(config, check, dry_run=dry_run)
+    table = Table(title=f"Stage geometry from {result.fit.positions} positions (intrinsics: {read})")
+    for column in ("", "measured", "1-sigma (fit)", "1-sigma (intrinsics)", "1-sigma"):
+        table.add_column(column, justify="right")
+    names = ("squareness XY (deg)", "squareness XZ (deg)", "squareness YZ (deg)", "scale X (%)", "scale Y (%)", "scale Z (%)")
+    for index, name in enumerate(names):
+        unit = np.degrees(1.0) if index < 3 else 100.0
+        intrinsic = f"{unit * result.intrinsics_sigma[index]:.4f}" if result.intrinsics_known else "unknown"
+        table.add_row(
+            name,
+            f"{unit * result.fit.numbers[index]:+.4f}",
+            f"{unit * result.fit.sigma[index]:.4f}",
+            intrinsic,
+            f"{unit * result.total_sigma[index]:.4f}",
+        )
+    console.print(table)
+    console.print(f"fit residual {result.fit.residual_rms_mm:.4f} mm RMS (board pose noise and the stage's repeatability)")
+    if not result.intrinsics_known:
+        console.print("the intrinsics carry no covariance: their own uncertainty is not in the 1-sigma", markup=False)
+    section = result.config_section(rig_config.stage.geometry)
+    console.print(section, markup=False, highlight=False)
+    if out is not None:
+        try:
+            write_text_atomic(out, section)
+        except OSError as error:
+            fail(str(error))
+        console.print(f"written to {out}", markup=False)
 
 
 @stage_app.command("position")

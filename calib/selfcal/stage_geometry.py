@@ -62,3 +62,60 @@ def displacement_derivatives(reported_mm: np.ndarray) -> np.ndarray:
     for axis in range(3):
         result[..., axis, 3 + axis] = d[..., axis]
     return result
+
+
+def geometry_numbers(axis_map: np.ndarray) -> np.ndarray:
+    """The six numbers (``GEOMETRY_NAMES``: squareness XY, XZ, YZ in radians, scale errors of
+    X, Y, Z as fractions) of any axis map seen through an unknown rotation Q (A = Q M): the
+    angles between A's columns and their lengths do not depend on Q."""
+    columns = np.asarray(axis_map, float).T
+    lengths = np.linalg.norm(columns, axis=1)
+    unit = columns / lengths[:, None]
+    return np.array([np.arcsin(unit[0] @ unit[1]), np.arcsin(unit[0] @ unit[2]), np.arcsin(unit[1] @ unit[2]), *(lengths - 1.0)])
+
+
+@dataclass(frozen=True)
+class AxisMapFit:
+    """The stage's geometry measured from where the camera really was at each position:
+    ``numbers`` and ``sigma`` in the order of ``GEOMETRY_NAMES``, the residual of the fit (mm)
+    and the number of positions."""
+
+    numbers: np.ndarray
+    sigma: np.ndarray
+    residual_rms_mm: float
+    positions: int
+
+    @property
+    def geometry(self) -> StageGeometry:
+        n = self.numbers
+        return StageGeometry(squareness_rad=(n[0], n[1], n[2]), scale_error=(n[3], n[4], n[5]))
+
+
+def fit_axis_map(camera_centres_mm: np.ndarray, reported_mm: np.ndarray) -> AxisMapFit:
+    """Fit c_i = c + A d_i to measured camera centres (N, 3) in any fixed frame (a board's)
+    against the positions the stage reported (N, 3); A = Q M, and the geometry numbers of M
+    with their 1-sigma from the residual scatter (least squares, propagated through
+    ``geometry_numbers`` by its numerical Jacobian)."""
+    centres, reported = np.asarray(camera_centres_mm, float), np.asarray(reported_mm, float)
+    if len(centres) < 7:
+        raise ValueError(f"{len(centres)} positions cannot fix an axis map and an offset; at least 7 are needed")
+    design = np.column_stack([np.ones(len(reported)), reported - reported.mean(axis=0)])
+    solution, *_ = np.linalg.lstsq(design, centres, rcond=None)  # (4, 3): offset, then A^T
+    residual = centres - design @ solution
+    dof = max(len(centres) - 4, 1)
+    # The scatter's own 3x3 covariance: a board pose is far less certain along the line of
+    # sight than across it, in whatever direction that is in the board's frame.
+    scatter = residual.T @ residual / dof
+    inverse_normal = np.linalg.inv(design.T @ design)[1:, 1:]
+    A = solution[1:].T
+    numbers = geometry_numbers(A)
+    jacobian = np.zeros((6, 9))
+    step = 1e-7
+    for index in range(9):
+        perturbed = A.copy()
+        perturbed.flat[index] += step
+        jacobian[:, index] = (geometry_numbers(perturbed) - numbers) / step
+    # vec(A) row-major: entry (k, j) is coordinate k's coefficient on reported axis j, and
+    # Cov(A[k, j], A[l, m]) = scatter[k, l] * inverse_normal[j, m] (multivariate least squares).
+    covariance = jacobian @ np.kron(scatter, inverse_normal) @ jacobian.T
+    return AxisMapFit(numbers, np.sqrt(np.diag(covariance)), float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))), len(centres))
