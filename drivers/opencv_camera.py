@@ -24,6 +24,7 @@ class OpenCVCamera:
         exposure: float | None = None,
         gray: bool = True,
         camera_id: str | None = None,
+        flush_frames: int = 0,
     ) -> None:
         backend = cv2.CAP_IMAGES if isinstance(source, str) and "%" in source else cv2.CAP_ANY
         self._capture = cv2.VideoCapture(source, backend)
@@ -32,6 +33,7 @@ class OpenCVCamera:
         self.source = source
         self.camera_id = camera_id or str(source)
         self.gray = gray
+        self.flush_frames = flush_frames
         self._index = 0
         for prop, value in ((cv2.CAP_PROP_FRAME_WIDTH, width), (cv2.CAP_PROP_FRAME_HEIGHT, height)):
             if value is not None:
@@ -49,6 +51,11 @@ class OpenCVCamera:
             raise CameraError(f"camera {self.camera_id}: its backend does not let exposure be set")
 
     def grab(self) -> Frame:
+        """A frame exposed after this call: the ``flush_frames`` a USB camera's driver may
+        still hold from before (from during the last move) are taken and dropped first."""
+        for _ in range(self.flush_frames):
+            if not self._capture.grab():
+                raise CameraError(f"camera {self.camera_id}: no frame while flushing its buffer (the device stopped streaming?)")
         ok, image = self._capture.read()
         received = time.monotonic()
         if not ok or image is None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import itertools
 import time
 
@@ -12,13 +13,21 @@ from fakes.world import World
 
 class FakeCamera:
     """Implements ``drivers.camera.Camera``: each ``grab()`` renders ``world`` at its current
-    ``stage_position_mm`` (which the stage simulators move), with fresh sensor noise."""
+    ``stage_position_mm`` (which the stage simulators move), with fresh sensor noise.
 
-    def __init__(self, world: World, camera_id: str = "fake-0") -> None:
+    ``buffered_frames`` makes it behave like a USB camera with a frame buffer: a grab hands
+    back the frame taken that many grabs earlier (the buffer starts full of views from where
+    the stage first was). ``flush_frames`` is the driver's answer: each grab first takes and
+    drops that many frames, as ``drivers.opencv_camera.OpenCVCamera`` does."""
+
+    def __init__(self, world: World, camera_id: str = "fake-0", buffered_frames: int = 0, flush_frames: int = 0) -> None:
         self.world = world
         self.camera_id = camera_id
+        self.flush_frames = flush_frames
         self._renderer = Renderer(world)
         self._counter = itertools.count()
+        self._buffer: collections.deque[Frame] = collections.deque()
+        self._buffered_frames = buffered_frames
         self._closed = False
 
     @property
@@ -33,6 +42,18 @@ class FakeCamera:
     def grab(self) -> Frame:
         if self._closed:
             raise RuntimeError(f"camera {self.camera_id} is closed")
+        for _ in range(self.flush_frames):
+            self._next()
+        return self._next()
+
+    def _next(self) -> Frame:
+        while len(self._buffer) < self._buffered_frames:
+            self._buffer.append(self._render())
+        self._buffer.append(self._render())
+        return self._buffer.popleft()
+
+    def _render(self) -> Frame:
+        """A frame of the world as it is now; its metadata says where the stage was."""
         position = tuple(self.world.stage_position_mm)
         image = self._renderer.render(self.world)
         return Frame(

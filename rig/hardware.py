@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from drivers.camera import Camera
-from drivers.stage import Stage
+from drivers.stage import Approach, Stage
 from fakes.world import Mount, World, default_world
 from rig.config import RigConfig
 from rig.devices import CAMERA_KINDS, STAGE_KINDS, FakeCameraConfig
@@ -44,7 +44,9 @@ def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
     ``dry_run``), closed on exit."""
     stage_kind = STAGE_KINDS[config.stage.driver]
     simulated = dry_run or stage_kind.always_simulated
-    camera_config = FakeCameraConfig() if simulated else config.camera
+    # A dry run uses the config's fake camera when it has one (its simulated buffer, say), else the default fake.
+    configured_fake = CAMERA_KINDS[config.camera.driver].simulated
+    camera_config = config.camera if not simulated or configured_fake else FakeCameraConfig()
     camera_kind = CAMERA_KINDS[camera_config.driver]
     with contextlib.ExitStack() as stack:
         world = simulated_world(config) if simulated or camera_kind.simulated else None
@@ -56,6 +58,7 @@ def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
             assert stage_kind.open is not None
             stage = stage_kind.open(config.stage)
         stack.enter_context(stage)
+        stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
         camera = camera_kind.open(camera_config, world)
         stack.callback(camera.close)
         yield Rig(stage=stage, camera=camera, simulator=simulator)

@@ -494,6 +494,15 @@ def refine(
     )
 
 
+def _rotation_derivative(d_point3: np.ndarray, camera_points: np.ndarray) -> np.ndarray:
+    """(n, 2, 3) derivative of each pixel with respect to a small rotation of its camera."""
+    # A small rotation w of the camera takes a point X to X + w x X = X - [X]x w.
+    cross = np.zeros((len(camera_points), 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -camera_points[:, 2], camera_points[:, 1], -camera_points[:, 0]
+    cross -= cross.transpose(0, 2, 1)
+    return -np.einsum("nij,njk->nik", d_point3, cross)
+
+
 @dataclass(frozen=True)
 class InputSensitivities:
     """The error of the refined intrinsics (fu fv skew u0 v0, then k1..p2 when estimated), to
@@ -520,11 +529,7 @@ def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSol
     K = camera_matrix(*x[:_GLOBAL_INTRINSIC])
     d_point3, _ = _pixel_derivatives(K, distortion, camera_points)
     d_move = -np.einsum("nij,jk->nik", d_point3, R)
-    # A small rotation w of the camera takes a point X to X + w x X = X - [X]x w.
-    cross = np.zeros((len(camera_points), 3, 3))
-    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -camera_points[:, 2], camera_points[:, 1], -camera_points[:, 0]
-    cross -= cross.transpose(0, 2, 1)
-    d_rotation = -np.einsum("nij,njk->nik", d_point3, cross)
+    d_rotation = _rotation_derivative(d_point3, camera_points)
     # One block of three input columns per (group, frame): moves for the moved frames,
     # rotations for every frame.
     frame_count = [len(g.moves_mm) + 1 for g in observations]
@@ -543,6 +548,46 @@ def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSol
         move=[per_input["move"][start + 1 : start + frames] for start, frames in zip(frame_start, frame_count, strict=True)],
         rotation=[per_input["rotation"][start : start + frames] for start, frames in zip(frame_start, frame_count, strict=True)],
     )
+
+
+@dataclass(frozen=True)
+class ImpliedRotation:
+    """The small camera rotation (radians, about the camera's x, y, z axes) that best explains
+    one frame's reprojection residuals, and the frame's residual RMS before and after it."""
+
+    rotation_rad: np.ndarray
+    rms_px: float
+    rms_after_px: float
+
+    @property
+    def angle_deg(self) -> float:
+        return float(np.degrees(np.linalg.norm(self.rotation_rad)))
+
+    @property
+    def explained(self) -> float:
+        """The share of the residuals' mean square the rotation accounts for."""
+        return 1.0 - (self.rms_after_px / self.rms_px) ** 2 if self.rms_px > 0 else 0.0
+
+
+def implied_rotation(
+    solution: RefinedSolution, group: int, base_pixels: np.ndarray, moved_pixels: np.ndarray, move_mm: np.ndarray
+) -> ImpliedRotation:
+    """How far the camera seems to have turned in a moved frame of ``group`` (index into the
+    refined groups) that the refinement did not use: where the model carries each base pixel
+    by ``move_mm``, against where it was seen (``moved_pixels``, NaN where not), fitted by the
+    least-squares rotation w with D w = seen - carried, D the pixels' derivative with respect
+    to a small rotation of that camera. A frame the refinement used would have pulled the
+    group's plane and points towards itself and hidden part of its turn."""
+    seen = np.all(np.isfinite(moved_pixels), axis=1)
+    ideal = ideal_coordinates(np.asarray(base_pixels, float)[seen], solution.K, solution.distortion)
+    rays = np.column_stack([ideal, np.ones(len(ideal))])
+    points = rays / (rays @ solution.planes[group])[:, None] - solution.stage_to_camera @ np.asarray(move_mm, float)
+    d_point3, _ = _pixel_derivatives(solution.K, np.asarray(solution.distortion, float), points)
+    derivative = _rotation_derivative(d_point3, points).reshape(-1, 3)
+    residual = (project(solution.K, points, solution.distortion) - np.asarray(moved_pixels, float)[seen]).ravel()
+    rotation, *_ = np.linalg.lstsq(derivative, -residual, rcond=None)
+    after = residual + derivative @ rotation
+    return ImpliedRotation(rotation, float(np.sqrt(np.mean(residual**2) * 2)), float(np.sqrt(np.mean(after**2) * 2)))
 
 
 def cramer_rao_covariance(

@@ -47,3 +47,33 @@ def blur_problem(frame_sharpness: float, reference_sharpness: float) -> str | No
             " check focus, and that the stage had settled before the grab"
         )
     return None
+
+
+THUMBNAIL_SIDE_PX = 160
+# Two views of a textured scene whose thumbnails correlate above this are the same view:
+# measured on three of the demo's rendered sequences, a repeated view with fresh noise gives
+# 0.99995, consecutive frames of a plan at most 0.35 (median 0.09).
+STALE_SIMILARITY = 0.98
+STALE_MIN_MOVE_MM = 1.0
+
+
+def view_similarity(first: np.ndarray, second: np.ndarray) -> float:
+    """Normalised cross-correlation of two frames' thumbnails at zero shift: 1 for the same
+    view (with fresh noise), much lower once the camera moved."""
+    thumbnails = []
+    for image in (first, second):
+        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        scale = THUMBNAIL_SIDE_PX / max(gray.shape)
+        small = cv2.resize(gray.astype(np.float32), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        thumbnails.append((small - small.mean()) / max(float(small.std()), 1e-12))
+    return float(np.mean(thumbnails[0] * thumbnails[1]))
+
+
+def stale_problem(similarity: float, moved_mm: float, previous_name: str) -> str | None:
+    """Why a frame that looks like the one before it, although the stage moved, is unusable."""
+    if moved_mm >= STALE_MIN_MOVE_MM and similarity > STALE_SIMILARITY:
+        return (
+            f"shows no motion relative to {previous_name} although the stage moved {moved_mm:.1f} mm: a stale camera"
+            " buffer (raise [camera] flush_frames) or a stage that did not move?"
+        )
+    return None

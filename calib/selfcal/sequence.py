@@ -23,8 +23,8 @@ from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.pipeline import TranslationCalibration
-from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, refine, transfer_points
-from calib.selfcal.screening import blur_problem, exposure_problem, sharpness
+from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, implied_rotation, refine, transfer_points
+from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, view_similarity
 
 MIN_TRACKS = 30
 # s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
@@ -38,6 +38,9 @@ MAX_NON_TRANSLATION = 0.25
 # measured, a 0.1 degree camera turn during a move gives 1.7 px against 0.03 px.
 OUTLIER_FRAME_FACTOR = 4.0
 OUTLIER_FRAME_FLOOR_PX = 0.3
+# Such a frame is named as turned when one small rotation of its camera accounts for at least
+# this share of its residuals' mean square.
+TURN_EXPLAINS = 0.8
 MAX_ORTHOGONALITY_ERROR_DEG = 0.5
 # Retracking stops when no parameter moved by more than this fraction of its 1-sigma (the
 # bias shrinks about fourfold a pass: two or three passes), or after MAX_RETRACK_PASSES.
@@ -165,6 +168,7 @@ def calibrate_sequence(
     groups = _groups(frames)
     reports = _screen_frames(frames)
     accepted: dict[int, _GroupTracks] = {}
+    outliers: dict[str, _Outlier] = {}
     messages: list[str] = []
     for number, (group, (base, moves, moves_mm)) in enumerate(sorted(groups.items())):
         progress("tracking features", number, len(groups))
@@ -195,8 +199,9 @@ def calibrate_sequence(
         refined = refine(
             observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()]
         )
-        if not _reject_inconsistent_frames(refined, accepted, reports):
+        if not _reject_inconsistent_frames(refined, accepted, reports, outliers):
             break
+    _name_outlier_causes(refined, accepted, reports, outliers)
     # Track again through each refined model until the refinement stops moving. Tracking
     # through a homography bends where the lens does (measured on the realistic benchmark
     # camera: fu off by 4e-5 of f), and Lucas-Kanade on the warped frame overstates the
@@ -223,7 +228,7 @@ def calibrate_sequence(
         for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
             reports[name].residual_rms_px = float(rms)
     if rejected:
-        messages.insert(0, summary)
+        messages.insert(0, f"{len(rejected)} of {len(reports)} frames rejected: " + "; ".join(f"{r.name}: {r.reason}" for r in rejected))
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
     return SequenceCalibration(
         linear=linear,
@@ -278,11 +283,16 @@ class _GroupTracks:
 
 
 def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
-    """A report per frame, with the black, saturated, featureless and blurred ones rejected."""
+    """A report per frame, with the black, saturated, featureless, blurred and stale ones
+    rejected (stale: the same view as the frame captured before it, although the stage moved)."""
     reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
-    for frame in frames:
+    for index, frame in enumerate(frames):
         reports[frame.name].sharpness = sharpness(tracking.to_gray8(frame.image))
         problem = exposure_problem(frame.image)
+        if problem is None and index > 0:
+            previous = frames[index - 1]
+            moved = float(np.linalg.norm(np.asarray(frame.stage_position_mm) - np.asarray(previous.stage_position_mm)))
+            problem = stale_problem(view_similarity(previous.image, frame.image), moved, previous.name)
         if problem:
             _reject(reports[frame.name], problem)
     reference = float(np.median([r.sharpness for r in reports.values() if r.used] or [0.0]))
@@ -369,9 +379,22 @@ def _model_map(
     return np.ascontiguousarray(fine[..., 0]), np.ascontiguousarray(fine[..., 1])
 
 
-def _reject_inconsistent_frames(refined: RefinedSolution, accepted: dict[int, _GroupTracks], reports: dict[str, FrameReport]) -> bool:
+@dataclass(frozen=True)
+class _Outlier:
+    """A moved frame rejected as not a pure translation, kept to name its cause later."""
+
+    group: int
+    base_points: np.ndarray
+    moved_points: np.ndarray
+    move_mm: np.ndarray
+
+
+def _reject_inconsistent_frames(
+    refined: RefinedSolution, accepted: dict[int, _GroupTracks], reports: dict[str, FrameReport], outliers: dict[str, _Outlier]
+) -> bool:
     """Reject the frames whose reprojection error marks them as not a pure translation by
-    their recorded move; True when any was rejected (the solve is then repeated)."""
+    their recorded move (keeping moved ones in ``outliers``); True when any was rejected (the
+    solve is then repeated)."""
     per_frame = [
         (group, position, rms) for group, values in zip(accepted, refined.frame_rms_px, strict=True) for position, rms in enumerate(values)
     ]
@@ -382,19 +405,42 @@ def _reject_inconsistent_frames(refined: RefinedSolution, accepted: dict[int, _G
         if rms <= limit:
             continue
         tracks = accepted[group]
-        reason = (
-            f"does not fit a pure translation by its recorded stage move (reprojection RMS {rms:.2f} px, median"
-            f" frame {median:.2f} px): the camera turned, the stage missed its position, or the scene moved"
-        )
+        reason = f"does not fit a pure translation by its recorded stage move (reprojection RMS {rms:.2f} px, median frame {median:.2f} px)"
         if position == 0:
-            _reject(reports[tracks.base_name], reason)
+            _reject(reports[tracks.base_name], f"{reason}: the camera turned, the stage missed its position, or the scene moved")
             for name in tracks.names:
                 if reports[name].used:
                     _reject(reports[name], f"its group's base frame {tracks.base_name} was rejected")
         else:
-            _reject(reports[tracks.names[position - 1]], reason)
+            name = tracks.names[position - 1]
+            _reject(reports[name], reason)
+            outliers[name] = _Outlier(group, tracks.base_points, tracks.moved_points[position - 1].copy(), tracks.moves_mm[position - 1])
         changed = True
     return changed
+
+
+def _name_outlier_causes(
+    refined: RefinedSolution, accepted: dict[int, _GroupTracks], reports: dict[str, FrameReport], outliers: dict[str, _Outlier]
+) -> None:
+    """Complete each rejected moved frame's reason: the camera's turn against the final model
+    when one small rotation explains its residuals, else the possible causes."""
+    index = {group: i for i, group in enumerate(accepted)}
+    for name, outlier in outliers.items():
+        report = reports[name]
+        turn = (
+            implied_rotation(refined, index[outlier.group], outlier.base_points, outlier.moved_points, outlier.move_mm)
+            if outlier.group in index
+            else None
+        )
+        if turn is not None and turn.explained >= TURN_EXPLAINS:
+            x, y, z = np.degrees(turn.rotation_rad)
+            cause = (
+                f"the camera turned by {turn.angle_deg:.3f} degrees (about its x {x:+.3f}, y {y:+.3f}, z {z:+.3f}) against"
+                f" its base frame, which explains {100 * turn.explained:.0f}% of it: a loose mount, or a stage that tilts as it moves"
+            )
+        else:
+            cause = "the camera turned, the stage missed its position, or the scene moved"
+        report.reason = f"{report.reason}: {cause}"
 
 
 def _shift_in_sigmas(previous: RefinedSolution, current: RefinedSolution) -> float:

@@ -1,6 +1,6 @@
 """Stage drivers: the Stage contract, the StageBase every driver extends, and the errors; drivers in ``grbl``, ``cia402``, ``zaber``."""
 
-from drivers.stage.base import AxisLimits, Stage, StageBase, StageStatus
+from drivers.stage.base import Approach, AxisLimits, Stage, StageBase, StageStatus
 from drivers.stage.errors import (
     CommandRejected,
     DeviceAlarm,
@@ -13,6 +13,7 @@ from drivers.stage.errors import (
 )
 
 __all__ = [
+    "Approach",
     "AxisLimits",
     "CommandRejected",
     "DeviceAlarm",

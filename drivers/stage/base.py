@@ -32,6 +32,43 @@ class AxisLimits:
             raise ValueError(f"axis {self.name}: minimum {self.minimum_mm} must be below maximum {self.maximum_mm}")
 
 
+@dataclass(frozen=True)
+class Approach:
+    """The side every target is reached from on every axis, so that backlash (the lost motion
+    of a screw or belt when an axis reverses) never enters a position: ``side`` +1 from below,
+    -1 from above, 0 from wherever the stage is (a closed-loop stage). An axis that would
+    arrive from the wrong side first goes ``overshoot_mm`` past the target."""
+
+    side: int = 0
+    overshoot_mm: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.side not in (-1, 0, 1):
+            raise ValueError(f"approach side must be -1, 0 or +1, got {self.side}")
+        if self.overshoot_mm <= 0:
+            raise ValueError(f"the approach overshoot must be positive, got {self.overshoot_mm} mm")
+
+    def pre_position(self, start_mm: np.ndarray, target_mm: np.ndarray, limits: Sequence[AxisLimits]) -> np.ndarray | None:
+        """Where to go first so every axis then arrives from ``side``; None when none needs to.
+        LimitViolation when an axis cannot arrive from that side inside its soft limits."""
+        if self.side == 0:
+            return None
+        against = self.side * (np.asarray(target_mm, float) - np.asarray(start_mm, float)) < -1e-9
+        if not against.any():
+            return None
+        pre = np.array(target_mm, float)
+        for index in np.flatnonzero(against).tolist():
+            axis = limits[index]
+            pre[index] = float(np.clip(pre[index] - self.side * self.overshoot_mm, axis.minimum_mm, axis.maximum_mm))
+            if pre[index] == target_mm[index]:
+                edge = "minimum" if self.side > 0 else "maximum"
+                raise LimitViolation(
+                    f"target {axis.name}={target_mm[index]:.3f} mm is at the {edge} soft limit and cannot be approached from"
+                    f" the {'positive' if self.side > 0 else 'negative'} side; no command was sent"
+                )
+        return pre
+
+
 def check_limits(target_mm: np.ndarray, limits: Sequence[AxisLimits]) -> None:
     """Raise LimitViolation naming the first axis whose target is outside its limits."""
     if len(target_mm) != len(limits):
@@ -103,14 +140,15 @@ class Stage(Protocol):
 
     Millimetres at this boundary, always. ``limits`` are the soft limits, checked before any
     byte of a move is sent; a move is done when the device is at rest, its read-back is within
-    ``tolerance_mm`` of the target, and ``settle_s`` has passed. ``clear_alarm`` is only ever
-    called on a user's explicit request.
+    ``tolerance_mm`` of the target, and ``settle_s`` has passed; every axis arrives from
+    ``approach``'s side. ``clear_alarm`` is only ever called on a user's explicit request.
     """
 
     axes: tuple[str, ...]
     limits: list[AxisLimits]
     tolerance_mm: float
     settle_s: float
+    approach: Approach
 
     def home(self) -> None: ...
 
@@ -153,6 +191,7 @@ class StageBase(ABC):
     settle_s: float
     poll_interval_s: float
     not_homed_detail: str = ""
+    approach: Approach = Approach()
 
     # -- hooks ------------------------------------------------------------------------
 
@@ -193,13 +232,18 @@ class StageBase(ABC):
     # -- what every driver shares -----------------------------------------------------
 
     def move_to(self, position_mm: Millimetres, wait: bool = True) -> np.ndarray:
-        """Move to an absolute position (mm); returns the read-back once done (the target
-        itself when ``wait`` is False)."""
+        """Move to an absolute position (mm), arriving from ``approach``'s side; returns the
+        read-back once done (the target itself when ``wait`` is False)."""
         target = np.asarray(position_mm, dtype=float)
         check_limits(target, self.limits)
         homed, start = self._move_reference()
         if not homed or start is None:
             raise NotHomedError(f"{self.device}: the stage is not homed{self.not_homed_detail}; home it before moving")
+        pre = self.approach.pre_position(start, target, self.limits)
+        if pre is not None:
+            self._send_target(pre)
+            self._complete_move(pre, move_timeout_s(self._move_time_s(start, pre)), settle=False)
+            start = pre
         expected_s = self._move_time_s(start, target)
         self._send_target(target)
         if not wait:
@@ -219,7 +263,7 @@ class StageBase(ABC):
             if self.poll_interval_s:
                 time.sleep(self.poll_interval_s)
 
-    def _complete_move(self, target_mm: np.ndarray, timeout_s: float) -> np.ndarray:
+    def _complete_move(self, target_mm: np.ndarray, timeout_s: float, settle: bool = True) -> np.ndarray:
         """What "done" means for every driver: the device at rest within ``timeout_s`` (else
         the stage is stopped and ReplyTimeout raised), the read-back within
         ``tolerance_mm`` of the target (else MotionIncomplete), then ``settle_s``."""
@@ -237,7 +281,8 @@ class StageBase(ABC):
                 f"{self.device}: read-back {np.round(read_back, 5).tolist()} mm is {error:.4f} mm from the target"
                 f" {target_mm.tolist()} mm (tolerance {self.tolerance_mm} mm)"
             )
-        time.sleep(self.settle_s)
+        if settle:
+            time.sleep(self.settle_s)
         return read_back
 
     def __enter__(self) -> Self:

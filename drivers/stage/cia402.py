@@ -260,8 +260,8 @@ class Cia402Stage(StageBase):
     def _send_target(self, target_mm: np.ndarray) -> None:
         self._sdo(self._start_moves, [round(t * a.counts_per_mm) for t, a in zip(target_mm, self.cia_axes, strict=True)])
 
-    def _complete_move(self, target_mm: np.ndarray, timeout_s: float) -> np.ndarray:
-        self._last_read_back = super()._complete_move(target_mm, timeout_s)
+    def _complete_move(self, target_mm: np.ndarray, timeout_s: float, settle: bool = True) -> np.ndarray:
+        self._last_read_back = super()._complete_move(target_mm, timeout_s, settle)
         return self._last_read_back
 
     def _start_moves(self, counts: list[int]) -> None:

@@ -15,6 +15,8 @@ from rig.devices.models import StrictModel
 
 class FakeCameraConfig(StrictModel):
     driver: Literal["fake"] = "fake"
+    buffered_frames: int = Field(0, ge=0, le=8, description="simulate a camera whose grabs hand back frames this many grabs old")
+    flush_frames: int = Field(0, ge=0, le=16, description="frames taken and dropped before each grab")
 
 
 class OpenCVCameraConfig(StrictModel):
@@ -23,16 +25,21 @@ class OpenCVCameraConfig(StrictModel):
     width_px: int | None = Field(None, gt=0)
     height_px: int | None = Field(None, gt=0)
     exposure: float | None = None
+    flush_frames: int = Field(
+        4, ge=0, le=16, description="frames taken and dropped before each grab: a USB camera buffers frames from during the move"
+    )
 
 
 def open_fake(config: FakeCameraConfig, world: World | None) -> FakeCamera:
     if world is None:
         raise ValueError("the fake camera needs the simulated world")
-    return FakeCamera(world)
+    return FakeCamera(world, buffered_frames=config.buffered_frames, flush_frames=config.flush_frames)
 
 
 def open_opencv(config: OpenCVCameraConfig, world: World | None) -> OpenCVCamera:
-    return OpenCVCamera(config.source, config.width_px, config.height_px, config.exposure)
+    # A file or an image sequence holds no stale frames: flushing would skip recorded ones.
+    live = isinstance(config.source, int) or str(config.source).startswith("/dev/")
+    return OpenCVCamera(config.source, config.width_px, config.height_px, config.exposure, flush_frames=config.flush_frames if live else 0)
 
 
 FAKE = CameraKind("fake", FakeCameraConfig, open_fake, simulated=True)

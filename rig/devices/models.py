@@ -3,6 +3,8 @@ fields, and the simulated world behind the fakes."""
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
@@ -69,7 +71,15 @@ class StageCommon(StrictModel):
     settle_s: float = Field(0.05, ge=0, description="wait after every move before a frame is grabbed")
     tolerance_mm: float = Field(0.005, gt=0, description="the read-back must be this close to the target")
     reply_timeout_s: float = Field(2.0, gt=0)
+    approach: Literal["positive", "negative", "any"] = Field(
+        "positive", description="the side every target is reached from on every axis (backlash); any for a closed-loop stage"
+    )
+    approach_overshoot_mm: float = Field(1.0, gt=0, description="how far past a target an axis goes to arrive from that side")
     geometry: StageGeometryConfig = Field(default_factory=StageGeometryConfig)
+
+    @property
+    def approach_side(self) -> int:
+        return {"positive": 1, "negative": -1, "any": 0}[self.approach]
 
     @model_validator(mode="after")
     def _unique_axis_names(self) -> StageCommon:

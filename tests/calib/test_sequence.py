@@ -1,4 +1,5 @@
 import dataclasses
+import re
 
 import cv2
 import numpy as np
@@ -54,13 +55,24 @@ def test_bad_frames_are_rejected_by_name_and_the_calibration_goes_on(triples):
     world.mount = world.mount.model_copy(update={"rotation_deg": tuple(np.add(world.mount.rotation_deg, (0.3, 0.0, 0.0)))})
     world.stage_position_mm = tuple(turned.stage_position_mm)
     frames[9] = dataclasses.replace(turned, image=FakeCamera(world).grab().image)
+    stale = frames[13]  # a camera that handed back the frame before it (its base) again
+    frames[13] = dataclasses.replace(stale, image=frames[12].image.copy())
     result = calibrate_sequence(frames, with_distortion=False)
     reasons = {frame.name: frame.reason for frame in result.frames if not frame.used}
-    assert set(reasons) == {black.name, blurred.name, turned.name}
+    assert set(reasons) == {black.name, blurred.name, turned.name, stale.name}
     assert reasons[black.name].startswith("black")
     assert reasons[blurred.name].startswith("blurred")
     assert "does not fit a pure translation" in reasons[turned.name]
-    assert result.messages[0].startswith("3 of 24 frames rejected: ")
+    turn = re.search(
+        r"the camera turned by (\d\.\d+) degrees \(about its x ([-+]\d\.\d+), y ([-+]\d\.\d+), z ([-+]\d\.\d+)\)", reasons[turned.name]
+    )
+    assert turn is not None, reasons[turned.name]
+    assert float(turn.group(1)) == pytest.approx(0.3, abs=0.03)  # the mount was turned 0.3 degrees for that frame
+    assert "a loose mount, or a stage that tilts as it moves" in reasons[turned.name]
+    moved = np.linalg.norm(np.asarray(stale.stage_position_mm) - np.asarray(frames[12].stage_position_mm))
+    assert reasons[stale.name].startswith(f"shows no motion relative to {frames[12].name} although the stage moved {moved:.1f} mm")
+    assert "stale camera buffer" in reasons[stale.name]
+    assert result.messages[0].startswith("4 of 24 frames rejected: ")
     assert result.messages[-1] == "calibrated from 6 of 6 groups"
     error = result.refined.parameters() - TRUTH
     assert np.all(np.abs(error[:2]) < 2e-3 * TRUTH[:2]) and np.all(np.abs(error[3:]) < 2.0), error

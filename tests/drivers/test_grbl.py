@@ -148,3 +148,25 @@ def test_a_stalled_move_times_out_after_its_computed_time_and_is_stopped(sim, st
 def test_a_rejected_command_carries_grbl_code_and_text(sim, stage):
     with pytest.raises(CommandRejected, match="error 20: Unsupported or invalid g-code"):
         stage._command(b"G2 X1\n")
+
+
+def test_every_axis_arrives_from_the_approach_side_so_backlash_never_enters(stage, sim):
+    from drivers.stage import Approach
+
+    stage.approach = Approach(side=1, overshoot_mm=1.0)
+    stage.move_to([-100.0, -50.0, -20.0])  # from home at 0: every axis moves down, so goes 1 mm further first
+    stage.move_to([-90.0, -60.0, -20.0])  # X up: direct; Y down: overshoot; Z still
+    stage.move_to([-90.0, -60.0, -20.0])  # already there: the target again, no overshoot
+    targets = [line.split(" F")[0] for line in motion_lines(sim)]
+    assert targets == [
+        "G90 G1 X-101.0000 Y-51.0000 Z-21.0000",
+        "G90 G1 X-100.0000 Y-50.0000 Z-20.0000",
+        "G90 G1 X-90.0000 Y-61.0000 Z-20.0000",
+        "G90 G1 X-90.0000 Y-60.0000 Z-20.0000",
+        "G90 G1 X-90.0000 Y-60.0000 Z-20.0000",
+    ]
+    np.testing.assert_allclose(stage.position(), [-90.0, -60.0, -20.0], atol=1e-3)
+    # A target on the minimum cannot be reached from below: refused before anything is sent.
+    with pytest.raises(LimitViolation, match="at the minimum soft limit and cannot be approached from the positive side"):
+        stage.move_to([-90.0, stage.limits[1].minimum_mm, -20.0])
+    assert len(motion_lines(sim)) == 5

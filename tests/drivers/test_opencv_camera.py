@@ -30,3 +30,20 @@ def test_an_image_sequence_plays_frame_by_frame_then_reports_its_end(tmp_path):
 def test_a_missing_camera_is_one_clear_error(tmp_path):
     with pytest.raises(CameraError, match="cannot open camera"):
         OpenCVCamera(str(tmp_path / "none_%04d.png"))
+
+
+def test_flushing_drops_the_buffered_frames_before_each_grab_but_never_a_recording(tmp_path):
+    images = write_sequence(tmp_path, count=6)
+    with OpenCVCamera(str(tmp_path / "img_%04d.png"), flush_frames=1) as camera:
+        frames = [camera.grab() for _ in range(3)]
+        with pytest.raises(CameraError, match="no frame while flushing"):
+            camera.grab()
+    for frame, image in zip(frames, images[1::2], strict=True):
+        np.testing.assert_array_equal(frame.image, image)
+    from rig.devices.cameras import OpenCVCameraConfig, open_opencv
+
+    config = OpenCVCameraConfig(driver="opencv", source=str(tmp_path / "img_%04d.png"))
+    assert config.flush_frames == 4  # a live USB camera's default
+    with open_opencv(config, None) as recording:  # a recording holds no stale frames: none is skipped
+        assert recording.flush_frames == 0
+        np.testing.assert_array_equal(recording.grab().image, images[0])
