@@ -18,12 +18,24 @@ class FakeCamera:
     ``buffered_frames`` makes it behave like a USB camera with a frame buffer: a grab hands
     back the frame taken that many grabs earlier (the buffer starts full of views from where
     the stage first was). ``flush_frames`` is the driver's answer: each grab first takes and
-    drops that many frames, as ``drivers.opencv_camera.OpenCVCamera`` does."""
+    drops that many frames, as ``drivers.opencv_camera.OpenCVCamera`` does. ``repeat_grabs``
+    lists grabs (counted from 0) that hand back the previous grab's frame again, as a driver
+    that returns its last buffer when no new frame has arrived."""
 
-    def __init__(self, world: World, camera_id: str = "fake-0", buffered_frames: int = 0, flush_frames: int = 0) -> None:
+    def __init__(
+        self,
+        world: World,
+        camera_id: str = "fake-0",
+        buffered_frames: int = 0,
+        flush_frames: int = 0,
+        repeat_grabs: tuple[int, ...] = (),
+    ) -> None:
         self.world = world
         self.camera_id = camera_id
         self.flush_frames = flush_frames
+        self.repeat_grabs = set(repeat_grabs)
+        self._grabs = 0
+        self._last: Frame | None = None
         self._renderer = Renderer(world)
         self._counter = itertools.count()
         self._buffer: collections.deque[Frame] = collections.deque()
@@ -42,9 +54,13 @@ class FakeCamera:
     def grab(self) -> Frame:
         if self._closed:
             raise RuntimeError(f"camera {self.camera_id} is closed")
+        grab, self._grabs = self._grabs, self._grabs + 1
+        if grab in self.repeat_grabs and self._last is not None:
+            return self._last
         for _ in range(self.flush_frames):
             self._next()
-        return self._next()
+        self._last = self._next()
+        return self._last
 
     def _next(self) -> Frame:
         while len(self._buffer) < self._buffered_frames:

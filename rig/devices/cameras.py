@@ -17,6 +17,7 @@ class FakeCameraConfig(StrictModel):
     driver: Literal["fake"] = "fake"
     buffered_frames: int = Field(0, ge=0, le=8, description="simulate a camera whose grabs hand back frames this many grabs old")
     flush_frames: int = Field(0, ge=0, le=16, description="frames taken and dropped before each grab")
+    repeat_grabs: list[int] = Field(default_factory=list, description="grabs (from 0) that hand back the previous frame again")
 
 
 class OpenCVCameraConfig(StrictModel):
@@ -33,7 +34,9 @@ class OpenCVCameraConfig(StrictModel):
 def open_fake(config: FakeCameraConfig, world: World | None) -> FakeCamera:
     if world is None:
         raise ValueError("the fake camera needs the simulated world")
-    return FakeCamera(world, buffered_frames=config.buffered_frames, flush_frames=config.flush_frames)
+    return FakeCamera(
+        world, buffered_frames=config.buffered_frames, flush_frames=config.flush_frames, repeat_grabs=tuple(config.repeat_grabs)
+    )
 
 
 def open_opencv(config: OpenCVCameraConfig, world: World | None) -> OpenCVCamera:

@@ -46,3 +46,18 @@ def test_a_crooked_stage_is_covered_by_the_budget_and_corrected_by_its_geometry(
     corrected = {n: told_truth[n] - truth[n] for n in NAMES}
     assert all(abs(corrected[n]) < 0.2 * max(abs(errors[m]) for m in NAMES) for n in NAMES), (errors, corrected)
     assert np.all([abs(corrected[n]) < 3 * told_truth["budget"]["total"][n] for n in NAMES])
+
+
+def test_a_session_with_a_stale_frame_calibrates_with_that_frame_named(small_rig_config, tmp_path):
+    config = tmp_path / "stale.toml"
+    config.write_text(
+        small_rig_config.read_text().replace("groups = 6", "groups = 7") + '\n[camera]\ndriver = "fake"\nrepeat_grabs = [5]\n'
+    )
+    plan, out = tmp_path / "plan.json", tmp_path / "s"
+    assert runner.invoke(app, ["plan", "selfcal", "--out", str(plan), "--config", str(config), "--seed", "1"]).exit_code == 0
+    assert runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(config), "--dry-run"]).exit_code == 0
+    result = runner.invoke(app, ["calibrate", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert report["rejected"]["frame 5"].startswith("shows no motion relative to frame 4 although the stage moved")
+    assert report["frames_used"] >= 18 and abs(report["fu"] - 640.0) < 0.5
