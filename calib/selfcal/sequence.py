@@ -43,7 +43,7 @@ OUTLIER_FRAME_FLOOR_PX = 0.3
 TURN_EXPLAINS = 0.8
 MAX_ORTHOGONALITY_ERROR_DEG = 0.5
 # Retracking stops when no parameter moved by more than this fraction of its 1-sigma (the
-# bias shrinks about fourfold a pass: two or three passes), or after MAX_RETRACK_PASSES.
+# bias shrinks two- to fourfold a pass: two to four passes), or after MAX_RETRACK_PASSES.
 RETRACK_CONVERGED_SIGMAS = 0.1
 MAX_RETRACK_PASSES = 5
 
@@ -189,7 +189,7 @@ def calibrate_sequence(
             elif len(usable) < len(accepted[group].names):
                 accepted[group] = accepted[group].subset(usable)
         rejected = [r for r in reports.values() if not r.used]
-        summary = f"{len(rejected)} of {len(reports)} frames rejected: " + "; ".join(f"{r.name}: {r.reason}" for r in rejected)
+        summary = _rejection_summary(reports)
         try:
             linear = linear_intrinsics([t.homographies for t in accepted.values()], image_size=image_size)
         except DegenerateMotionError as error:
@@ -228,7 +228,7 @@ def calibrate_sequence(
         for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
             reports[name].residual_rms_px = float(rms)
     if rejected:
-        messages.insert(0, f"{len(rejected)} of {len(reports)} frames rejected: " + "; ".join(f"{r.name}: {r.reason}" for r in rejected))
+        messages.insert(0, _rejection_summary(reports))  # the reasons as completed by _name_outlier_causes
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
     return SequenceCalibration(
         linear=linear,
@@ -280,6 +280,11 @@ class _GroupTracks:
     def observations(self) -> Observations:
         seen = np.any(np.all(np.isfinite(self.moved_points), axis=2), axis=0)
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
+
+
+def _rejection_summary(reports: dict[str, FrameReport]) -> str:
+    rejected = [r for r in reports.values() if not r.used]
+    return f"{len(rejected)} of {len(reports)} frames rejected: " + "; ".join(f"{r.name}: {r.reason}" for r in rejected)
 
 
 def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:

@@ -31,13 +31,41 @@ def image_axes(axes: plt.Axes, image_size: tuple[int, int]) -> None:
     axes.set_aspect("equal")
 
 
+def residual_scale(residual: np.ndarray, image_size: tuple[int, int]) -> tuple[float, float]:
+    """(drawing scale, the 95th-percentile residual): that residual is drawn 4% of the width long."""
+    magnitude = np.linalg.norm(residual, axis=1)
+    typical = float(np.percentile(magnitude, 95)) if len(magnitude) else 1.0
+    return 0.04 * image_size[0] / max(typical, 1e-9), typical
+
+
+def scale_title(kind: str, scale: float, typical: float, image_size: tuple[int, int]) -> str:
+    return f"{kind}, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)"
+
+
+def draw_residuals(
+    axes: plt.Axes, observed: np.ndarray, residual: np.ndarray, scale: float, image_size: tuple[int, int], width: float
+) -> float:
+    """Residual vectors at their observed pixels, ``scale`` times their length; returns their RMS."""
+    axes.quiver(
+        observed[:, 0],
+        observed[:, 1],
+        scale * residual[:, 0],
+        -scale * residual[:, 1],
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        width=width,
+        color="tab:red",
+    )
+    image_axes(axes, image_size)
+    return float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))) if len(residual) else float("nan")
+
+
 def residual_vectors(
     names: Sequence[str], frame_of: np.ndarray, observed: np.ndarray, residual: np.ndarray, image_size: tuple[int, int]
 ) -> tuple[bytes, float]:
     """One panel per frame with its residual vectors, all drawn at one scale (returned)."""
-    magnitude = np.linalg.norm(residual, axis=1)
-    typical = float(np.percentile(magnitude, 95)) if len(magnitude) else 1.0
-    scale = 0.04 * image_size[0] / max(typical, 1e-9)  # a 95th-percentile residual spans 4% of the width
+    scale, typical = residual_scale(residual, image_size)
     columns = min(6, len(names))
     rows = int(np.ceil(len(names) / columns))
     figure, grid = plt.subplots(rows, columns, figsize=(2.2 * columns, 2.2 * rows * image_size[1] / image_size[0] + 0.6), squeeze=False)
@@ -48,21 +76,9 @@ def residual_vectors(
             axes.axis("off")
             continue
         chosen = frame_of == index
-        axes.quiver(
-            observed[chosen, 0],
-            observed[chosen, 1],
-            scale * residual[chosen, 0],
-            -scale * residual[chosen, 1],
-            angles="xy",
-            scale_units="xy",
-            scale=1.0,
-            width=0.004,
-            color="tab:red",
-        )
-        image_axes(axes, image_size)
-        rms = float(np.sqrt(np.mean(np.sum(residual[chosen] ** 2, axis=1)))) if chosen.any() else float("nan")
+        rms = draw_residuals(axes, observed[chosen], residual[chosen], scale, image_size, width=0.004)
         axes.set_title(f"{names[index]}: {rms:.3f} px", fontsize=7)
-    figure.suptitle(f"residual vectors, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)", fontsize=9)
+    figure.suptitle(scale_title("residual vectors", scale, typical, image_size), fontsize=9)
     return png(figure), scale
 
 

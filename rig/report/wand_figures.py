@@ -11,7 +11,7 @@ matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rig.report.figures import image_axes, png
+from rig.report.figures import draw_residuals, png, residual_scale, scale_title
 
 SIDES = ("left", "right")
 
@@ -36,35 +36,20 @@ def reprojection_per_camera(residual: np.ndarray, camera: np.ndarray, observed: 
     """Per camera: the residual vectors where the markers were (one scale for both), and the
     histogram of their lengths with the RMS."""
     magnitude = np.linalg.norm(residual, axis=1)
-    typical = float(np.percentile(magnitude, 95)) if len(magnitude) else 1.0
-    scale = 0.04 * image_size[0] / max(typical, 1e-9)
+    scale, typical = residual_scale(residual, image_size)
     figure, grid = plt.subplots(
         2, 2, figsize=(10, 5 * image_size[1] / image_size[0] + 3.2), height_ratios=[image_size[1] / image_size[0], 0.45]
     )
     for index, side in enumerate(SIDES):
         chosen = camera == index
         vectors, histogram = grid[0, index], grid[1, index]
-        vectors.quiver(
-            observed[chosen, 0],
-            observed[chosen, 1],
-            scale * residual[chosen, 0],
-            -scale * residual[chosen, 1],
-            angles="xy",
-            scale_units="xy",
-            scale=1.0,
-            width=0.002,
-            color="tab:red",
-        )
-        image_axes(vectors, image_size)
-        rms = float(np.sqrt(np.mean(magnitude[chosen] ** 2))) if chosen.any() else float("nan")
+        rms = draw_residuals(vectors, observed[chosen], residual[chosen], scale, image_size, width=0.002)
         vectors.set_title(f"{side} camera: {int(chosen.sum())} markers, RMS {rms:.3f} px", fontsize=9)
         histogram.hist(magnitude[chosen], bins=40, color="tab:blue")
         histogram.axvline(rms, color="tab:red", label=f"RMS {rms:.4f} px")
         histogram.set_xlabel("|residual| (px)")
         histogram.legend(fontsize=8)
-    figure.suptitle(
-        f"reprojection residuals, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)", fontsize=9
-    )
+    figure.suptitle(scale_title("reprojection residuals", scale, typical, image_size), fontsize=9)
     return png(figure)
 
 
