@@ -71,6 +71,7 @@ class GrblSimulator(PtyDevice):
         self.segment: StraightMove | None = None
         self.homing_until: float | None = None
         self.lines: list[str] = []
+        self.realtime: list[str] = []  # the realtime commands received (! ~ and soft reset), in order
         self._line = bytearray()
         self._faults: dict[str, dict] = {}
         self._garbage = random.Random(0)
@@ -83,13 +84,14 @@ class GrblSimulator(PtyDevice):
     def inject(self, fault: str, **options: float) -> None:
         """'no_reply', 'garbage', 'slow_replies' (delay_s), 'alarm_mid_move' (code, at),
         'disconnect_mid_move' (at), 'homing_fail' (code), 'miss_target' (offset_mm: the next
-        move ends that far off, as with lost steps), 'stall' (the next move never ends).
+        move ends that far off, as with lost steps), 'stall' (the next move never ends),
+        'lost_coordinate' (one status report during the next move lacks its last coordinate).
         ``at`` is the fraction of the next move after which the fault strikes."""
         if fault == "no_reply":
             self.mute = True
         elif fault == "slow_replies":
             self.reply_delay_s = options.get("delay_s", 0.5)
-        elif fault in ("garbage", "alarm_mid_move", "disconnect_mid_move", "homing_fail", "miss_target", "stall"):
+        elif fault in ("garbage", "alarm_mid_move", "disconnect_mid_move", "homing_fail", "miss_target", "stall", "lost_coordinate"):
             self._faults[fault] = options
         else:
             raise ValueError(f"unknown GRBL fault {fault!r}")
@@ -102,10 +104,13 @@ class GrblSimulator(PtyDevice):
             if char == b"?":
                 self._report_status()
             elif char == b"!":
+                self.realtime.append("feed hold")
                 self._feed_hold()
             elif char == b"~":
+                self.realtime.append("cycle start")
                 self._cycle_start()
             elif char == b"\x18":
+                self.realtime.append("soft reset")
                 self._soft_reset()
             elif char == b"\n":
                 line = self._line.decode("ascii", errors="replace").strip().upper()
@@ -129,6 +134,9 @@ class GrblSimulator(PtyDevice):
         if state == "Hold":
             state = f"Hold:{0 if self.segment is None or self.segment.finished(self._now()) else 1}"
         coordinates = ",".join(f"{v:.3f}" for v in position)
+        if "lost_coordinate" in self._faults and self.segment is not None:
+            self._faults.pop("lost_coordinate")
+            coordinates = coordinates.rpartition(",")[0]  # one report with Z gone, as a noisy link can deliver
         self._reply(f"<{state}|MPos:{coordinates}|FS:{int(self.feed or 0)},0>")
 
     def _current_position(self, now: float) -> np.ndarray:

@@ -493,11 +493,15 @@ def stage_unlock(config: Path | None = CONFIG_OPTION) -> None:
 
 
 @camera_app.command("snap")
-def camera_snap(out: Path = typer.Option(..., "--out", help="PNG file to write."), config: Path | None = CONFIG_OPTION) -> None:
+def camera_snap(
+    out: Path = typer.Option(..., "--out", help="PNG file to write."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Grab from the fake camera in the simulated world instead."),
+    config: Path | None = CONFIG_OPTION,
+) -> None:
     """Grab one frame and save it losslessly."""
     from rig.storage import write_png_atomic
 
-    frame = _with_stage(config, lambda rig: rig.camera.grab())
+    frame = _with_stage(config, lambda rig: rig.camera.grab(), dry_run=dry_run)
     try:
         write_png_atomic(out, frame.image)
     except USER_ERRORS as error:

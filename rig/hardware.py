@@ -44,9 +44,10 @@ def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
     ``dry_run``), closed on exit."""
     stage_kind = STAGE_KINDS[config.stage.driver]
     simulated = dry_run or stage_kind.always_simulated
-    # A dry run uses the config's fake camera when it has one (its simulated buffer, say), else the default fake.
+    # A configured camera is used or fails: the fake stands in for it only on a dry run (and
+    # then the config's own fake camera, with its simulated buffer, when it has one).
     configured_fake = CAMERA_KINDS[config.camera.driver].simulated
-    camera_config = config.camera if not simulated or configured_fake else FakeCameraConfig()
+    camera_config = config.camera if not dry_run or configured_fake else FakeCameraConfig()
     camera_kind = CAMERA_KINDS[camera_config.driver]
     with contextlib.ExitStack() as stack:
         world = simulated_world(config) if simulated or camera_kind.simulated else None

@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from drivers.camera import Frame
-from drivers.stage import StageError
 from drivers.stage.base import Millimetres
 from rig.config import RigConfig
 from rig.hardware import Rig
@@ -227,7 +226,7 @@ def acquire(
         log.warning("interrupted by %s at frame %d", signal_name, index)
         session.update(status="interrupted", reason=f"{signal_name} received; resume with --resume")
         return "interrupted"
-    except (StageError, OSError, RuntimeError) as error:
+    except Exception as error:  # any failure at all: the stage is stopped and the session says why
         stop_quietly(rig, log)
         log.error("failed: %s", error)
         session.update(status="failed", reason=f"{type(error).__name__}: {error}")

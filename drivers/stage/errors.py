@@ -40,6 +40,11 @@ class CommandRejected(StageError):
         super().__init__(f"command {command!r} rejected with error {code}: {text}")
 
 
+class MalformedReply(StageError, ValueError):
+    """The device sent a reply that breaks its protocol (a status report with a missing or
+    non-numeric coordinate, say): nothing it says can be trusted until it is read again."""
+
+
 class ReplyTimeout(StageError, TimeoutError):
     """The device did not answer within the time allowed."""
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drivers.stage.errors import MalformedReply
+
 STATUS_QUERY = b"?"
 FEED_HOLD = b"!"
 CYCLE_START = b"~"
@@ -103,14 +105,30 @@ _STATUS = re.compile(r"^<([^<>]*)>$")
 MACHINE_STATES = ("Idle", "Run", "Hold", "Jog", "Alarm", "Door", "Check", "Home", "Sleep")
 
 
-def _vector(text: str) -> np.ndarray:
-    return np.array([float(v) for v in text.split(",")])
+# A number as GRBL prints one: ASCII digits only (Python's float() also takes other scripts'
+# digits, "inf" and "nan"), and not absurdly long.
+_NUMBER = re.compile(r"^[-+]?(?:[0-9]{1,9}(?:\.[0-9]{0,6})?|\.[0-9]{1,6})$")
+COORDINATES = 3  # GRBL 1.1 reports X, Y and Z (N_AXIS = 3), whatever the axes in use
+
+
+def _number(text: str, what: str) -> float:
+    if not _NUMBER.match(text):
+        raise MalformedReply(f"GRBL sent {what} {text!r}, which is not a number as GRBL writes them")
+    return float(text)
+
+
+def _vector(text: str, field: str) -> np.ndarray:
+    values = text.split(",")
+    if len(values) != COORDINATES:
+        raise MalformedReply(f"GRBL status field {field}:{text} has {len(values)} coordinates, not {COORDINATES}")
+    return np.array([_number(v, f"a {field} coordinate") for v in values])
 
 
 def parse_status(line: str, last_wco_mm: np.ndarray | None = None) -> StatusReport | None:
     """Parse a GRBL 1.1 status report (``<Idle|MPos:0.000,0.000,0.000|FS:0,0>``); None when
-    the line is not one. ``last_wco_mm`` converts WPos reports that omit the WCO field (GRBL
-    sends WCO only every 10-30 reports)."""
+    the line is not one, MalformedReply when it is one with a broken position (a coordinate
+    missing or not a number). ``last_wco_mm`` converts WPos reports that omit the WCO field
+    (GRBL sends WCO only every 10-30 reports)."""
     match = _STATUS.match(line.strip())
     if not match:
         return None
@@ -122,27 +140,25 @@ def parse_status(line: str, last_wco_mm: np.ndarray | None = None) -> StatusRepo
     for part in parts[1:]:
         key, _, value = part.partition(":")
         fields[key] = value
-    try:
-        wco = _vector(fields["WCO"]) if "WCO" in fields else None
-        machine = _vector(fields["MPos"]) if "MPos" in fields else None
-        work = _vector(fields["WPos"]) if "WPos" in fields else None
-    except ValueError:
-        return None
+    wco = _vector(fields["WCO"], "WCO") if "WCO" in fields else None
+    machine = _vector(fields["MPos"], "MPos") if "MPos" in fields else None
+    work = _vector(fields["WPos"], "WPos") if "WPos" in fields else None
     offset = wco if wco is not None else last_wco_mm
     if machine is None and work is not None and offset is not None:
         machine = work + offset
     if work is None and machine is not None and offset is not None:
         work = machine - offset
-    return StatusReport(state, int(sub) if sub.isdigit() else None, machine, work, wco, fields)
+    return StatusReport(state, int(sub) if sub.isascii() and sub.isdigit() else None, machine, work, wco, fields)
 
 
-_SETTING = re.compile(r"^\$(\d+)=([-+0-9.eE]+)")
+_SETTING = re.compile(r"^\$([0-9]{1,3})=(\S+)$")
 
 
 def parse_setting(line: str) -> tuple[int, float] | None:
-    """``$130=200.000`` -> (130, 200.0); None for other lines."""
+    """``$130=200.000`` -> (130, 200.0); None for other lines; MalformedReply for a setting
+    whose value is not a number."""
     match = _SETTING.match(line.strip())
-    return (int(match.group(1)), float(match.group(2))) if match else None
+    return (int(match.group(1)), _number(match.group(2), f"setting ${match.group(1)} =")) if match else None
 
 
 def parse_code(line: str, prefix: str) -> int | None:
@@ -150,7 +166,7 @@ def parse_code(line: str, prefix: str) -> int | None:
     line = line.strip()
     if line.startswith(prefix + ":"):
         value = line[len(prefix) + 1 :]
-        return int(value) if value.isdigit() else None
+        return int(value) if value.isascii() and value.isdigit() and len(value) < 6 else None
     return None
 
 

@@ -1,5 +1,9 @@
 import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from drivers.stage import MalformedReply
 from drivers.stage import grbl_codec as codec
 
 
@@ -17,9 +21,38 @@ def test_status_reports_in_machine_and_work_coordinates():
     assert (hold.state, hold.substate) == ("Hold", 0)
 
 
-def test_lines_that_are_not_clean_status_reports_are_refused():
-    for line in ("ok", "<9|Z:<Idle|MPos:0,0,0|FS:0,0>", "<Idle|MPos:0.0,x,0.0>", "<Bogus|MPos:0,0,0>", "Idle|MPos:0,0,0"):
+def test_lines_that_are_not_status_reports_are_refused_and_broken_reports_are_malformed():
+    for line in ("ok", "<9|Z:<Idle|MPos:0,0,0|FS:0,0>", "<Bogus|MPos:0,0,0>", "Idle|MPos:0,0,0"):
         assert codec.parse_status(line) is None, line
+    broken = {
+        "<Idle|MPos:0.0,x,0.0>": "not a number",
+        "<Run|MPos:-90.873,-98.737|FS:7399,0>": "has 2 coordinates, not 3",  # seen from a real link
+        "<Idle|MPos:0,0,0,0|FS:0,0>": "has 4 coordinates",
+        "<Idle|MPos:nan,0,0>": "not a number",
+        "<Idle|MPos:inf,0,0>": "not a number",
+        "<Idle|MPos:١,0,0>": "not a number",  # Arabic-Indic digit: float() would take it
+        "<Idle|WPos:0,0,0|WCO:1,2>": "has 2 coordinates",
+        "<Idle|MPos:" + "9" * 5000 + ",0,0>": "not a number",
+    }
+    for line, problem in broken.items():
+        with pytest.raises(MalformedReply, match=problem):
+            codec.parse_status(line)
+    with pytest.raises(MalformedReply, match="setting \\$0 ="):
+        codec.parse_setting("$0=e")
+    assert codec.parse_code("error:٣", "error") is None and codec.parse_code("error:" + "9" * 5000, "error") is None
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.text(alphabet=st.sampled_from(list("<>|:,.-+0123456789eEinfaXYZMPosWCOIdleRunHold$=١ ")), max_size=60))
+def test_any_line_is_a_report_nothing_or_malformed_never_another_error(line):
+    try:
+        report = codec.parse_status(line)
+        codec.parse_setting(line)
+        codec.parse_code(line, "error")
+    except MalformedReply:
+        return
+    if report is not None and report.machine_mm is not None:
+        assert report.machine_mm.shape == (3,) and np.all(np.isfinite(report.machine_mm))
 
 
 def test_settings_codes_and_move_lines():

@@ -108,3 +108,17 @@ def test_a_wand_pair_of_fake_cameras_is_refused_by_config_check(tmp_path):
     assert result.exit_code == 1
     assert "wand: Value error, " not in result.output
     assert f"{path}: wand: the left camera is the fake camera; the simulated stereo rig is 'rig wand acquire --dry-run'" in result.output
+
+
+def test_a_configured_camera_is_used_or_fails_never_silently_replaced_by_the_fake(tmp_path):
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+
+    path = tmp_path / "rig.toml"
+    path.write_text(f'[camera]\ndriver = "opencv"\nsource = "{tmp_path / "none_%04d.png"}"\n')  # the stage left at the fake
+    runner = CliRunner()
+    result = runner.invoke(app, ["camera", "snap", "--out", str(tmp_path / "snap.png"), "--config", str(path)])
+    assert result.exit_code == 1 and "cannot open camera" in result.output and not (tmp_path / "snap.png").exists()
+    result = runner.invoke(app, ["camera", "snap", "--out", str(tmp_path / "snap.png"), "--config", str(path), "--dry-run"])
+    assert result.exit_code == 0 and (tmp_path / "snap.png").exists(), result.output  # asked for: the fake

@@ -159,6 +159,23 @@ def test_a_stage_fault_ends_the_session_failed_with_every_earlier_frame_kept(tmp
         assert hashlib.sha256((out / record.image).read_bytes()).hexdigest() == record.sha256
 
 
+def test_a_malformed_status_report_ends_the_session_failed_with_the_stage_stopped(tmp_path, small_rig_config):
+    config = load_config(small_rig_config)
+    plan = load_plan(plan_file(tmp_path, small_rig_config), config.stage.axes)
+    session = create_session(tmp_path / "session", config, plan, dry_run=True)
+    with open_rig(config, dry_run=True) as rig:
+
+        def fault(done, total, record):
+            if done == 2:
+                rig.simulator.inject("lost_coordinate")
+
+        assert acquire(session, plan, rig, [], fault) == "failed"
+        assert "feed hold" in rig.simulator.realtime and rig.simulator.segment is None  # the stage was stopped
+    data = session.read()
+    assert data.status == "failed" and data.reason.startswith("MalformedReply: GRBL status field MPos:")
+    assert "has 2 coordinates, not 3" in data.reason and [r.index for r in session.frames()] == [0, 1]
+
+
 def test_an_existing_session_is_never_overwritten(tmp_path, small_rig_config):
     plan = plan_file(tmp_path, small_rig_config)
     out = tmp_path / "session"
