@@ -23,7 +23,7 @@ from drivers.camera import CameraError
 from drivers.stage import StageError
 from rig.config import ConfigError, FakeRigConfig, RigConfig, load_config
 from rig.plan import Plan, PlanError, PlanStep, load_plan, plan_selfcal
-from rig.records import ErrorBudgetRecord, SelfcalResult, SessionDirectory, SessionError, SplitCheck
+from rig.records import ErrorBudgetRecord, FrameRecord, SelfcalResult, SessionDirectory, SessionError, SplitCheck
 
 if TYPE_CHECKING:
     from rig.geometry_check import GeometryCheck
@@ -127,20 +127,25 @@ def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bo
     from rig.hardware import open_rig
     from rig.session import acquire, create_session, open_for_resume
 
-    if resume:
-        session, plan, records = open_for_resume(out, config)
-    elif plan is None:
+    if not resume and plan is None:
         raise ValueError("a new acquisition needs a plan")
-    else:
-        session, records = create_session(out, config, plan, dry_run), []
-    total = len(plan.steps())
-    with _progress() as progress, open_rig(config, dry_run=dry_run) as rig:
-        task = progress.add_task("frames", total=total, completed=len(records), group="")
+    session = SessionDirectory(out) if resume else create_session(out, config, plan, dry_run)
+    if resume:
+        session.read()  # a clear "is not a session" before anything else
+    with session.owned():
+        records: list[FrameRecord] = []
+        if resume:
+            session, plan, records = open_for_resume(out, config)
+        assert plan is not None
+        total = len(plan.steps())
+        with _progress() as progress, open_rig(config, dry_run=dry_run) as rig:
+            task = progress.add_task("frames", total=total, completed=len(records), group="")
+            groups = len(plan.groups)
 
-        def on_frame(done: int, total: int, step: PlanStep) -> None:
-            progress.update(task, completed=done, group=f"group {step.group} of {len(plan.groups)}")
+            def on_frame(done: int, total: int, step: PlanStep) -> None:
+                progress.update(task, completed=done, group=f"group {step.group} of {groups}")
 
-        return acquire(session, plan, rig, records, on_frame)
+            return acquire(session, plan, rig, records, on_frame)
 
 
 def _report_status(status: str, out: Path) -> None:

@@ -13,9 +13,12 @@ one check that a recorded image still exists and matches its sha256.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
+import fcntl
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
@@ -124,8 +127,12 @@ class WandFrameRecord(Record):
     right_sha256: str
 
 
+LOCK_FILE = "session.lock"
+
+
 class SessionDirectory:
-    """A session on disk: ``session.json``, ``frames.jsonl``, ``images/``, ``session.log``."""
+    """A session on disk: ``session.json``, ``frames.jsonl``, ``images/``, ``session.log``
+    (and ``session.lock`` while a process acquires it)."""
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
@@ -133,6 +140,30 @@ class SessionDirectory:
         self.frames_jsonl = self.root / "frames.jsonl"
         self.images = self.root / "images"
         self.log = self.root / "session.log"
+
+    @contextlib.contextmanager
+    def owned(self) -> Iterator[None]:
+        """Hold the session for this process while it acquires: another acquisition or resume
+        of it, from any process, is refused meanwhile. The lock (``session.lock``, flock) ends
+        with the process however it ends, so a session whose owner was killed can resume."""
+        handle = (self.root / LOCK_FILE).open("a+", encoding="utf-8")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            owner = handle.read().strip() or "another process"
+            handle.close()
+            raise SessionError(
+                f"{self.root} is being acquired by {owner}; wait for it to finish or stop it (Ctrl-C) before resuming"
+            ) from None
+        try:
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"process {os.getpid()}")
+            handle.flush()
+            yield
+        finally:
+            handle.close()
 
     def create(self, record: SessionRecord, resume_hint: str = "") -> SessionRecord:
         """Make a new session here (refusing a non-empty directory): the images folder, an

@@ -80,7 +80,27 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
             f"{session.root}: the stage, camera or simulated world in the config differ from those the session started"
             " with; resume with the same config (it is saved in session.json)"
         )
+    if not session.frames_jsonl.exists():
+        raise SessionError(f"{session.root} has no frames.jsonl: what was recorded is unknown, so resuming could overwrite it")
     records = session.frames()
+    indices = [r.index for r in records]
+    if indices != list(range(len(records))):
+        duplicated = sorted({i for i in indices if indices.count(i) > 1})
+        missing = sorted(set(range(max(indices, default=-1) + 1)) - set(indices))
+        raise SessionError(
+            f"{session.root}: frames.jsonl does not record frames 0 to {len(records) - 1} once each in order"
+            f" (duplicated: {duplicated or 'none'}, missing: {missing or 'none'}); the session cannot be continued safely,"
+            " calibrate what it has or start a new one"
+        )
+    named = {str(Path(r.image)) for r in records}
+    stray = sorted(
+        str(path.relative_to(session.root)) for path in session.images.glob("*.png") if str(path.relative_to(session.root)) not in named
+    )
+    if stray:
+        raise SessionError(
+            f"{session.root}: images/ holds {len(stray)} image(s) no record names ({', '.join(stray[:3])}"
+            f"{', ...' if len(stray) > 3 else ''}); resuming would write over them"
+        )
     for record in records:
         session.verify_image(record.image, record.sha256, f"frame {record.index}")
     for leftover in leftover_temporaries(session.root):

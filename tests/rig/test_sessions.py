@@ -131,6 +131,21 @@ def test_resume_refuses_a_damaged_frame_and_a_changed_config(tmp_path, small_rig
     assert result.exit_code == 1
     assert "frame 1 (images/frame_00001.png) is missing or does not match its sha256" in result.output
     image.write_bytes(original)
+    with session.owned():  # a live acquisition of this session (another process, or this one)
+        result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+        assert result.exit_code == 1 and "is being acquired by process " in result.output, result.output
+    lines = session.frames_jsonl.read_text().splitlines()
+    session.frames_jsonl.write_text("\n".join([lines[0], lines[1], lines[1], lines[2]]) + "\n")  # a duplicated record
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 1 and "once each in order (duplicated: [1], missing: none)" in result.output, result.output
+    session.frames_jsonl.write_text("\n".join([lines[0], lines[2]]) + "\n")  # a lost record: its image would be overwritten
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 1 and "missing: [1]" in result.output, result.output
+    session.frames_jsonl.write_text("")  # records gone, images kept
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 1 and "holds 3 image(s) no record names" in result.output, result.output
+    assert image.read_bytes() == original  # nothing was overwritten
+    session.frames_jsonl.write_text("\n".join(lines) + "\n")
     changed = tmp_path / "changed.toml"
     changed.write_text(small_rig_config.read_text() + '\n[camera]\ndriver = "opencv"\nsource = 0\n')
     result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(changed), "--dry-run"])
