@@ -9,6 +9,7 @@ from drivers.stage.errors import (
     MalformedReply,
     MotionIncomplete,
     NotHomedError,
+    PortInUse,
     ReplyTimeout,
     StageError,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "MalformedReply",
     "MotionIncomplete",
     "NotHomedError",
+    "PortInUse",
     "ReplyTimeout",
     "Stage",
     "StageBase",

@@ -55,3 +55,7 @@ class Disconnected(StageError, ConnectionError):
 
 class MotionIncomplete(StageError):
     """The device reported the move done but the read-back differs from the target."""
+
+
+class PortInUse(Disconnected):
+    """Another program holds the controller's port; nothing was sent."""

@@ -14,12 +14,11 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-import serial
 
 from drivers.stage import grbl_codec as codec
 from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, straight_move_time_s
-from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, ReplyTimeout
-from drivers.stage.lines import LineLink
+from drivers.stage.errors import CommandRejected, DeviceAlarm, ReplyTimeout
+from drivers.stage.lines import open_line_link
 
 WELCOME_PREFIX = "Grbl "
 
@@ -49,11 +48,7 @@ class GrblStage(StageBase):
         self.tolerance_mm = tolerance_mm
         self.reply_timeout_s = reply_timeout_s
         self.poll_interval_s = poll_interval_s
-        try:
-            port = serial.serial_for_url(url, baudrate=baudrate, timeout=0.05, write_timeout=reply_timeout_s)
-        except (serial.SerialException, OSError, ValueError) as error:
-            raise Disconnected(f"GRBL: cannot open {url} ({error}); check the port name and that nothing else holds it") from error
-        self._link = LineLink(port, f"GRBL on {url}")
+        self._link = open_line_link(url, baudrate, reply_timeout_s, "GRBL")
         self._alarm: DeviceAlarm | None = None
         self._wco: np.ndarray | None = None
         self._locked = self._reset()

@@ -6,9 +6,24 @@ import time
 
 import serial
 
-from drivers.stage.errors import Disconnected, ReplyTimeout
+from drivers.stage.errors import Disconnected, PortInUse, ReplyTimeout
 
 MAX_LINE_BYTES = 512
+
+
+def open_line_link(url: str, baudrate: int, write_timeout_s: float, device: str) -> LineLink:
+    """The serial port at ``url`` (a device path or any ``serial_for_url`` URL), held
+    exclusively (flock) so that two programs, two rig commands say, can never interleave
+    commands to one controller."""
+    try:
+        port = serial.serial_for_url(url, baudrate=baudrate, timeout=0.05, write_timeout=write_timeout_s, exclusive=True)
+    except (serial.SerialException, OSError, ValueError) as error:
+        if "exclusively lock" in str(error):
+            raise PortInUse(
+                f"{device}: {url} is in use by another program (another rig command?); only one may talk to the controller at a time"
+            ) from error
+        raise Disconnected(f"{device}: cannot open {url} ({error}); check the port name and that nothing else holds it") from error
+    return LineLink(port, f"{device} on {url}")
 
 
 class LineLink:

@@ -13,12 +13,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import serial
 
 from drivers.stage import zaber_codec as codec
 from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s
-from drivers.stage.errors import CommandRejected, DeviceAlarm, Disconnected, ReplyTimeout
-from drivers.stage.lines import LineLink
+from drivers.stage.errors import CommandRejected, DeviceAlarm, ReplyTimeout
+from drivers.stage.lines import open_line_link
 
 
 @dataclass(frozen=True)
@@ -56,11 +55,7 @@ class ZaberStage(StageBase):
         self.limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in self.zaber_axes]
         self.settle_s, self.tolerance_mm = settle_s, tolerance_mm
         self.reply_timeout_s, self.poll_interval_s = reply_timeout_s, poll_interval_s
-        try:
-            port = serial.serial_for_url(url, baudrate=baudrate, timeout=0.05, write_timeout=reply_timeout_s)
-        except (serial.SerialException, OSError, ValueError) as error:
-            raise Disconnected(f"Zaber: cannot open {url} ({error}); check the port name and that nothing else holds it") from error
-        self._link = LineLink(port, f"Zaber on {url}")
+        self._link = open_line_link(url, baudrate, reply_timeout_s, "Zaber")
         self._pending_alert: DeviceAlarm | None = None
         if alerts:
             # Devices then push "!" alerts when motion ends or a fault strikes; a fault seen in

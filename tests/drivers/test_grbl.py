@@ -170,3 +170,13 @@ def test_every_axis_arrives_from_the_approach_side_so_backlash_never_enters(stag
     with pytest.raises(LimitViolation, match="at the minimum soft limit and cannot be approached from the positive side"):
         stage.move_to([-90.0, stage.limits[1].minimum_mm, -20.0])
     assert len(motion_lines(sim)) == 5
+
+
+def test_a_port_another_program_holds_is_refused_as_in_use_and_nothing_is_sent(stage, sim):
+    from drivers.stage import PortInUse
+
+    sent = len(sim.lines), len(sim.realtime)
+    with pytest.raises(PortInUse, match="is in use by another program"):
+        GrblStage(sim.port, reply_timeout_s=0.5)
+    assert (len(sim.lines), len(sim.realtime)) == sent  # the first connection's controller saw nothing of the second
+    assert stage.position().tolist() == [0.0, 0.0, 0.0]
