@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from drivers.stage.base import AxisLimits
 from drivers.stage.grbl import GrblStage
@@ -18,7 +18,15 @@ from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon, default_a
 
 class _GrblFields(StageCommon):
     axes: list[AxisConfig] = Field(default_factory=default_axes, min_length=1, max_length=3)
-    feed_mm_min: float | None = Field(None, gt=0, description="feed rate; the slowest axis's max rate ($11x) when omitted")
+    feed_mm_min: float | None = Field(None, gt=0, le=1e6, description="feed rate; the slowest axis's max rate ($11x) when omitted")
+
+    @model_validator(mode="after")
+    def _grbl_axis_names(self) -> _GrblFields:
+        # GRBL 1.1 moves X, Y and Z, in that order; any other letter is a G-code error.
+        expected = ["X", "Y", "Z"][: len(self.axes)]
+        if [axis.name for axis in self.axes] != expected:
+            raise ValueError(f"GRBL's axes are {', '.join(expected)} in that order, got {[axis.name for axis in self.axes]}")
+        return self
 
 
 class GrblStageConfig(_GrblFields):

@@ -3,25 +3,27 @@ fields, and the simulated world behind the fakes."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 
 class StrictModel(BaseModel):
-    """A config section: unknown keys are errors (a misspelt key must not be ignored)."""
+    """A config section: unknown keys are errors (a misspelt key must not be ignored), and so
+    is any number that is not finite (nan or inf would pass every range check)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class AxisConfig(StrictModel):
     """One stage axis: its name and soft limits (mm), checked before any byte is sent."""
 
-    name: str
-    minimum_mm: float
-    maximum_mm: float
-    speed_mm_s: float = Field(50.0, gt=0, description="profile speed (cia402, zaber); grbl reads its own $110-$112")
-    acceleration_mm_s2: float = Field(500.0, gt=0, description="profile acceleration (cia402, zaber); grbl reads $120-$122")
+    name: str = Field(pattern=r"^[A-Za-z][A-Za-z0-9_]{0,15}$", description="letters, digits, _; a letter first")
+    minimum_mm: float = Field(ge=-1e5, le=1e5)
+    maximum_mm: float = Field(ge=-1e5, le=1e5)
+    speed_mm_s: float = Field(50.0, gt=0, le=1e4, description="profile speed (cia402, zaber); grbl reads its own $110-$112")
+    acceleration_mm_s2: float = Field(500.0, gt=0, le=1e6, description="profile acceleration (cia402, zaber); grbl reads $120-$122")
 
     @model_validator(mode="after")
     def _ordered(self) -> AxisConfig:
@@ -68,9 +70,9 @@ class StageGeometryConfig(StrictModel):
 class StageCommon(StrictModel):
     """What every stage section has besides its driver and axes."""
 
-    settle_s: float = Field(0.05, ge=0, description="wait after every move before a frame is grabbed")
-    tolerance_mm: float = Field(0.005, gt=0, description="the read-back must be this close to the target")
-    reply_timeout_s: float = Field(2.0, gt=0)
+    settle_s: float = Field(0.05, ge=0, le=60, description="wait after every move before a frame is grabbed")
+    tolerance_mm: float = Field(0.005, gt=0, le=10, description="the read-back must be this close to the target")
+    reply_timeout_s: float = Field(2.0, gt=0, le=600)
     approach: Literal["positive", "negative", "any"] = Field(
         "positive", description="the side every target is reached from on every axis (backlash); any for a closed-loop stage"
     )
@@ -93,6 +95,13 @@ class FakeRigConfig(StrictModel):
     """The simulated world behind the fakes (used by the fake drivers and --dry-run)."""
 
     world: str | None = Field(None, description="a world file (fakes.World JSON); the default world when omitted")
-    seed: int = 0
-    stage_speed_mm_s: float = Field(2000.0, gt=0)
-    stage_acceleration_mm_s2: float = Field(20000.0, gt=0)
+    seed: int = Field(0, ge=0, lt=2**32)
+    stage_speed_mm_s: float = Field(2000.0, gt=0, le=1e5)
+    stage_acceleration_mm_s2: float = Field(20000.0, gt=0, le=1e7)
+
+    @field_validator("world")
+    @classmethod
+    def _world_exists(cls, value: str | None) -> str | None:
+        if value is not None and not Path(value).is_file():
+            raise ValueError(f"the world file {value} does not exist (give a fakes.World JSON, or leave world out)")
+        return value

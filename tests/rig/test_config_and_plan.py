@@ -122,3 +122,27 @@ def test_manual_stage_and_camera_commands_on_the_fake_rig(tmp_path):
     result = runner.invoke(app, ["camera", "snap", "--out", str(tmp_path / "frame.png")])
     assert result.exit_code == 0 and "1024x1024 8-bit frame" in result.output
     assert (tmp_path / "frame.png").stat().st_size > 10000
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        (
+            "[[stage.axes]]\nname = 'X'\nminimum_mm = nan\nmaximum_mm = 0.0\n",
+            "stage.fake-grbl.axes.0.minimum_mm: Input should be a finite number",
+        ),
+        ("[[stage.axes]]\nname = 'X'\nminimum_mm = -inf\nmaximum_mm = 0.0\n", "minimum_mm: Input should be a finite number"),
+        ("[fake]\nstage_speed_mm_s = 1e308\n", "fake.stage_speed_mm_s: Input should be less than or equal to 100000"),
+        ("[fake]\nseed = -1\n", "fake.seed: Input should be greater than or equal to 0"),
+        ("[fake]\nworld = 'no/such/world.json'\n", "the world file no/such/world.json does not exist"),
+        ("[stage]\nsettle_s = inf\n", "settle_s: Input should be a finite number"),
+        ("[[stage.axes]]\nname = 'Q'\nminimum_mm = -10\nmaximum_mm = 0\n", "GRBL's axes are X in that order, got ['Q']"),
+        ("[[stage.axes]]\nname = 'Ä'\nminimum_mm = -10\nmaximum_mm = 0\n", "name: String should match pattern"),
+    ],
+)
+def test_config_check_refuses_every_value_that_would_fail_later(tmp_path, text, problem):
+    path = tmp_path / "rig.toml"
+    path.write_text(text, encoding="utf-8")
+    result = runner.invoke(app, ["config", "check", str(path)])
+    assert result.exit_code == 1 and problem in result.output, result.output
+    assert "Traceback" not in result.output
