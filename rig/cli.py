@@ -61,6 +61,16 @@ def _config(path: Path | None) -> RigConfig:
         fail(f"{error.path}: {error.problems[0][0]}: {error.problems[0][1]} (run 'rig config check {error.path}' for all problems)")
 
 
+def _check_output_folder(out: Path | None) -> None:
+    """Before any long work: the folder an output file goes into must exist, and the file not be a folder."""
+    if out is None:
+        return
+    if out.is_dir():
+        fail(f"--out {out} is a folder; give the name of a file in it")
+    if not out.parent.is_dir():
+        fail(f"--out {out}: the folder {out.parent} does not exist; create it or choose another path")
+
+
 def _method(enum: type[MethodT], value: str) -> MethodT:
     try:
         return parse_method(enum, value)
@@ -80,10 +90,11 @@ def main() -> None:
 def plan_selfcal_command(
     out: Path = typer.Option(..., "--out", help="Where to write the plan (JSON)."),
     groups: int | None = typer.Option(None, "--groups", help="Groups of orthogonal moves (default from the config: 8)."),
-    seed: int = typer.Option(0, help="Seed of the planner's search."),
+    seed: int = typer.Option(0, min=0, help="Seed of the planner's search."),
     config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Choose groups of orthogonal translations that make all five intrinsics observable."""
+    _check_output_folder(out)
     rig_config = _config(config)
     try:
         plan = plan_selfcal(rig_config.stage.axes, rig_config.plan, groups=groups, seed=seed)
@@ -246,6 +257,7 @@ def calibrate(
     from rig.export import ExportError, check_export_request, export
 
     chosen = _method(SelfcalMethod, method)
+    _check_output_folder(out)
     geometry = _config(config).stage.geometry if config is not None else None
     if out is None and (keep_skew or export_format != "opencv"):
         fail("--export and --keep-skew say how to write --out; give --out FILE too")
@@ -313,7 +325,7 @@ def _split_table(split: SplitCheck) -> Table:
 @app.command()
 def demo(
     out: Path | None = typer.Option(None, "--out", help="Session directory (a new temporary one when omitted)."),
-    seed: int = typer.Option(0, help="Seed of the simulated world and the planner."),
+    seed: int = typer.Option(0, min=0, help="Seed of the simulated world and the planner."),
     groups: int = typer.Option(8, help="Groups of orthogonal translations."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (calibration and truth)."),
 ) -> None:
@@ -423,6 +435,7 @@ def stage_check_geometry(
         fail(f"--board {board!r} is not COLUMNSxROWS (inner corners, e.g. 9x6)")
     if columns < 3 or rows < 3:
         fail(f"--board {board}: at least 3x3 inner corners are needed")
+    _check_output_folder(out)
     try:
         centre_mm = [float(v) for v in centre.split(",")] if centre else None
     except ValueError:
@@ -538,6 +551,7 @@ def compare_command(
     from calib.compare import compare
     from rig.export import load_camera_model
 
+    _check_output_folder(out)
     try:
         (model_a, read_a), (model_b, read_b) = load_camera_model(first), load_camera_model(second)
         comparison = compare(model_a, model_b)
@@ -582,7 +596,7 @@ def config_check(path: Path = typer.Argument(..., help="rig.toml to check.")) ->
 def wand_acquire(
     out: Path = typer.Option(..., "--out", help="Session directory."),
     frames: int = typer.Option(300, min=20, help="Frame pairs to record."),
-    seed: int = typer.Option(0, help="Seed of the simulated wand motion and noise."),
+    seed: int = typer.Option(0, min=0, help="Seed of the simulated wand motion and noise."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Record the simulated stereo rig instead of the configured cameras."),
     config: Path | None = CONFIG_OPTION,
 ) -> None:
@@ -621,6 +635,7 @@ def wand_calibrate(
     from rig.wand import calibrate_wand_session
 
     chosen = _method(WandMethod, method)
+    _check_output_folder(out)
     if out is None and export_format != "opencv":
         fail("--export says how to write --out; give --out FILE too")
     try:

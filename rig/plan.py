@@ -134,14 +134,21 @@ def _random_pair(rng: np.random.Generator, usable: np.ndarray) -> np.ndarray:
     return np.array([first, second / norm])
 
 
+# More groups narrow the error bars as 1/sqrt(groups); planning and calibrating 200 already
+# take minutes, and 2000 was seen to run for many minutes without a word.
+MAX_GROUPS = 200
+
+
 def plan_selfcal(
     axes: Sequence[AxisConfig], defaults: PlanDefaults, groups: int | None = None, seed: int = 0, candidates: int = 400
 ) -> Plan:
     """The most observable of ``candidates`` random sets of orthogonal pairs, with lengths
     and base positions that keep every position inside the limits (less a margin)."""
-    groups = groups or defaults.groups
+    groups = defaults.groups if groups is None else groups
     if groups < 5:
         raise PlanError(f"{groups} groups requested; at least 5 are needed (8 or more give steady results)")
+    if groups > MAX_GROUPS:
+        raise PlanError(f"{groups} groups requested; at most {MAX_GROUPS} are planned (beyond 30 the error bars barely narrow)")
     if len(axes) > 3:
         raise PlanError("a stage has at most 3 translation axes")
     low = np.array([a.minimum_mm for a in axes] + [0.0] * (3 - len(axes))) + defaults.margin_mm

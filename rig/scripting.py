@@ -14,9 +14,10 @@ from types import TracebackType
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from calib.progress import ProgressCallback, no_progress
+from calib.selfcal.sequence import orthogonality_problem
 from drivers.stage import StageError
 from drivers.stage.base import Millimetres
 from rig.config import RigConfig, tomllib
@@ -108,6 +109,9 @@ class Session:
 
     def selfcal_group(self, base_mm: Millimetres, moves_mm: Sequence[Millimetres]) -> None:
         """A base frame and one frame after each (mutually orthogonal) move from the base."""
+        problem = orthogonality_problem(moves_mm)
+        if problem:
+            raise ValueError(f"selfcal_group: {problem}")
         self._group += 1
         base = np.asarray(base_mm, float)
         self.move_to(base)
@@ -151,6 +155,15 @@ class SelfcalGroupStep(_Step):
     type: Literal["selfcal_group"]
     base_mm: list[float]
     moves_mm: list[list[float]] = Field(min_length=2, max_length=3)
+
+    @model_validator(mode="after")
+    def _orthogonal(self) -> SelfcalGroupStep:
+        if len({len(m) for m in self.moves_mm}) != 1:
+            raise ValueError("every move of the group needs the same number of coordinates")
+        problem = orthogonality_problem(self.moves_mm)
+        if problem:
+            raise ValueError(problem)
+        return self
 
 
 class RepeatStep(_Step):

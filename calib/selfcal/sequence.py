@@ -135,16 +135,25 @@ def _groups(frames: Sequence[CapturedFrame]) -> dict[int, tuple[CapturedFrame, l
     return result
 
 
-def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
-    units = moves_mm / np.linalg.norm(moves_mm, axis=1, keepdims=True)
+def orthogonality_problem(moves_mm: Sequence[Sequence[float] | np.ndarray] | np.ndarray) -> str | None:
+    """Why a group's moves cannot calibrate (one is zero, two are not orthogonal), or None."""
+    moves = np.asarray(moves_mm, float)
+    lengths = np.linalg.norm(moves, axis=1)
+    if np.any(lengths == 0):
+        return "a move of the group is zero"
+    units = moves / lengths[:, None]
     for i in range(len(units)):
         for j in range(i + 1, len(units)):
-            angle = np.degrees(np.arccos(np.clip(abs(units[i] @ units[j]), 0.0, 1.0)))
+            angle = float(np.degrees(np.arccos(np.clip(abs(units[i] @ units[j]), 0.0, 1.0))))
             if 90.0 - angle > MAX_ORTHOGONALITY_ERROR_DEG:
-                raise ValueError(
-                    f"group {group}: the stage moves of its frames are {angle:.2f} degrees apart, not orthogonal"
-                    f" (within {MAX_ORTHOGONALITY_ERROR_DEG} degrees)"
-                )
+                return f"the stage moves of its frames are {angle:.2f} degrees apart, not orthogonal (within {MAX_ORTHOGONALITY_ERROR_DEG} degrees)"
+    return None
+
+
+def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
+    problem = orthogonality_problem(moves_mm)
+    if problem:
+        raise ValueError(f"group {group}: {problem}")
 
 
 def calibrate_sequence(

@@ -146,3 +146,17 @@ def test_config_check_refuses_every_value_that_would_fail_later(tmp_path, text, 
     result = runner.invoke(app, ["config", "check", str(path)])
     assert result.exit_code == 1 and problem in result.output, result.output
     assert "Traceback" not in result.output
+
+
+def test_planning_and_output_paths_are_checked_before_any_work(tmp_path):
+    result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path / "p.json"), "--groups", "0"])
+    assert result.exit_code == 1 and "0 groups requested; at least 5 are needed" in result.output
+    result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path / "p.json"), "--groups", "2000"])
+    assert result.exit_code == 1 and "at most 200 are planned" in result.output
+    result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path / "p.json"), "--seed", "-1"])
+    assert result.exit_code == 2 and "--seed" in result.output
+    result = runner.invoke(app, ["calibrate", str(tmp_path), "--out", str(tmp_path / "no" / "such" / "camera.yaml")])
+    assert result.exit_code == 1 and "the folder" in result.output and "does not exist" in result.output
+    result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path)])
+    assert result.exit_code == 1 and "is a folder; give the name of a file in it" in result.output
+    assert not (tmp_path / "p.json").exists() and not list(tmp_path.parent.glob(".*.tmp"))

@@ -54,6 +54,10 @@ def test_a_bad_script_is_one_line_naming_the_step(tmp_path):
     assert result.exit_code == 1
     assert "steps.0" in result.output and "step types: home, move_to" in result.output
     assert not (tmp_path / "s").exists()
+    script.write_text('[[steps]]\ntype = "selfcal_group"\nbase_mm = [-150, -150, -150]\nmoves_mm = [[100, 0, 0], [80, 10, 0]]\n')
+    result = runner.invoke(app, ["run", str(script), "--out", str(tmp_path / "s"), "--dry-run"])
+    assert result.exit_code == 1 and "moves of its frames are 7.13 degrees apart, not orthogonal" in result.output, result.output
+    assert not (tmp_path / "s").exists()
 
 
 def test_a_script_moving_outside_the_limits_fails_with_the_stage_stopped_and_frames_kept(tmp_path, small_rig_config):
