@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from drivers.camera import Frame
+from drivers.stage import NotHomedError, StageError
 from drivers.stage.base import Millimetres
 from rig.config import RigConfig
 from rig.hardware import Rig
@@ -218,8 +219,17 @@ def acquire(
     try:
         with signals_raise_interrupted():
             try:
-                if not rig.stage.status().homed:
-                    log.info("homing the stage")
+                status = rig.stage.status()
+                if status.alarm:
+                    raise StageError(
+                        f"the stage is in alarm ({status.alarm}); check the machine, then 'rig stage home' ('rig stage"
+                        " unlock' first if homing is refused), and resume with --resume"
+                    )
+                if not status.homed:
+                    # Only a simulated stage is homed without being asked: a real one is the user's to home.
+                    if rig.simulator is None:
+                        raise NotHomedError("the stage is not homed; run 'rig stage home', then resume with --resume")
+                    log.info("homing the simulated stage")
                     rig.stage.home()
                 for index in range(done, len(steps)):
                     step = steps[index]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -28,6 +29,13 @@ class GrblStage(StageBase):
 
     ``limits`` default to GRBL's own travel from ``$$`` ([-$13x, 0] per axis, its machine
     coordinates after homing). ``feed_mm_min`` defaults to the slowest axis's max rate.
+
+    Homed means a homing cycle (``$H``) finished in this controller session, never merely
+    "not alarm-locked" (``$X`` unlocks without homing). GRBL reports no such flag, so the
+    driver keeps it in ``homed_marker`` (a file, for the next connection) when given: written
+    when ``$H`` answers ``ok``, removed by ``$X``, by an alarm that loses the position and by
+    finding the controller in its alarm lock at connect (it boots into it with homing on).
+    Without a marker, only a homing through this connection counts.
     """
 
     def __init__(
@@ -41,8 +49,10 @@ class GrblStage(StageBase):
         reply_timeout_s: float = 2.0,
         poll_interval_s: float = 0.01,
         baudrate: int = 115200,
+        homed_marker: Path | None = None,
     ) -> None:
         self.device = "GRBL"
+        self.homed_marker = homed_marker
         self.axes = tuple(axes)
         self.settle_s = settle_s
         self.tolerance_mm = tolerance_mm
@@ -53,9 +63,11 @@ class GrblStage(StageBase):
         self._wco: np.ndarray | None = None
         self._locked = self._reset()
         self.settings = self._read_settings()
-        self.homed = self.settings.homing and not self._locked
-        if not self.settings.homing:
-            self.homed = True
+        if self._locked:
+            self._forget_homing()
+        # Without homing configured ($22=0) there is no cycle to wait for: GRBL's position is
+        # whatever it was switched on at, and moves are allowed as GRBL allows them.
+        self.homed = not self.settings.homing or (not self._locked and self.homed_marker is not None and self.homed_marker.exists())
         if limits is None:
             limits = [AxisLimits(a, -float(t), 0.0) for a, t in zip(self.axes, self.settings.max_travel_mm, strict=True)]
         self.limits = list(limits)
@@ -80,9 +92,14 @@ class GrblStage(StageBase):
         if code is None:
             return None
         self._alarm = DeviceAlarm(code, codec.alarm_text(code), "GRBL")
-        if code in (1, 3, 6, 7, 8, 9):
-            self.homed = False
+        if code in (1, 3, 6, 7, 8, 9):  # the position is lost
+            self._forget_homing()
         return self._alarm
+
+    def _forget_homing(self) -> None:
+        self.homed = False
+        if self.homed_marker is not None:
+            self.homed_marker.unlink(missing_ok=True)
 
     def _command(self, line: bytes, timeout_s: float | None = None) -> list[str]:
         """Send one line and return the lines received before its ``ok``."""
@@ -147,11 +164,17 @@ class GrblStage(StageBase):
         self._command(b"$H\n", timeout_s=move_timeout_s(2.0 * search_s, margin_s=2.0))
         self.homed = True
         self._alarm = None
+        if self.homed_marker is not None:
+            self.homed_marker.parent.mkdir(parents=True, exist_ok=True)
+            self.homed_marker.write_text(f"homed at {time.strftime('%Y-%m-%dT%H:%M:%S')}\n")
 
     def clear_alarm(self) -> None:
-        """``$X``: the explicit unlock, for a user who has checked the machine."""
+        """``$X``: the explicit unlock, for a user who has checked the machine. It leaves the
+        stage not homed: the position it reports is not trusted until ``$H``."""
         self._command(b"$X\n")
         self._alarm = None
+        if self.settings.homing:
+            self._forget_homing()
 
     def _move_reference(self) -> tuple[bool, np.ndarray | None]:
         return (True, self.position()) if self.homed else (False, None)
@@ -185,7 +208,7 @@ class GrblStage(StageBase):
             time.sleep(self.poll_interval_s)
         self._locked = self._reset()
         if self._locked:
-            self.homed = False
+            self._forget_homing()
 
     def close(self) -> None:
         self._link.close()

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import re
+from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, model_validator
@@ -40,7 +43,14 @@ class FakeGrblStageConfig(_GrblFields):
     driver: Literal["fake-grbl"] = "fake-grbl"
 
 
-def _connect(config: _GrblFields, port: str) -> GrblStage:
+def homed_marker(port: str) -> Path:
+    """Where a real controller's "homed in this controller session" is kept between rig
+    commands (each command is a new connection): the user's state directory."""
+    state = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "activecal"
+    return state / ("grbl-" + re.sub(r"[^A-Za-z0-9._-]", "_", port) + ".homed")
+
+
+def _connect(config: _GrblFields, port: str, marker: Path | None = None) -> GrblStage:
     limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in config.axes]
     return GrblStage(
         port,
@@ -50,11 +60,12 @@ def _connect(config: _GrblFields, port: str) -> GrblStage:
         settle_s=config.settle_s,
         tolerance_mm=config.tolerance_mm,
         reply_timeout_s=config.reply_timeout_s,
+        homed_marker=marker,
     )
 
 
 def open_grbl(config: GrblStageConfig) -> GrblStage:
-    return _connect(config, config.port)
+    return _connect(config, config.port, homed_marker(config.port))
 
 
 def simulate_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack) -> tuple[GrblStage, GrblSimulator]:

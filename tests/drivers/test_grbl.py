@@ -180,3 +180,20 @@ def test_a_port_another_program_holds_is_refused_as_in_use_and_nothing_is_sent(s
         GrblStage(sim.port, reply_timeout_s=0.5)
     assert (len(sim.lines), len(sim.realtime)) == sent  # the first connection's controller saw nothing of the second
     assert stage.position().tolist() == [0.0, 0.0, 0.0]
+
+
+def test_homed_means_a_homing_cycle_finished_never_merely_unlocked(sim, tmp_path):
+    marker = tmp_path / "state" / "grbl.homed"
+    with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as first:
+        assert not first.status().homed  # connected, not homed: no move is allowed
+        with pytest.raises(NotHomedError):
+            first.move_to([-10.0, -10.0, -10.0])
+        first.home()
+        assert first.status().homed and marker.exists()
+    with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as second:
+        assert second.status().homed  # the same controller session, homed by the first connection
+        second.clear_alarm()  # $X: an unlock is not a homing
+        assert not second.status().homed and not marker.exists()
+    with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as third:
+        status = third.status()
+        assert status.idle and not status.homed  # idle after an unlock, and still not homed

@@ -17,7 +17,7 @@ from rig.config import load_config
 from rig.hardware import open_rig
 from rig.plan import load_plan
 from rig.records import SessionDirectory
-from rig.session import acquire, create_session
+from rig.session import acquire, create_session, open_for_resume
 
 runner = CliRunner()
 
@@ -199,3 +199,34 @@ def test_an_existing_session_is_never_overwritten(tmp_path, small_rig_config):
     result = runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 1 and "exists and is not empty" in result.output
     assert (out / "something").read_text() == "keep me"
+
+
+def test_acquire_never_homes_a_real_stage_by_itself(tmp_path, small_rig_config, monkeypatch):
+    from fakes.grbl_sim import GrblSimulator
+    from rig.devices.grbl import GrblStageConfig
+
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))  # where the homed marker lives
+    with GrblSimulator(max_rate_mm_min=(60000.0,) * 3, acceleration_mm_s2=(20000.0,) * 3) as simulator:
+        config = load_config(small_rig_config)
+        config = config.model_copy(update={"stage": GrblStageConfig(driver="grbl", port=simulator.port, settle_s=0.0)})
+        plan = load_plan(plan_file(tmp_path, small_rig_config), config.stage.axes)
+        session = create_session(tmp_path / "session", config, plan, dry_run=False)
+        with open_rig(config) as rig:
+            assert rig.simulator is None  # the real driver, on a device it does not know is simulated
+            assert acquire(session, plan, rig, []) == "failed"
+        assert not [line for line in simulator.lines if line.startswith(("$H", "$X", "G"))]  # neither homed, unlocked nor moved
+        data = session.read()
+        # GRBL boots into its alarm lock when homing is on: named as such, and left for the user to clear.
+        assert data.status == "failed" and data.reason.startswith("StageError: the stage is in alarm (alarm lock")
+        assert "then 'rig stage home'" in data.reason and "resume with --resume" in data.reason
+        with open_rig(config) as rig:
+            rig.stage.clear_alarm()  # the user's 'rig stage unlock'
+        with open_rig(config) as rig:
+            assert acquire(*open_for_resume(session.root, config)[:2], rig, []) == "failed"
+        assert "the stage is not homed; run 'rig stage home'" in session.read().reason  # unlocked is not homed
+        assert not [line for line in simulator.lines if line.startswith(("$H", "G"))]
+        with open_rig(config) as rig:
+            rig.stage.home()  # the user's 'rig stage home'
+        with open_rig(config) as rig:
+            resumed, resumed_plan, records = open_for_resume(session.root, config)
+            assert acquire(resumed, resumed_plan, rig, records) == "complete"  # homed in an earlier command: trusted
