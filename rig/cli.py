@@ -165,7 +165,7 @@ def _report_status(status: str, out: Path) -> None:
     if status == "interrupted":
         fail(f"interrupted; {kept} frames kept in {out}; continue with --resume", code=130)
     if status == "failed":
-        fail(f"acquisition failed: {data.reason}; the stage was stopped and {kept} frames are kept in {out}")
+        fail(f"acquisition failed: {data.reason}; {kept} frames are kept in {out}")
     console.print(f"session complete: {kept} frames in {out}")
 
 

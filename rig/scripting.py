@@ -70,9 +70,9 @@ class Session:
             self.directory.update(status="complete", reason=None)
             self.log.info("complete: %d frames", self._index)
         else:
-            stop_quietly(self.rig, self.log)
+            stopped = stop_quietly(self.rig, self.log)
             status = "interrupted" if kind in (Interrupted, KeyboardInterrupt) else "failed"
-            self.directory.update(status=status, reason=f"{kind.__name__}: {error}")
+            self.directory.update(status=status, reason=f"{kind.__name__}: {error}; {stopped}")
             self.log.error("%s: %s", status, error)
         self._stack.close()
 

@@ -220,17 +220,18 @@ def acquire(
         with signals_raise_interrupted():
             try:
                 status = rig.stage.status()
-                if status.alarm:
+                if rig.simulator is not None and not status.homed:
+                    # A dry run's simulator starts in GRBL's boot lock, as hardware does; the
+                    # user asked for the rehearsal, so it is homed for them.
+                    log.info("homing the simulated stage")
+                    rig.stage.home()
+                elif status.alarm:
                     raise StageError(
                         f"the stage is in alarm ({status.alarm}); check the machine, then 'rig stage home' ('rig stage"
                         " unlock' first if homing is refused), and resume with --resume"
                     )
-                if not status.homed:
-                    # Only a simulated stage is homed without being asked: a real one is the user's to home.
-                    if rig.simulator is None:
-                        raise NotHomedError("the stage is not homed; run 'rig stage home', then resume with --resume")
-                    log.info("homing the simulated stage")
-                    rig.stage.home()
+                elif not status.homed:  # a real stage is the user's to home
+                    raise NotHomedError("the stage is not homed; run 'rig stage home', then resume with --resume")
                 for index in range(done, len(steps)):
                     step = steps[index]
                     started = time.monotonic()
@@ -252,24 +253,26 @@ def acquire(
                 # Every frame grabbed so far reaches the disk before the status is written.
                 writer.close()
     except Interrupted as signal_name:
-        stop_quietly(rig, log)
+        stopped = stop_quietly(rig, log)
         log.warning("interrupted by %s at frame %d", signal_name, index)
-        session.update(status="interrupted", reason=f"{signal_name} received; resume with --resume")
+        session.update(status="interrupted", reason=f"{signal_name} received; {stopped}; resume with --resume")
         return "interrupted"
     except Exception as error:  # any failure at all: the stage is stopped and the session says why
-        stop_quietly(rig, log)
+        stopped = stop_quietly(rig, log)
         log.error("failed: %s", error)
-        session.update(status="failed", reason=f"{type(error).__name__}: {error}")
+        session.update(status="failed", reason=f"{type(error).__name__}: {error}; {stopped}")
         return "failed"
     session.update(status="complete", reason=None)
     log.info("complete: %d frames", len(steps))
     return "complete"
 
 
-def stop_quietly(rig: Rig, log: logging.Logger) -> None:
-    """Stop the stage on the way out; a stage that cannot even stop is logged, not raised,
-    so the session status is still written."""
+def stop_quietly(rig: Rig, log: logging.Logger) -> str:
+    """Stop the stage on the way out and say what is known of it; a stage that cannot even
+    stop is logged, not raised, so the session status is still written."""
     try:
         rig.stage.stop()
     except Exception as error:  # the original failure is what the user needs
         log.error("stop after the failure also failed: %s", error)
+        return f"stopping it failed too ({error}): the stage may still be moving"
+    return "the stage was stopped"

@@ -189,6 +189,23 @@ def test_a_malformed_status_report_ends_the_session_failed_with_the_stage_stoppe
     data = session.read()
     assert data.status == "failed" and data.reason.startswith("MalformedReply: GRBL status field MPos:")
     assert "has 2 coordinates, not 3" in data.reason and [r.index for r in session.frames()] == [0, 1]
+    assert data.reason.endswith("; the stage was stopped")
+
+
+def test_a_lost_link_is_reported_as_what_is_known_never_as_stopped(tmp_path, small_rig_config):
+    config = load_config(small_rig_config)
+    plan = load_plan(plan_file(tmp_path, small_rig_config), config.stage.axes)
+    session = create_session(tmp_path / "session", config, plan, dry_run=True)
+    with open_rig(config, dry_run=True) as rig:
+
+        def fault(done, total, record):
+            if done == 2:
+                rig.simulator.inject("disconnect_mid_move", at=0.3)
+
+        assert acquire(session, plan, rig, [], fault) == "failed"
+    reason = session.read().reason
+    assert reason.startswith("Disconnected: ") and "stopping it failed too" in reason and reason.endswith("the stage may still be moving")
+    assert "the stage was stopped" not in reason
 
 
 def test_an_existing_session_is_never_overwritten(tmp_path, small_rig_config):
