@@ -368,12 +368,24 @@ def demo(
 
 
 def _with_stage(config: Path | None, action: Callable[[Rig], T], dry_run: bool = False) -> T:
+    """Run ``action`` on the opened rig; Ctrl-C or SIGTERM stops the stage (a feed hold) and
+    exits 130 saying whether the stop worked."""
     from rig.hardware import open_rig
+    from rig.session import Interrupted, signals_raise_interrupted
 
     rig_config = _config(config)
     try:
         with open_rig(rig_config, dry_run=dry_run) as rig:
-            return action(rig)
+            try:
+                with signals_raise_interrupted():
+                    return action(rig)
+            except Interrupted as signal_name:
+                try:
+                    rig.stage.stop()
+                    said = "the stage was stopped"
+                except Exception as error:  # what the user needs is whether it still moves
+                    said = f"stopping it failed ({error}): the stage may still be moving"
+                fail(f"interrupted by {signal_name}; {said}", code=130)
     except USER_ERRORS as error:
         fail(str(error))
 

@@ -122,3 +122,30 @@ def test_a_configured_camera_is_used_or_fails_never_silently_replaced_by_the_fak
     assert result.exit_code == 1 and "cannot open camera" in result.output and not (tmp_path / "snap.png").exists()
     result = runner.invoke(app, ["camera", "snap", "--out", str(tmp_path / "snap.png"), "--config", str(path), "--dry-run"])
     assert result.exit_code == 0 and (tmp_path / "snap.png").exists(), result.output  # asked for: the fake
+
+
+def test_ctrl_c_during_a_manual_move_stops_the_stage_and_exits_130(capsys):
+    import os
+    import signal
+
+    import pytest
+    import typer
+
+    from rig.cli import _with_stage
+
+    seen = {}
+
+    def move_then_ctrl_c(rig):
+        seen["rig"] = rig
+        rig.stage.home()
+        rig.stage.move_to([-290.0, -290.0, -290.0], wait=False)
+        os.kill(os.getpid(), signal.SIGINT)  # the user's Ctrl-C, while the move runs
+        rig.stage.wait_idle(30.0)
+
+    with pytest.raises(typer.Exit) as exit_info:
+        _with_stage(None, move_then_ctrl_c)
+    assert exit_info.value.exit_code == 130
+    assert "interrupted by SIGINT; the stage was stopped" in capsys.readouterr().err
+    simulator = seen["rig"].simulator
+    assert "feed hold" in simulator.realtime and simulator.segment is None
+    assert not np.allclose(simulator.position, [-290.0, -290.0, -290.0])  # it stopped short of the target
