@@ -29,11 +29,16 @@ class Cia402StageConfig(StageCommon):
     axes: list[Cia402AxisConfig] = Field(min_length=1, max_length=3)
 
 
+# Each poll is an SDO round trip that already takes milliseconds: no extra wait.
+CIA402_POLL_INTERVAL_S = 0.0
+
+
 def _connect(config: Cia402StageConfig, bus: dict[str, Any]) -> Cia402Stage:
     axes = [
         Cia402Axis(a.name, a.node_id, a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2) for a in config.axes
     ]
-    return Cia402Stage(bus, axes, eds=config.eds, settle_s=config.settle_s, tolerance_mm=config.tolerance_mm)
+    poll_s = CIA402_POLL_INTERVAL_S if config.poll_interval_s is None else config.poll_interval_s
+    return Cia402Stage(bus, axes, eds=config.eds, settle_s=config.settle_s, tolerance_mm=config.tolerance_mm, poll_interval_s=poll_s)
 
 
 def open_cia402(config: Cia402StageConfig) -> Cia402Stage:

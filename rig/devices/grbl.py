@@ -43,6 +43,12 @@ class FakeGrblStageConfig(_GrblFields):
     driver: Literal["fake-grbl"] = "fake-grbl"
 
 
+# GRBL's interface documentation advises at most about 5 status queries a second; its
+# simulator has no such limit, so the fake rig polls faster and rehearses quicker.
+GRBL_POLL_INTERVAL_S = 0.2
+SIMULATOR_POLL_INTERVAL_S = 0.02
+
+
 def homed_marker(port: str) -> Path:
     """Where a real controller's "homed in this controller session" is kept between rig
     commands (each command is a new connection): the user's state directory."""
@@ -52,6 +58,7 @@ def homed_marker(port: str) -> Path:
 
 def _connect(config: _GrblFields, port: str, marker: Path | None = None) -> GrblStage:
     limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in config.axes]
+    default_poll_s = SIMULATOR_POLL_INTERVAL_S if isinstance(config, FakeGrblStageConfig) else GRBL_POLL_INTERVAL_S
     return GrblStage(
         port,
         axes="".join(a.name for a in config.axes),
@@ -60,6 +67,7 @@ def _connect(config: _GrblFields, port: str, marker: Path | None = None) -> Grbl
         settle_s=config.settle_s,
         tolerance_mm=config.tolerance_mm,
         reply_timeout_s=config.reply_timeout_s,
+        poll_interval_s=default_poll_s if config.poll_interval_s is None else config.poll_interval_s,
         homed_marker=marker,
     )
 

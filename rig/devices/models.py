@@ -73,6 +73,9 @@ class StageCommon(StrictModel):
     settle_s: float = Field(0.05, ge=0, le=60, description="wait after every move before a frame is grabbed")
     tolerance_mm: float = Field(0.005, gt=0, le=10, description="the read-back must be this close to the target")
     reply_timeout_s: float = Field(2.0, gt=0, le=600)
+    poll_interval_s: float | None = Field(
+        None, ge=0, le=5, description="status polling during moves, s; the driver's default when omitted (docs/config.md)"
+    )
     approach: Literal["positive", "negative", "any"] = Field(
         "positive", description="the side every target is reached from on every axis (backlash); any for a closed-loop stage"
     )

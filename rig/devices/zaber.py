@@ -28,12 +28,22 @@ class ZaberStageConfig(StageCommon):
     axes: list[ZaberAxisConfig] = Field(min_length=1, max_length=3)
 
 
+ZABER_POLL_INTERVAL_S = 0.01
+
+
 def _connect(config: ZaberStageConfig, port: str) -> ZaberStage:
     axes = [
         ZaberAxis(a.name, a.device, a.axis, 1.0 / a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2)
         for a in config.axes
     ]
-    return ZaberStage(port, axes, settle_s=config.settle_s, tolerance_mm=config.tolerance_mm, reply_timeout_s=config.reply_timeout_s)
+    return ZaberStage(
+        port,
+        axes,
+        settle_s=config.settle_s,
+        tolerance_mm=config.tolerance_mm,
+        reply_timeout_s=config.reply_timeout_s,
+        poll_interval_s=ZABER_POLL_INTERVAL_S if config.poll_interval_s is None else config.poll_interval_s,
+    )
 
 
 def open_zaber(config: ZaberStageConfig) -> ZaberStage:

@@ -149,3 +149,19 @@ def test_ctrl_c_during_a_manual_move_stops_the_stage_and_exits_130(capsys):
     simulator = seen["rig"].simulator
     assert "feed hold" in simulator.realtime and simulator.segment is None
     assert not np.allclose(simulator.position, [-290.0, -290.0, -290.0])  # it stopped short of the target
+
+
+def test_status_polling_follows_the_config_with_a_sane_default_per_driver():
+    from rig.config import RigConfig
+    from rig.devices.grbl import GRBL_POLL_INTERVAL_S, FakeGrblStageConfig, GrblStageConfig, _connect
+    from rig.hardware import open_rig
+
+    assert GRBL_POLL_INTERVAL_S >= 0.2  # GRBL's interface documentation: at most about 5 status queries a second
+    with open_rig(RigConfig(stage=FakeGrblStageConfig(poll_interval_s=0.05)), dry_run=True) as rig:
+        assert rig.stage.poll_interval_s == 0.05
+    with open_rig(RigConfig(), dry_run=True) as rig:
+        assert rig.stage.poll_interval_s == 0.02  # the simulator has no such limit
+    from fakes.grbl_sim import GrblSimulator
+
+    with GrblSimulator() as simulator, _connect(GrblStageConfig(driver="grbl", port=simulator.port), simulator.port) as real:
+        assert real.poll_interval_s == GRBL_POLL_INTERVAL_S
