@@ -43,8 +43,13 @@ class Interrupted(Exception):
 
 def hardware_digest(config: RigConfig) -> str:
     """What must not change between the start of a session and its resume: the stage, the
-    camera and the simulated world (plan defaults may)."""
+    camera and the simulated world (plan defaults may, and so may the port a device is on)."""
     relevant = config.model_dump(mode="json", include={"stage", "camera", "fake"})
+    # Where a device is plugged in is not what it is: a re-plugged adapter that comes back as
+    # ttyUSB1 is the same stage. (Nor is the stage's stated geometry part of the hardware.)
+    for location in ("port", "can_channel"):
+        relevant["stage"].pop(location, None)
+    relevant["stage"].pop("geometry", None)
     return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()
 
 

@@ -247,3 +247,15 @@ def test_acquire_never_homes_a_real_stage_by_itself(tmp_path, small_rig_config, 
         with open_rig(config) as rig:
             resumed, resumed_plan, records = open_for_resume(session.root, config)
             assert acquire(resumed, resumed_plan, rig, records) == "complete"  # homed in an earlier command: trusted
+
+
+def test_the_hardware_digest_names_the_devices_not_where_they_are_plugged_in():
+    from rig.config import RigConfig
+    from rig.devices.grbl import GrblStageConfig
+    from rig.session import hardware_digest
+
+    first = RigConfig(stage=GrblStageConfig(driver="grbl", port="/dev/ttyUSB0"))
+    replugged = RigConfig(stage=GrblStageConfig(driver="grbl", port="/dev/ttyUSB1"))
+    other = RigConfig(stage=GrblStageConfig(driver="grbl", port="/dev/ttyUSB0", settle_s=0.5))
+    assert hardware_digest(first) == hardware_digest(replugged)
+    assert hardware_digest(first) != hardware_digest(other)
