@@ -9,6 +9,7 @@ the fake camera through ``fakes.World``.
 from __future__ import annotations
 
 import contextlib
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +19,8 @@ from drivers.stage import Approach, Stage
 from fakes.world import Mount, World, default_world
 from rig.config import RigConfig
 from rig.devices import CAMERA_KINDS, STAGE_KINDS, FakeCameraConfig
+
+log = logging.getLogger("rig.hardware")
 
 
 @dataclass
@@ -60,6 +63,8 @@ def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
             stage = stage_kind.open(config.stage)
         stack.enter_context(stage)
         stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
+        for warning in getattr(stage, "warnings", ()):
+            log.warning(warning)
         camera = camera_kind.open(camera_config, world)
         stack.callback(camera.close)
         yield Rig(stage=stage, camera=camera, simulator=simulator)

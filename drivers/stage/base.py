@@ -192,6 +192,8 @@ class StageBase(ABC):
     poll_interval_s: float
     not_homed_detail: str = ""
     approach: Approach = Approach()
+    # What the driver found on connect that the user should know (set by the driver).
+    warnings: Sequence[str] = ()
 
     # -- hooks ------------------------------------------------------------------------
 

@@ -71,7 +71,22 @@ class GrblStage(StageBase):
         if limits is None:
             limits = [AxisLimits(a, -float(t), 0.0) for a, t in zip(self.axes, self.settings.max_travel_mm, strict=True)]
         self.limits = list(limits)
+        self.warnings = self._limit_warnings()
         self.feed_mm_min = float(feed_mm_min or np.min(self.settings.max_rate_mm_min))
+
+    def _limit_warnings(self) -> list[str]:
+        """Where the configured soft limits allow more travel than the controller's own
+        ($130-$132 over [-travel, 0], its machine space after homing), or GRBL checks none ($20=0)."""
+        warnings = []
+        for limit, travel in zip(self.limits, self.settings.max_travel_mm, strict=False):
+            if limit.minimum_mm < -float(travel) or limit.maximum_mm > 0.0:
+                warnings.append(
+                    f"GRBL: the config lets {limit.name} travel over [{limit.minimum_mm:g}, {limit.maximum_mm:g}] mm, beyond the"
+                    f" controller's own [{-float(travel):g}, 0] mm ($13x): check the config's limits against the machine"
+                )
+        if not self.settings.soft_limits:
+            warnings.append("GRBL: its own soft limits are off ($20=0); only the config's limits guard the travel")
+        return warnings
 
     # -- protocol plumbing ------------------------------------------------------------
 

@@ -197,3 +197,16 @@ def test_homed_means_a_homing_cycle_finished_never_merely_unlocked(sim, tmp_path
     with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as third:
         status = third.status()
         assert status.idle and not status.homed  # idle after an unlock, and still not homed
+
+
+def test_config_limits_beyond_the_controllers_own_are_warned_of_on_connect():
+    from drivers.stage import AxisLimits
+
+    with GrblSimulator(max_travel_mm=(300.0, 300.0, 100.0), soft_limits=False, **FAST) as simulator:
+        limits = [AxisLimits("X", -300.0, 0.0), AxisLimits("Y", -300.0, 0.0), AxisLimits("Z", -150.0, 0.0)]
+        with GrblStage(simulator.port, limits=limits, reply_timeout_s=0.5) as stage:
+            assert len(stage.warnings) == 2
+            assert stage.warnings[0].startswith("GRBL: the config lets Z travel over [-150, 0] mm, beyond the controller's own [-100, 0]")
+            assert stage.warnings[1] == "GRBL: its own soft limits are off ($20=0); only the config's limits guard the travel"
+    with GrblSimulator(**FAST) as simulator, GrblStage(simulator.port, reply_timeout_s=0.5) as stage:
+        assert stage.warnings == []  # GRBL's own travel, its soft limits on
