@@ -94,7 +94,7 @@ class SessionRecord(VersionedRecord):
     plan: Plan | None = None
     script: dict[str, Any] | None = None
     frames_planned: int | None = None
-    bar_length_mm: float | None = Field(None, description="wand sessions: |AC| of the wand")
+    bar_length_mm: float | None = Field(None, gt=0, allow_inf_nan=False, description="wand sessions: |AC| of the wand")
     seed: int | None = Field(None, description="wand sessions: the simulated rig's seed")
     status: Status = "running"
     reason: str | None = None

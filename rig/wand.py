@@ -105,6 +105,13 @@ def calibrate_wand_session(
     dropped: dict[str, int] = {}
     sizes: set[tuple[int, int]] = set()
     records = session.wand_frames()
+    indices = [r.index for r in records]
+    if indices != list(range(len(records))):
+        duplicated = sorted({i for i in indices if indices.count(i) > 1})
+        raise SessionError(
+            f"{session.root}: frames.jsonl does not record frame pairs 0 to {len(records) - 1} once each in order"
+            f" (duplicated: {duplicated or 'none'}); the session is damaged"
+        )
     for number, record in enumerate(records):
         progress("finding markers", number, len(records))
         for side, image_name, sha256 in (

@@ -112,3 +112,18 @@ def test_wand_acquire_from_two_configured_cameras(tmp_path):
     assert result.exit_code == 1 and "no frame" in result.output
     assert json.loads((short / "session.json").read_text())["status"] == "failed"
     assert len((short / "frames.jsonl").read_text().splitlines()) == 120
+
+
+def test_a_wand_session_that_lies_is_refused_before_calibrating(tmp_path):
+    out = tmp_path / "wand"
+    assert runner.invoke(app, ["wand", "acquire", "--out", str(out), "--frames", "20", "--seed", "1", "--dry-run"]).exit_code == 0
+    record = json.loads((out / "session.json").read_text())
+    for bad in (-750.6, 0, "long"):
+        (out / "session.json").write_text(json.dumps({**record, "bar_length_mm": bad}))
+        result = runner.invoke(app, ["wand", "calibrate", str(out)])
+        assert result.exit_code == 1 and "bar_length_mm" in result.output and "Traceback" not in result.output, result.output
+    (out / "session.json").write_text(json.dumps(record))
+    lines = (out / "frames.jsonl").read_text().splitlines()
+    (out / "frames.jsonl").write_text("\n".join([lines[0], *lines]) + "\n")
+    result = runner.invoke(app, ["wand", "calibrate", str(out)])
+    assert result.exit_code == 1 and "once each in order (duplicated: [0])" in result.output, result.output
