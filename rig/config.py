@@ -122,9 +122,15 @@ def load_config(path: str | Path | None) -> RigConfig:
         return RigConfig()
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(str(path), [("file", "not found; check the path")]) from None
+    except IsADirectoryError:
+        raise ConfigError(str(path), [("file", "is a folder; give the rig.toml in it")]) from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(str(path), [("file", f"is not UTF-8 text (byte {error.start}); save it as UTF-8")]) from None
+    except OSError as error:
+        raise ConfigError(str(path), [("file", f"cannot be read ({error.strerror})")]) from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(str(path), [("syntax", f"{error}; fix the TOML")]) from None
     try:

@@ -182,9 +182,10 @@ class SessionDirectory:
             data = json.loads(self.session_json.read_text())
         except json.JSONDecodeError as error:
             raise SessionError(f"{self.session_json} is not valid JSON ({error})") from None
-        if not isinstance(data, dict) or data.get("schema_version") != SCHEMA_VERSION:
-            version = data.get("schema_version") if isinstance(data, dict) else None
-            raise SessionError(f"{self.root}: session format {version} is not supported by this version")
+        if not isinstance(data, dict):
+            raise SessionError(f"{self.session_json} is not a session record (a JSON object); the session is damaged")
+        if data.get("schema_version") != SCHEMA_VERSION:
+            raise SessionError(f"{self.root}: session format {data.get('schema_version')} is not supported by this version")
         try:
             return SessionRecord.model_validate(data)
         except ValidationError as error:

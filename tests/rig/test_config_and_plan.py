@@ -160,3 +160,13 @@ def test_planning_and_output_paths_are_checked_before_any_work(tmp_path):
     result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path)])
     assert result.exit_code == 1 and "is a folder; give the name of a file in it" in result.output
     assert not (tmp_path / "p.json").exists() and not list(tmp_path.parent.glob(".*.tmp"))
+
+
+def test_a_config_that_is_not_a_text_file_is_one_line(tmp_path):
+    binary = tmp_path / "bad.toml"
+    binary.write_bytes(b"\xff\xfe[stage]\n")
+    for path, problem in ((binary, "is not UTF-8 text (byte 0); save it as UTF-8"), (tmp_path, "is a folder; give the rig.toml in it")):
+        result = runner.invoke(app, ["config", "check", str(path)])
+        assert result.exit_code == 1 and problem in result.output and "Traceback" not in result.output, result.output
+        result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path / "p.json"), "--config", str(path)])
+        assert result.exit_code == 1 and problem in result.output, result.output
