@@ -36,12 +36,14 @@ plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True)
 stage_app = typer.Typer(help="Manual stage control.", no_args_is_help=True)
 camera_app = typer.Typer(help="Manual camera control.", no_args_is_help=True)
 config_app = typer.Typer(help="Check configuration files.", no_args_is_help=True)
+session_app = typer.Typer(help="Session housekeeping.", no_args_is_help=True)
 wand_app = typer.Typer(help="Two-camera calibration from a moving three-marker wand.", no_args_is_help=True)
 app.add_typer(plan_app, name="plan")
 app.add_typer(stage_app, name="stage")
 app.add_typer(camera_app, name="camera")
 app.add_typer(config_app, name="config")
 app.add_typer(wand_app, name="wand")
+app.add_typer(session_app, name="session")
 console = Console()
 errors = Console(stderr=True)
 USER_ERRORS = (ConfigError, PlanError, SessionError, StageError, CalibrationError, CameraError, ValueError, OSError)
@@ -537,6 +539,30 @@ def camera_snap(
     except USER_ERRORS as error:
         fail(str(error))
     console.print(f"{frame.image.shape[1]}x{frame.image.shape[0]} {frame.bit_depth}-bit frame: {out}")
+
+
+@session_app.command("repair")
+def session_repair(
+    session: Path = typer.Argument(..., help="A session whose last write was cut short."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Only say what would be dropped."),
+) -> None:
+    """Drop a torn final record of frames.jsonl and the image of the frame that was being
+    stored when the rig stopped (and temporary files), saying what is dropped."""
+    from rig.repair import repair, repair_plan
+
+    directory = SessionDirectory(session)
+    try:
+        directory.read()
+        actions = repair_plan(directory) if dry_run else repair(directory)
+    except USER_ERRORS as error:
+        fail(str(error))
+    if not actions:
+        console.print(f"{session}: nothing to repair", markup=False, soft_wrap=True)
+        return
+    for action in actions:
+        console.print(("would " if dry_run else "") + action, markup=False, soft_wrap=True)
+    if not dry_run:
+        console.print(f"{session}: repaired; {directory.frame_count()} frames kept", markup=False, soft_wrap=True)
 
 
 @app.command("report")

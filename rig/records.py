@@ -215,15 +215,34 @@ class SessionDirectory:
     def _lines(self) -> list[tuple[int, dict[str, Any]]]:
         if not self.frames_jsonl.exists():
             return []
+        text = self.frames_jsonl.read_text(errors="replace")
         lines = []
-        for number, line in enumerate(self.frames_jsonl.read_text().splitlines(), start=1):
-            if not line.strip():
-                continue
+        numbered = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip()]
+        for position, (number, line) in enumerate(numbered):
             try:
                 lines.append((number, json.loads(line)))
             except json.JSONDecodeError:
+                if position == len(numbered) - 1 and not text.endswith("\n"):
+                    raise SessionError(
+                        f"{self.frames_jsonl} ends in a torn record (line {number}, written when the rig stopped or lost"
+                        f" power); 'rig session repair {self.root}' drops it and its image, saying what it drops"
+                    ) from None
                 raise SessionError(f"{self.frames_jsonl} line {number} is damaged; the session cannot be trusted") from None
         return lines
+
+    def torn_tail(self) -> str | None:
+        """The final line of frames.jsonl when a write was cut short (no newline, not JSON), else None."""
+        if not self.frames_jsonl.exists():
+            return None
+        text = self.frames_jsonl.read_text(errors="replace")
+        if not text or text.endswith("\n"):
+            return None
+        last = text.rsplit("\n", 1)[-1]
+        try:
+            json.loads(last)
+        except json.JSONDecodeError:
+            return last
+        return None
 
     def frames(self) -> list[FrameRecord]:
         return [self._validated(FrameRecord, number, data) for number, data in self._lines()]

@@ -259,3 +259,32 @@ def test_the_hardware_digest_names_the_devices_not_where_they_are_plugged_in():
     other = RigConfig(stage=GrblStageConfig(driver="grbl", port="/dev/ttyUSB0", settle_s=0.5))
     assert hardware_digest(first) == hardware_digest(replugged)
     assert hardware_digest(first) != hardware_digest(other)
+
+
+def test_a_torn_last_record_is_named_and_repaired_then_the_session_resumes(tmp_path, small_rig_config):
+    plan = plan_file(tmp_path, small_rig_config)
+    out = tmp_path / "session"
+    config = load_config(small_rig_config)
+    session = create_session(out, config, load_plan(plan, config.stage.axes), dry_run=True)
+    with open_rig(config, dry_run=True) as rig:
+
+        def interrupt(done, total, record):
+            if done == 4:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+        assert acquire(session, load_plan(plan, config.stage.axes), rig, [], interrupt) == "interrupted"
+    # A power cut while frame 3 was being stored: its image is there, its record half written.
+    lines = session.frames_jsonl.read_text().splitlines()
+    session.frames_jsonl.write_text("\n".join(lines[:3]) + "\n" + lines[3][:37])
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 1 and "ends in a torn record (line 4" in result.output and "rig session repair" in result.output
+    result = runner.invoke(app, ["session", "repair", str(out), "--dry-run"])
+    assert result.exit_code == 0 and "would drop the torn last record" in result.output
+    assert "would remove images/frame_00003.png" in result.output and (out / "images" / "frame_00003.png").exists()
+    result = runner.invoke(app, ["session", "repair", str(out)])
+    assert result.exit_code == 0 and "repaired; 3 frames kept" in result.output
+    assert not (out / "images" / "frame_00003.png").exists()
+    assert runner.invoke(app, ["session", "repair", str(out)]).output.endswith("nothing to repair\n")
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 0, result.output
+    check_complete(out, 18)
