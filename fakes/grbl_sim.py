@@ -71,6 +71,7 @@ class GrblSimulator(PtyDevice):
         self.segment: StraightMove | None = None
         self.homing_until: float | None = None
         self.lines: list[str] = []
+        self.critical = False  # a critical alarm: nothing is answered until a soft reset
         self.realtime: list[str] = []  # the realtime commands received (! ~ and soft reset), in order
         self._line = bytearray()
         self._faults: dict[str, dict] = {}
@@ -101,6 +102,8 @@ class GrblSimulator(PtyDevice):
     def receive(self, data: bytes) -> None:
         for byte in data:
             char = bytes([byte])
+            if self.critical and char != b"\x18":
+                continue  # after "Reset to continue" GRBL answers nothing, not even '?', until a soft reset
             if char == b"?":
                 self._report_status()
             elif char == b"!":
@@ -162,6 +165,7 @@ class GrblSimulator(PtyDevice):
             self.position = self.segment.position(now)
         self.segment, self.queue, self.homing_until = None, [], None
         self._line.clear()
+        self.critical = False
         self.send(WELCOME)
         if moving:
             self._alarm(3, reset_message=False)
@@ -180,6 +184,8 @@ class GrblSimulator(PtyDevice):
         self._reply(f"ALARM:{code}")
         if reset_message:
             self._reply("[MSG:Reset to continue]")
+            self.critical = True
+            self.segment, self.queue = None, []  # a hard limit halts at once
 
     # -- line commands ----------------------------------------------------------------
 

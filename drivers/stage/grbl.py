@@ -24,6 +24,11 @@ from drivers.stage.lines import open_line_link
 WELCOME_PREFIX = "Grbl "
 
 
+# Alarms after which GRBL prints "[MSG:Reset to continue]" and answers nothing, not even a
+# status query, until a soft reset: a hard limit (1).
+CRITICAL_ALARMS = (1,)
+
+
 class GrblStage(StageBase):
     """A GRBL-controlled stage on ``url`` (a device path or any ``serial_for_url`` URL).
 
@@ -60,6 +65,7 @@ class GrblStage(StageBase):
         self.poll_interval_s = poll_interval_s
         self._link = open_line_link(url, baudrate, reply_timeout_s, "GRBL")
         self._alarm: DeviceAlarm | None = None
+        self._critical: DeviceAlarm | None = None
         self._wco: np.ndarray | None = None
         self._locked = self._reset()
         self.settings = self._read_settings()
@@ -106,9 +112,13 @@ class GrblStage(StageBase):
         code = codec.parse_code(line, "ALARM")
         if code is None:
             return None
-        self._alarm = DeviceAlarm(code, codec.alarm_text(code), "GRBL")
+        text = codec.alarm_text(code)
         if code in (1, 3, 6, 7, 8, 9):  # the position is lost
             self._forget_homing()
+            text += " The machine position is lost: check the axis, clear the alarm, then home."
+        self._alarm = DeviceAlarm(code, text, "GRBL")
+        if code in CRITICAL_ALARMS:
+            self._critical = self._alarm
         return self._alarm
 
     def _forget_homing(self) -> None:
@@ -136,6 +146,8 @@ class GrblStage(StageBase):
                 received.append(reply)
 
     def _query_status(self) -> codec.StatusReport:
+        if self._critical is not None:
+            raise self._critical  # GRBL answers nothing after a critical alarm until it is reset
         self._link.write(codec.STATUS_QUERY)
         deadline = time.monotonic() + self.reply_timeout_s
         while True:
@@ -145,7 +157,8 @@ class GrblStage(StageBase):
                 if report.wco_mm is not None:
                     self._wco = report.wco_mm
                 return report
-            self._record_alarm(line)
+            if self._record_alarm(line) is not None and self._critical is not None:
+                raise self._critical
 
     def _read_settings(self) -> codec.GrblSettings:
         values = dict(filter(None, (codec.parse_setting(line) for line in self._command(b"$$\n"))))
@@ -211,6 +224,12 @@ class GrblStage(StageBase):
     def stop(self) -> None:
         """Feed hold (a controlled deceleration that keeps the position), then a soft reset
         to flush the queued motion; resetting only once halted keeps GRBL out of alarm 3."""
+        if self._critical is not None:
+            # GRBL halted on its own and answers nothing until reset; the reset leaves its
+            # alarm lock on (and the alarm recorded), for the user to clear after checking.
+            self._critical = None
+            self._locked = self._reset()
+            return
         self._link.write(codec.FEED_HOLD)
         fastest = float(np.max(self.settings.max_rate_mm_min)) / 60.0
         deadline = time.monotonic() + move_timeout_s(fastest / float(np.min(self.settings.acceleration_mm_s2)), margin_s=0.5)

@@ -84,9 +84,17 @@ def test_an_alarm_mid_move_is_raised_with_its_code_and_the_stage_is_stopped(sim,
     sim.inject("alarm_mid_move", code=1, at=0.3)
     with pytest.raises(DeviceAlarm, match="alarm 1: Hard limit triggered") as raised:
         stage.move_to([-250.0, 0.0, 0.0])
-    assert raised.value.code == 1
+    assert raised.value.code == 1 and "The machine position is lost: check the axis, clear the alarm, then home." in str(raised.value)
     assert sim.state == "Alarm" and sim.segment is None
     assert -250.0 < sim.position[0] < 0.0
+    # After "Reset to continue" GRBL answers nothing, not even '?': the driver raised the alarm at
+    # once instead of timing out, and its stop resets GRBL without clearing the lock or the cause.
+    started = time.monotonic()
+    stage.stop()
+    assert time.monotonic() - started < 0.5 and "feed hold" not in sim.realtime
+    status = stage.status()
+    assert status.state == "Alarm" and not status.homed and "alarm 1: Hard limit triggered" in status.alarm
+    assert not [line for line in sim.lines if line.startswith("$X")]
     with pytest.raises(NotHomedError):
         stage.move_to([-1.0, 0.0, 0.0])
 
