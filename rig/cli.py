@@ -138,7 +138,7 @@ def _progress() -> Progress:
 
 def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool) -> str:
     from rig.hardware import open_rig
-    from rig.session import acquire, create_session, open_for_resume
+    from rig.session import Interrupted, acquire, create_session, open_for_resume, signals_raise_interrupted
 
     if not resume and plan is None:
         raise ValueError("a new acquisition needs a plan")
@@ -146,19 +146,26 @@ def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bo
     if resume:
         session.read()  # a clear "is not a session" before anything else
     with session.owned():
-        records: list[FrameRecord] = []
-        if resume:
-            session, plan, records = open_for_resume(out, config)
-        assert plan is not None
-        total = len(plan.steps())
-        with _progress() as progress, open_rig(config, dry_run=dry_run) as rig:
-            task = progress.add_task("frames", total=total, completed=len(records), group="")
-            groups = len(plan.groups)
+        try:
+            # From here on a signal leaves the session with a reason, even during start-up
+            # (connecting, homing) before the acquisition loop takes over.
+            with signals_raise_interrupted():
+                records: list[FrameRecord] = []
+                if resume:
+                    session, plan, records = open_for_resume(out, config)
+                assert plan is not None
+                total = len(plan.steps())
+                with _progress() as progress, open_rig(config, dry_run=dry_run) as rig:
+                    task = progress.add_task("frames", total=total, completed=len(records), group="")
+                    groups = len(plan.groups)
 
-            def on_frame(done: int, total: int, step: PlanStep) -> None:
-                progress.update(task, completed=done, group=f"group {step.group} of {groups}")
+                    def on_frame(done: int, total: int, step: PlanStep) -> None:
+                        progress.update(task, completed=done, group=f"group {step.group} of {groups}")
 
-            return acquire(session, plan, rig, records, on_frame)
+                    return acquire(session, plan, rig, records, on_frame)
+        except Interrupted as signal_name:
+            session.update(status="interrupted", reason=f"{signal_name} received during start-up; resume with --resume")
+            return "interrupted"
 
 
 def _report_status(status: str, out: Path) -> None:

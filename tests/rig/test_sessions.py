@@ -288,3 +288,24 @@ def test_a_torn_last_record_is_named_and_repaired_then_the_session_resumes(tmp_p
     result = runner.invoke(app, ["acquire", "--resume", "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 0, result.output
     check_complete(out, 18)
+
+
+def test_a_signal_during_start_up_leaves_the_session_interrupted_with_its_reason(tmp_path, small_rig_config, monkeypatch):
+    import contextlib
+
+    import rig.hardware
+
+    real_open_rig = rig.hardware.open_rig
+
+    @contextlib.contextmanager
+    def slow_start(*arguments, **options):  # the user's Ctrl-C while the rig is still being connected
+        os.kill(os.getpid(), signal.SIGINT)
+        with real_open_rig(*arguments, **options) as opened:
+            yield opened
+
+    monkeypatch.setattr(rig.hardware, "open_rig", slow_start)
+    plan, out = plan_file(tmp_path, small_rig_config), tmp_path / "session"
+    result = runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 130 and "Traceback" not in result.output, result.output
+    data = SessionDirectory(out).read()
+    assert data.status == "interrupted" and data.reason == "SIGINT received during start-up; resume with --resume"
