@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import tempfile
 from collections.abc import Callable, Iterator
@@ -56,6 +57,14 @@ def fail(message: str, code: int = 1) -> NoReturn:
     raise typer.Exit(code=code)
 
 
+def explain(error: BaseException) -> str:
+    """An error in words a user can act on (a full disk says so, not only its errno)."""
+    if isinstance(error, OSError) and error.errno == errno.ENOSPC:
+        where = f" writing {error.filename}" if error.filename else ""
+        return f"the disk is full{where}; free some space, then run the command again (an acquisition resumes with --resume)"
+    return str(error)
+
+
 def _config(path: Path | None) -> RigConfig:
     try:
         return load_config(path)
@@ -102,7 +111,7 @@ def plan_selfcal_command(
         plan = plan_selfcal(rig_config.stage.axes, rig_config.plan, groups=groups, seed=seed)
         plan.save(out)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     console.print(f"plan with {len(plan.groups)} groups ({len(plan.steps())} frames), observability {plan.observability:.3f}: {out}")
 
 
@@ -197,7 +206,7 @@ def acquire(
             loaded = load_plan(plan, rig_config.stage.axes)
         status = run_acquisition(rig_config, loaded, out, dry_run, resume)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     _report_status(status, out)
 
 
@@ -216,7 +225,7 @@ def run_command(
         with _stages() as progress:
             status = run_script(load_script(script), out, rig_config, dry_run, progress)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     if status == "interrupted":
         fail(f"interrupted; the frames grabbed so far are kept in {out}", code=130)
     _report_status(status, out)
@@ -276,13 +285,13 @@ def calibrate(
         try:
             check_export_request(export_format, keep_skew)
         except ExportError as error:
-            fail(str(error))
+            fail(explain(error))
     try:
         with _stages() as progress:
             result, _ = calibrate_session(session, chosen, progress, split=split, geometry=geometry)
         note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     if note is not None:
         errors.print(f"{out}: {note}", markup=False, highlight=False, soft_wrap=True)
     if as_json:
@@ -351,7 +360,7 @@ def demo(
         with _stages() as progress:
             result, _ = calibrate_session(out, progress=progress)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     from rig.hardware import simulated_world
 
     camera = simulated_world(config).camera
@@ -396,7 +405,7 @@ def _with_stage(config: Path | None, action: Callable[[Rig], T], dry_run: bool =
                     said = f"stopping it failed ({error}): the stage may still be moving"
                 fail(f"interrupted by {signal_name}; {said}", code=130)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
 
 
 @stage_app.command("home")
@@ -465,7 +474,7 @@ def stage_check_geometry(
     try:
         camera, read = load_camera_model(intrinsics)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
 
     def check(rig: Rig) -> GeometryCheck:
         if home:
@@ -502,7 +511,7 @@ def stage_check_geometry(
         try:
             write_text_atomic(out, section)
         except OSError as error:
-            fail(str(error))
+            fail(explain(error))
         console.print(f"written to {out}", markup=False)
 
 
@@ -544,7 +553,7 @@ def camera_snap(
     try:
         write_png_atomic(out, frame.image)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     console.print(f"{frame.image.shape[1]}x{frame.image.shape[0]} {frame.bit_depth}-bit frame: {out}")
 
 
@@ -562,7 +571,7 @@ def session_repair(
         directory.read()
         actions = repair_plan(directory) if dry_run else repair(directory)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     if not actions:
         console.print(f"{session}: nothing to repair", markup=False, soft_wrap=True)
         return
@@ -580,7 +589,7 @@ def report_command(session: Path = typer.Argument(..., help="A calibrated sessio
     try:
         page = build_report(session)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     console.print(f"report: {page}", markup=False)
 
 
@@ -606,7 +615,7 @@ def compare_command(
 
             write_bytes_atomic(out, projection_difference(comparison, f"{first.name} against {second.name}"))
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     summary = {
         "a": read_a,
         "b": read_b,
@@ -661,7 +670,7 @@ def wand_acquire(
 
             acquire_wand(out, rig_config, frames, dry_run=dry_run, seed=seed, on_frame=report)
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     console.print(f"wand session complete: {frames} frame pairs in {out}")
 
 
@@ -686,13 +695,13 @@ def wand_calibrate(
     try:
         check_pair_format(export_format)
     except ExportError as error:
-        fail(str(error))
+        fail(explain(error))
     try:
         with _stages() as progress:
             result = calibrate_wand_session(session, chosen, progress)
         written = export_pair(result, export_format, out) if out is not None else []
     except USER_ERRORS as error:
-        fail(str(error))
+        fail(explain(error))
     for file in written:
         errors.print(f"wrote {file}", markup=False, highlight=False)
     if as_json:

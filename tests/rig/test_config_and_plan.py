@@ -170,3 +170,15 @@ def test_a_config_that_is_not_a_text_file_is_one_line(tmp_path):
         assert result.exit_code == 1 and problem in result.output and "Traceback" not in result.output, result.output
         result = runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path / "p.json"), "--config", str(path)])
         assert result.exit_code == 1 and problem in result.output, result.output
+
+
+def test_a_full_disk_is_said_in_words():
+    import errno
+
+    from rig.cli import explain
+
+    error = OSError(errno.ENOSPC, "No space left on device", "/data/s1/session.json")
+    assert explain(error) == (
+        "the disk is full writing /data/s1/session.json; free some space, then run the command again (an acquisition resumes with --resume)"
+    )
+    assert explain(ValueError("plain")) == "plain"
