@@ -112,18 +112,24 @@ def test_ctrl_c_mid_session_then_resume_gives_every_frame_once(tmp_path, small_r
     assert "resumed at frame" in (out / "session.log").read_text()
 
 
-def test_resume_refuses_a_damaged_frame_and_a_changed_config(tmp_path, small_rig_config):
-    plan = plan_file(tmp_path, small_rig_config)
+def interrupted_session(tmp_path, config_path, after_frames):
+    """A dry-run session stopped by SIGTERM once ``after_frames`` frames are stored."""
     out = tmp_path / "session"
-    config = load_config(small_rig_config)
-    session = create_session(out, config, load_plan(plan, config.stage.axes), dry_run=True)
+    config = load_config(config_path)
+    plan = load_plan(plan_file(tmp_path, config_path), config.stage.axes)
+    session = create_session(out, config, plan, dry_run=True)
     with open_rig(config, dry_run=True) as rig:
 
         def interrupt(done, total, record):
-            if done == 3:
+            if done == after_frames:
                 os.kill(os.getpid(), signal.SIGTERM)
 
-        assert acquire(session, load_plan(plan, config.stage.axes), rig, [], interrupt) == "interrupted"
+        assert acquire(session, plan, rig, [], interrupt) == "interrupted"
+    return session, out
+
+
+def test_resume_refuses_a_damaged_frame_and_a_changed_config(tmp_path, small_rig_config):
+    session, out = interrupted_session(tmp_path, small_rig_config, after_frames=3)
     image = out / "images" / "frame_00001.png"
     original = image.read_bytes()
     image.write_bytes(original[:-10])
@@ -262,17 +268,7 @@ def test_the_hardware_digest_names_the_devices_not_where_they_are_plugged_in():
 
 
 def test_a_torn_last_record_is_named_and_repaired_then_the_session_resumes(tmp_path, small_rig_config):
-    plan = plan_file(tmp_path, small_rig_config)
-    out = tmp_path / "session"
-    config = load_config(small_rig_config)
-    session = create_session(out, config, load_plan(plan, config.stage.axes), dry_run=True)
-    with open_rig(config, dry_run=True) as rig:
-
-        def interrupt(done, total, record):
-            if done == 4:
-                os.kill(os.getpid(), signal.SIGTERM)
-
-        assert acquire(session, load_plan(plan, config.stage.axes), rig, [], interrupt) == "interrupted"
+    session, out = interrupted_session(tmp_path, small_rig_config, after_frames=4)
     # A power cut while frame 3 was being stored: its image is there, its record half written.
     lines = session.frames_jsonl.read_text().splitlines()
     session.frames_jsonl.write_text("\n".join(lines[:3]) + "\n" + lines[3][:37])
