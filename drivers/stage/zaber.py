@@ -90,7 +90,7 @@ class ZaberStage(StageBase):
 
     @staticmethod
     def _millimetres(reply: codec.Reply, axis: ZaberAxis) -> float:
-        return int(reply.data.split()[0]) * axis.microstep_mm
+        return reply.integer("a position") * axis.microstep_mm
 
     def status(self) -> StageStatus:
         replies = [self._ask(axis, "get pos", check_flags=False) for axis in self.zaber_axes]

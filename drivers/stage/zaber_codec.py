@@ -11,6 +11,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from drivers.stage.errors import MalformedReply
+
 FAULTS = {
     "FF": "critical system error",
     "FN": "peripheral not supported",
@@ -74,7 +76,16 @@ class Reply:
     def flag_text(self) -> str:
         return FAULTS.get(self.flag) or WARNINGS.get(self.flag) or self.flag
 
+    def integer(self, what: str) -> int:
+        """The reply's first data word as an integer (a position, say); MalformedReply when
+        the reply carries none or something else."""
+        words = self.data.split()
+        if not words or not _INTEGER.match(words[0]):
+            raise MalformedReply(f"Zaber device {self.device} axis {self.axis} replied {self.data!r} where {what} was expected")
+        return int(words[0])
 
+
+_INTEGER = re.compile(r"^-?[0-9]{1,12}$")  # ASCII digits only: int() also takes other scripts'
 _REPLY = re.compile(r"^@(\d{2}) (\d+) (OK|RJ) (IDLE|BUSY) (--|[A-Z]{2}) ?(.*)$")
 
 

@@ -1,5 +1,6 @@
 """The Zaber ASCII driver against the Zaber simulator on a real pseudo-terminal."""
 
+import contextlib
 import time
 
 import numpy as np
@@ -131,3 +132,29 @@ def test_alerts_are_parsed_and_a_fault_alert_is_raised(sim):
         sim.inject("stall", at=0.3)
         with pytest.raises(DeviceAlarm, match="alarm FS: stalled and stopped"):
             stage.move_to([120.0, 2.0, 2.0])
+
+
+def test_a_reply_without_the_data_it_should_carry_is_malformed_not_an_index_error():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from drivers.stage import MalformedReply
+    from drivers.stage import zaber_codec as codec
+
+    reply = codec.parse_reply("@01 1 OK IDLE --")  # seen: a position query answered with no data
+    with pytest.raises(MalformedReply, match="replied '' where a position was expected"):
+        reply.integer("a position")
+    assert codec.parse_reply("@01 1 OK IDLE -- -12345").integer("a position") == -12345
+    with pytest.raises(MalformedReply):
+        codec.parse_reply("@01 1 OK IDLE -- ١٢").integer("a position")
+
+    @settings(max_examples=2000, deadline=None)
+    @given(st.text(alphabet=st.sampled_from(list("@!01 29OKRJIDLEBUSY-WRFS.١")), max_size=40))
+    def any_line(line):
+        parsed = codec.parse_reply(line)
+        codec.parse_alert(line)
+        if parsed is not None:
+            with contextlib.suppress(MalformedReply):  # malformed is an answer; any other error is a bug
+                parsed.integer("a position")
+
+    any_line()
