@@ -184,8 +184,11 @@ class GrblSimulator(PtyDevice):
         self._reply(f"ALARM:{code}")
         if reset_message:
             self._reply("[MSG:Reset to continue]")
+        if code == 1:
+            # A hard limit is GRBL's critical event: motion halts at once and nothing is answered
+            # until a soft reset. Other alarms (a failed homing, say) leave it answering.
             self.critical = True
-            self.segment, self.queue = None, []  # a hard limit halts at once
+            self.segment, self.queue = None, []
 
     # -- line commands ----------------------------------------------------------------
 
