@@ -528,9 +528,15 @@ def stage_position(config: Path | None = CONFIG_OPTION) -> None:
 
 @stage_app.command("stop")
 def stage_stop(config: Path | None = CONFIG_OPTION) -> None:
-    """Stop any motion (controlled deceleration)."""
-    _with_stage(config, lambda rig: rig.stage.stop())
-    console.print("stopped")
+    """Stop any motion (controlled deceleration), saying what was found."""
+
+    def stop(rig: Rig) -> str:
+        found = getattr(rig.stage, "found_moving", None)  # GRBL holds a moving controller as it connects
+        rig.stage.stop()
+        status = rig.stage.status()
+        return f"{found + '; ' if found else ''}stopped: {status.state} at {np.round(status.position_mm, 3).tolist()} mm"
+
+    console.print(_with_stage(config, stop), markup=False, soft_wrap=True)
 
 
 @stage_app.command("unlock")

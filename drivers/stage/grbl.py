@@ -27,6 +27,9 @@ WELCOME_PREFIX = "Grbl "
 # Alarms after which GRBL prints "[MSG:Reset to continue]" and answers nothing, not even a
 # status query, until a soft reset: a hard limit (1).
 CRITICAL_ALARMS = (1,)
+# How long a feed hold may take to bring a controller found moving to rest (GRBL decelerates
+# at its $12x accelerations; its settings cannot be read while it moves).
+HOLD_TIMEOUT_S = 10.0
 
 
 class GrblStage(StageBase):
@@ -67,6 +70,9 @@ class GrblStage(StageBase):
         self._alarm: DeviceAlarm | None = None
         self._critical: DeviceAlarm | None = None
         self._wco: np.ndarray | None = None
+        # A controller found moving (a killed command's last move, another program's) is held
+        # first: a soft reset while it moves would lose its position (alarm 3).
+        self.found_moving = self._hold_if_moving()
         self._locked = self._reset()
         self.settings = self._read_settings()
         if self._locked:
@@ -77,8 +83,28 @@ class GrblStage(StageBase):
         if limits is None:
             limits = [AxisLimits(a, -float(t), 0.0) for a, t in zip(self.axes, self.settings.max_travel_mm, strict=True)]
         self.limits = list(limits)
-        self.warnings = self._limit_warnings()
+        self.warnings = ([self.found_moving] if self.found_moving else []) + self._limit_warnings()
         self.feed_mm_min = float(feed_mm_min or np.min(self.settings.max_rate_mm_min))
+
+    def _hold_if_moving(self) -> str | None:
+        """Feed-hold a controller that is moving when this connection opens; what was found,
+        in words, or None (idle, alarmed, or silent: booting, or in a critical alarm)."""
+        try:
+            report = self._query_status()
+        except ReplyTimeout:
+            return None
+        moving = report.state in ("Run", "Jog", "Home") or (report.state == "Hold" and report.substate == 1)
+        if not moving:
+            return None
+        where = np.round(report.machine_mm, 3).tolist() if report.machine_mm is not None else "an unknown position"
+        self._link.write(codec.FEED_HOLD)
+        deadline = time.monotonic() + HOLD_TIMEOUT_S
+        while time.monotonic() < deadline:
+            held = self._query_status()
+            if held.state in ("Idle", "Alarm") or (held.state == "Hold" and held.substate == 0):
+                break
+            time.sleep(self.poll_interval_s)
+        return f"GRBL was moving ({report.state} at {where} mm) when this command connected; it was held with a feed hold, then reset"
 
     def _limit_warnings(self) -> list[str]:
         """Where the configured soft limits allow more travel than the controller's own

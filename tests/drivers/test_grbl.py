@@ -218,3 +218,21 @@ def test_config_limits_beyond_the_controllers_own_are_warned_of_on_connect():
             assert stage.warnings[1] == "GRBL: its own soft limits are off ($20=0); only the config's limits guard the travel"
     with GrblSimulator(**FAST) as simulator, GrblStage(simulator.port, reply_timeout_s=0.5) as stage:
         assert stage.warnings == []  # GRBL's own travel, its soft limits on
+
+
+def test_connecting_to_a_moving_controller_holds_it_instead_of_resetting_it_into_alarm_3():
+    with GrblSimulator(**SLOW) as simulator:
+        first = GrblStage(simulator.port, reply_timeout_s=0.5, settle_s=0.0)
+        first.home()
+        first.move_to([-200.0, 0.0, 0.0], wait=False)
+        first.close()  # the command that started the move is gone; the controller still moves
+        assert simulator.segment is not None
+        with GrblStage(simulator.port, reply_timeout_s=0.5, settle_s=0.0) as second:
+            assert (
+                second.found_moving.startswith("GRBL was moving (Run at [") and "held with a feed hold, then reset" in second.found_moving
+            )
+            assert second.warnings[0] == second.found_moving
+            assert simulator.realtime[-2:] == ["feed hold", "soft reset"]  # held before the reset
+            status = second.status()
+            assert status.state == "Idle" and status.alarm is None  # no alarm 3: the position was kept
+            assert -200.0 < status.position_mm[0] < 0.0
