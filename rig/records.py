@@ -130,6 +130,14 @@ class WandFrameRecord(Record):
 LOCK_FILE = "session.lock"
 
 
+def index_gaps(indices: list[int]) -> tuple[list[int], list[int]] | None:
+    """(duplicated, missing) when ``indices`` are not 0..N-1 once each in order, else None."""
+    if indices == list(range(len(indices))):
+        return None
+    duplicated = sorted({i for i in indices if indices.count(i) > 1})
+    return duplicated, sorted(set(range(max(indices, default=-1) + 1)) - set(indices))
+
+
 class SessionDirectory:
     """A session on disk: ``session.json``, ``frames.jsonl``, ``images/``, ``session.log``
     (and ``session.lock`` while a process acquires it)."""

@@ -29,7 +29,7 @@ from drivers.stage.base import Millimetres
 from rig.config import RigConfig
 from rig.hardware import Rig
 from rig.plan import Plan, PlanStep
-from rig.records import FrameRecord, SessionDirectory, SessionError, SessionRecord
+from rig.records import FrameRecord, SessionDirectory, SessionError, SessionRecord, index_gaps
 from rig.storage import leftover_temporaries, write_png_atomic
 
 __all__ = ["FrameWriter", "Interrupted", "SessionDirectory", "SessionError", "acquire", "create_session", "open_for_resume"]
@@ -89,10 +89,9 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
     if not session.frames_jsonl.exists():
         raise SessionError(f"{session.root} has no frames.jsonl: what was recorded is unknown, so resuming could overwrite it")
     records = session.frames()
-    indices = [r.index for r in records]
-    if indices != list(range(len(records))):
-        duplicated = sorted({i for i in indices if indices.count(i) > 1})
-        missing = sorted(set(range(max(indices, default=-1) + 1)) - set(indices))
+    gaps = index_gaps([r.index for r in records])
+    if gaps is not None:
+        duplicated, missing = gaps
         raise SessionError(
             f"{session.root}: frames.jsonl does not record frames 0 to {len(records) - 1} once each in order"
             f" (duplicated: {duplicated or 'none'}, missing: {missing or 'none'}); the session cannot be continued safely,"

@@ -22,7 +22,7 @@ from fakes.wand import BAR_LENGTH_MM, fake_wand_cameras
 from rig.calibration import read_image
 from rig.config import RigConfig, WandConfig
 from rig.devices import CAMERA_KINDS
-from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord, WandResult
+from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord, WandResult, index_gaps
 from rig.report import build_report, save_wand_observations
 from rig.storage import write_png_atomic
 
@@ -105,9 +105,9 @@ def calibrate_wand_session(
     dropped: dict[str, int] = {}
     sizes: set[tuple[int, int]] = set()
     records = session.wand_frames()
-    indices = [r.index for r in records]
-    if indices != list(range(len(records))):
-        duplicated = sorted({i for i in indices if indices.count(i) > 1})
+    gaps = index_gaps([r.index for r in records])
+    if gaps is not None:
+        duplicated, _ = gaps
         raise SessionError(
             f"{session.root}: frames.jsonl does not record frame pairs 0 to {len(records) - 1} once each in order"
             f" (duplicated: {duplicated or 'none'}); the session is damaged"

@@ -156,13 +156,18 @@ def _unpack(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.
     return K, distortion, R, dR.reshape(3, 3, 3), planes, points
 
 
+def _moved_camera_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
+    """(N, 3) the scene points behind base-frame pixels of ``group``, in the camera frame
+    after the stage move ``move_mm``, by the refined model (lens, plane, rotation)."""
+    ideal = ideal_coordinates(base_pixels, solution.K, solution.distortion)
+    rays = np.column_stack([ideal, np.ones(len(ideal))])
+    return rays / (rays @ solution.planes[group])[:, None] - solution.stage_to_camera @ np.asarray(move_mm, float)
+
+
 def transfer_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     """Where base-frame pixels of ``group`` (index into the refined groups) appear after the
     stage move ``move_mm``, by the refined model: lens, plane and stage-to-camera rotation."""
-    ideal = ideal_coordinates(base_pixels, solution.K, solution.distortion)
-    rays = np.column_stack([ideal, np.ones(len(ideal))])
-    points = rays / (rays @ solution.planes[group])[:, None] - solution.stage_to_camera @ np.asarray(move_mm, float)
-    return project(solution.K, points, solution.distortion)
+    return project(solution.K, _moved_camera_points(solution, group, base_pixels, move_mm), solution.distortion)
 
 
 def _camera_points(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -579,9 +584,7 @@ def implied_rotation(
     to a small rotation of that camera. A frame the refinement used would have pulled the
     group's plane and points towards itself and hidden part of its turn."""
     seen = np.all(np.isfinite(moved_pixels), axis=1)
-    ideal = ideal_coordinates(np.asarray(base_pixels, float)[seen], solution.K, solution.distortion)
-    rays = np.column_stack([ideal, np.ones(len(ideal))])
-    points = rays / (rays @ solution.planes[group])[:, None] - solution.stage_to_camera @ np.asarray(move_mm, float)
+    points = _moved_camera_points(solution, group, np.asarray(base_pixels, float)[seen], move_mm)
     d_point3, _ = _pixel_derivatives(solution.K, np.asarray(solution.distortion, float), points)
     derivative = _rotation_derivative(d_point3, points).reshape(-1, 3)
     residual = (project(solution.K, points, solution.distortion) - np.asarray(moved_pixels, float)[seen]).ravel()

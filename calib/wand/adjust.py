@@ -105,6 +105,12 @@ class _Model:
         return pattern.tocsr()
 
 
+def both_ends_seen(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """(N,) the frames that see markers A and C in both views: the ones triangulation and the
+    adjustment can use."""
+    return np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))
+
+
 def _angles(direction: np.ndarray) -> np.ndarray:
     d = direction / np.linalg.norm(direction, axis=1, keepdims=True)
     return np.column_stack([np.arccos(np.clip(d[:, 2], -1, 1)), np.arctan2(d[:, 1], d[:, 0])])
@@ -121,7 +127,7 @@ def adjust(
     """Refine the rig from ``seed`` on (N, 3, 2) labelled views (NaN where a marker is unseen;
     frames need A and C in both views to be seeded)."""
     left, right = np.asarray(left, float), np.asarray(right, float)
-    usable = np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))
+    usable = both_ends_seen(left, right)
     if usable.sum() < 10:
         raise CalibrationError(f"only {int(usable.sum())} frames see both ends of the wand in both cameras; at least 10 are needed")
     left, right = left[usable], right[usable]

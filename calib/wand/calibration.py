@@ -15,7 +15,7 @@ from calib.errors import CalibrationError
 from calib.geometry.two_view import triangulate
 from calib.methods import WandMethod, parse_method
 from calib.progress import ProgressCallback, no_progress
-from calib.wand.adjust import adjust
+from calib.wand.adjust import adjust, both_ends_seen
 from calib.wand.evolution import EvolutionSettings, evolve_principal_points
 from calib.wand.motion import check_wand_motion
 
@@ -57,7 +57,7 @@ def wand_ends_mm(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Markers A and C, (F, 3) each in the left camera's frame (mm), triangulated freely (the
     bar length not imposed) from every frame that sees both ends in both views."""
-    ends = np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))
+    ends = both_ends_seen(left, right)
 
     def ideal_pixels(pixels: np.ndarray, K: np.ndarray, distortion: np.ndarray | None) -> np.ndarray:
         # Triangulation is linear in undistorted pixels: take the lens out first.
@@ -145,7 +145,7 @@ def calibrate(
         wand_score(refined.K_left, refined.K_right, refined.R, refined.T, left, right, refined.distortion_left, refined.distortion_right),
         method.value,
         # the frames the adjustment used: both ends of the wand seen in both views
-        int((np.isfinite(left[:, [0, 2]]).all(axis=(1, 2)) & np.isfinite(right[:, [0, 2]]).all(axis=(1, 2))).sum()),
+        int(both_ends_seen(left, right).sum()),
         es.cost,
         refined.parameter_names,
         refined.covariance,
