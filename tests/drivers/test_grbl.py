@@ -225,6 +225,9 @@ def test_connecting_to_a_moving_controller_holds_it_instead_of_resetting_it_into
         first = GrblStage(simulator.port, reply_timeout_s=0.5, settle_s=0.0)
         first.home()
         first.move_to([-200.0, 0.0, 0.0], wait=False)
+        deadline = time.monotonic() + 5.0
+        while first.position()[0] > -1.0:  # under way, so a hold keeps a position between start and target
+            assert time.monotonic() < deadline, "the move never started"
         first.close()  # the command that started the move is gone; the controller still moves
         assert simulator.segment is not None
         with GrblStage(simulator.port, reply_timeout_s=0.5, settle_s=0.0) as second:
