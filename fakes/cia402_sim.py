@@ -222,6 +222,7 @@ class Cia402Simulator:
         self.channel, self.instant, self.heartbeat_ms = channel, instant, heartbeat_ms
         self.lock = threading.RLock()
         self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = 0.1  # closing waits for one cycle of the notifier thread
         self.network.connect(interface="virtual", channel=channel, receive_own_messages=False)
         self.axes: dict[int, _Axis] = {}
         with generic_eds() as eds:

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from calib.camera import ideal_coordinates
-from fakes.texture import NoisePyramid, checkerboard_albedo
+from fakes.texture import NoisePyramid, checkerboard_albedo, noise_pyramid
 from fakes.world import CameraModel, CheckerboardTexture, Plane, World
 
 # Footprints, depth signs and coverage vary slowly across the image: they are decided on a
@@ -81,7 +81,7 @@ class Renderer:
             key = (plane.texture.model_dump_json(), plane.size_mm)
             cached = self._pyramids.get(plane.name)
             if cached is None or cached[0] != key:
-                self._pyramids[plane.name] = (key, NoisePyramid(plane.texture, plane.size_mm))
+                self._pyramids[plane.name] = (key, noise_pyramid(*key))
 
     def albedo(self, world: World, stage_position_mm: np.ndarray | None = None) -> np.ndarray:
         """(H, W) float32 scene albedo seen at the stage position (default: the world's)."""

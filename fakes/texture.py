@@ -3,6 +3,8 @@ checkerboard."""
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -31,6 +33,16 @@ class NoisePyramid:
         self.levels = [noise_albedo(texture, width, height)]
         while min(self.levels[-1].shape) > 16:
             self.levels.append(cv2.pyrDown(self.levels[-1]))
+        for level in self.levels:  # shared between renderers (noise_pyramid): never written
+            level.flags.writeable = False
+
+
+@functools.lru_cache(maxsize=2)
+def noise_pyramid(texture_json: str, size_mm: tuple[float, float]) -> NoisePyramid:
+    """The pyramid of a texture (as JSON) on a plane, made once per process for the last two
+    asked for: a 3 m wall takes a second and 85 MB to build, and every fake camera opened
+    (each CLI command, each test) would otherwise build it again."""
+    return NoisePyramid(NoiseTexture.model_validate_json(texture_json), size_mm)
 
 
 def noise_albedo(texture: NoiseTexture, width: int, height: int) -> np.ndarray:

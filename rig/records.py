@@ -176,16 +176,35 @@ class SessionDirectory:
     def create(self, record: SessionRecord, resume_hint: str = "") -> SessionRecord:
         """Make a new session here (refusing a non-empty directory): the images folder, an
         empty frames.jsonl and ``record`` as session.json."""
-        if self.root.exists() and any(self.root.iterdir()):
+        if self.root.exists() and not self._only_an_unfinished_creation():
             raise SessionError(f"{self.root} exists and is not empty; choose a new --out{resume_hint}")
         self.images.mkdir(parents=True, exist_ok=True)
-        record.save(self.session_json)
         self.frames_jsonl.touch()
+        # session.json last: until it is in place the directory is not a session, and a
+        # creation cut short (a kill, a power cut) can simply be started again.
+        for leftover in self.root.glob(".session.json.*.tmp"):
+            leftover.unlink()
+        record.save(self.session_json)
         return record
+
+    def _only_an_unfinished_creation(self) -> bool:
+        """Whether the directory holds nothing, or only what a creation cut short leaves (an
+        empty images folder, an empty frames.jsonl, session.json's temporary file)."""
+        for entry in self.root.iterdir():
+            if entry == self.images and entry.is_dir() and not any(entry.iterdir()):
+                continue
+            if entry == self.frames_jsonl and entry.is_file() and entry.stat().st_size == 0:
+                continue
+            if entry.name.startswith(".session.json.") and entry.name.endswith(".tmp"):
+                continue
+            return False
+        return True
 
     def read(self) -> SessionRecord:
         if not self.session_json.exists():
-            raise SessionError(f"{self.root} is not a session (no session.json); check the path")
+            unfinished = self.root.is_dir() and self._only_an_unfinished_creation() and any(self.root.iterdir())
+            hint = "its creation was cut short: start it again without --resume" if unfinished else "check the path"
+            raise SessionError(f"{self.root} is not a session (no session.json); {hint}")
         try:
             data = json.loads(self.session_json.read_text())
         except json.JSONDecodeError as error:

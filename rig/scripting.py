@@ -23,7 +23,11 @@ from drivers.stage.base import Millimetres
 from rig.config import RigConfig, tomllib
 from rig.hardware import open_rig
 from rig.records import FrameRecord, SessionError
+from rig.remedies import failure_reason
 from rig.session import FrameWriter, Interrupted, create_session, frame_record, session_logger, signals_raise_interrupted, stop_quietly
+
+# Scripts are not resumable: a failed one is run again.
+RERUN = "then run the script again with a new --out"
 
 
 class Session:
@@ -70,9 +74,11 @@ class Session:
             self.directory.update(status="complete", reason=None)
             self.log.info("complete: %d frames", self._index)
         else:
-            stopped = stop_quietly(self.rig, self.log)
-            status = "interrupted" if kind in (Interrupted, KeyboardInterrupt) else "failed"
-            self.directory.update(status=status, reason=f"{kind.__name__}: {error}; {stopped}")
+            interrupted = kind in (Interrupted, KeyboardInterrupt)
+            stopped = stop_quietly(self.rig, self.log, None if interrupted else error)
+            status = "interrupted" if interrupted else "failed"
+            reason = f"{kind.__name__}: {error}; {stopped}" if interrupted or error is None else failure_reason(error, stopped, RERUN)
+            self.directory.update(status=status, reason=reason)
             self.log.error("%s: %s", status, error)
         self._stack.close()
 

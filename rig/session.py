@@ -30,15 +30,23 @@ from rig.config import RigConfig
 from rig.hardware import Rig
 from rig.plan import Plan, PlanStep
 from rig.records import FrameRecord, SessionDirectory, SessionError, SessionRecord, index_gaps
+from rig.remedies import failure_reason
 from rig.storage import leftover_temporaries, write_png_atomic
 
 __all__ = ["FrameWriter", "Interrupted", "SessionDirectory", "SessionError", "acquire", "create_session", "open_for_resume"]
 
 RESUMABLE = ("interrupted", "failed", "running")
 
+log = logging.getLogger("rig.session")
+
 
 class Interrupted(Exception):
     """Ctrl-C or SIGTERM during an acquisition."""
+
+
+def image_name(index: int) -> str:
+    """Where frame ``index``'s image lives, relative to the session directory."""
+    return f"images/frame_{index:05d}.png"
 
 
 def hardware_digest(config: RigConfig) -> str:
@@ -101,7 +109,11 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
     stray = sorted(
         str(path.relative_to(session.root)) for path in session.images.glob("*.png") if str(path.relative_to(session.root)) not in named
     )
-    if stray:
+    # The writer makes a frame's image durable, then appends its record: a process killed
+    # between the two leaves exactly the next frame's image without a record. That frame was
+    # never recorded, so it is taken again; any other unnamed image is not ours to replace.
+    in_flight = [image_name(len(records))]
+    if stray and stray != in_flight:
         raise SessionError(
             f"{session.root}: images/ holds {len(stray)} image(s) no record names ({', '.join(stray[:3])}"
             f"{', ...' if len(stray) > 3 else ''}); resuming would write over them"
@@ -110,6 +122,12 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
         session.verify_image(record.image, record.sha256, f"frame {record.index}")
     for leftover in leftover_temporaries(session.root):
         leftover.unlink()
+    if stray == in_flight:
+        (session.root / in_flight[0]).unlink()
+        log.warning(
+            f"{session.root}: frame {len(records)}'s image was written but not its record (the acquisition stopped between"
+            " the two); it is taken again"
+        )
     return session, data.plan, records
 
 
@@ -150,7 +168,7 @@ def frame_record(
             "readback_mm": np.asarray(read_back_mm, float).round(6).tolist(),
             "camera_id": frame.metadata.get("camera_id"),
             "timestamp": frame.timestamp_s,
-            "image": f"images/frame_{index:05d}.png",
+            "image": image_name(index),
         }
     )
 
@@ -257,26 +275,28 @@ def acquire(
                 # Every frame grabbed so far reaches the disk before the status is written.
                 writer.close()
     except Interrupted as signal_name:
-        stopped = stop_quietly(rig, log)
+        stopped = stop_quietly(rig, log, None)
         log.warning("interrupted by %s at frame %d", signal_name, index)
         session.update(status="interrupted", reason=f"{signal_name} received; {stopped}; resume with --resume")
         return "interrupted"
     except Exception as error:  # any failure at all: the stage is stopped and the session says why
-        stopped = stop_quietly(rig, log)
+        stopped = stop_quietly(rig, log, error)
         log.error("failed: %s", error)
-        session.update(status="failed", reason=f"{type(error).__name__}: {error}; {stopped}")
+        session.update(status="failed", reason=failure_reason(error, stopped))
         return "failed"
     session.update(status="complete", reason=None)
     log.info("complete: %d frames", len(steps))
     return "complete"
 
 
-def stop_quietly(rig: Rig, log: logging.Logger) -> str:
+def stop_quietly(rig: Rig, log: logging.Logger, failure: BaseException | None) -> str:
     """Stop the stage on the way out and say what is known of it; a stage that cannot even
     stop is logged, not raised, so the session status is still written."""
     try:
         rig.stage.stop()
     except Exception as error:  # the original failure is what the user needs
         log.error("stop after the failure also failed: %s", error)
+        if failure is not None and type(error) is type(failure):
+            return "stopping it failed the same way: the stage may still be moving"
         return f"stopping it failed too ({error}): the stage may still be moving"
     return "the stage was stopped"

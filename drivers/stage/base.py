@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from drivers.stage.errors import LimitViolation, MotionIncomplete, NotHomedError, ReplyTimeout
+from drivers.stage.errors import LimitViolation, MotionIncomplete, MoveTimeout, NotHomedError, ReplyTimeout
 
 if TYPE_CHECKING:
     from typing_extensions import Self
@@ -273,7 +273,7 @@ class StageBase(ABC):
             self.wait_idle(timeout_s)
         except ReplyTimeout:
             self.stop()
-            raise ReplyTimeout(
+            raise MoveTimeout(
                 f"{self.device}: the move to {target_mm.tolist()} mm did not finish within {timeout_s:.1f} s; the stage was stopped"
             ) from None
         read_back = self.position()

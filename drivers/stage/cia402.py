@@ -38,6 +38,9 @@ CW_HALT = 0x0100
 SW_FAULT = 0x0008
 SW_TARGET_REACHED = 0x0400
 SW_SETPOINT_ACK = 0x1000
+PROFILE_POSITION_MODE = 1
+NOTIFIER_CYCLE_S = 0.1
+HOMING_MODE = 6
 
 
 @contextlib.contextmanager
@@ -104,12 +107,15 @@ class Cia402Stage(StageBase):
         self.settle_s, self.tolerance_mm, self.poll_interval_s = settle_s, tolerance_mm, poll_interval_s
         self.heartbeat_ms = heartbeat_ms
         self.network = canopen.Network()
+        # The notifier thread wakes this often; closing waits for it (canopen's 1 s default
+        # made every disconnect take a second).
+        self.network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
         try:
             if isinstance(bus, dict):
                 self.network.connect(**bus)
             else:
                 self.network.bus = bus
-                self.network.notifier = can.Notifier(bus, self.network.listeners, 1)
+                self.network.notifier = can.Notifier(bus, self.network.listeners, NOTIFIER_CYCLE_S)
         except (can.CanError, OSError, ValueError) as error:
             raise Disconnected(f"CiA 402: cannot open the CAN bus {bus} ({error})") from error
         self._lock = threading.Lock()
@@ -165,7 +171,9 @@ class Cia402Stage(StageBase):
             return action(*args)
         except canopen.SdoCommunicationError as error:
             self._check_bus()
-            raise ReplyTimeout(f"CiA 402: a drive did not answer an SDO request ({error})") from error
+            raise ReplyTimeout(
+                f"CiA 402: a drive did not answer an SDO request ({error}); check that every drive is powered and on the bus"
+            ) from error
         except canopen.SdoAbortedError as error:
             raise StageError(f"CiA 402: the drive refused an object access ({error})") from error
 
@@ -229,7 +237,7 @@ class Cia402Stage(StageBase):
             if not self._sdo(node.homing, timeout):
                 self._check_bus()
                 raise DeviceAlarm("homing", "the homing cycle failed or timed out; check the home switch", f"CiA 402 node {axis.node_id}")
-            self._sdo(self._set_mode, node, 1)
+            self._sdo(self._set_mode, node, PROFILE_POSITION_MODE)
             self._controlword[axis.node_id] = None
         self.homed = True
 
@@ -292,7 +300,9 @@ class Cia402Stage(StageBase):
         return all(word & SW_TARGET_REACHED for word in words)
 
     def stop(self) -> None:
-        """Halt (bit 8): every drive decelerates on its profile and holds position."""
+        """Halt (bit 8): every drive decelerates on its profile and holds position. A drive in
+        FAULT has already stopped by its fault reaction, so a fault elsewhere (the usual reason
+        to stop) does not keep the healthy drives from being halted and waited for."""
 
         def halt() -> None:
             for axis in self.cia_axes:
@@ -302,7 +312,25 @@ class Cia402Stage(StageBase):
         self._last_read_back = None
         self._sdo(halt)
         slowest = max(a.speed_mm_s / a.acceleration_mm_s2 for a in self.cia_axes)
-        self.wait_idle(move_timeout_s(slowest, margin_s=0.5))
+        timeout_s = move_timeout_s(slowest, margin_s=0.5)
+        deadline = time.monotonic() + timeout_s
+        while not self._sdo(self._halted):
+            if time.monotonic() > deadline:
+                raise ReplyTimeout(f"{self.device}: still moving {timeout_s:.1f} s after the halt")
+            if self.poll_interval_s:
+                time.sleep(self.poll_interval_s)
+
+    def _halted(self) -> bool:
+        """Every drive faulted, at its (halted) target, or in no moving mode (before homing)."""
+        for axis in self.cia_axes:
+            node = self.nodes[axis.name]
+            word = node.sdo[0x6041].raw
+            if word & (SW_FAULT | SW_TARGET_REACHED):
+                continue
+            if node.sdo[0x6061].raw not in (PROFILE_POSITION_MODE, HOMING_MODE):
+                continue
+            return False
+        return True
 
     def close(self) -> None:
         self.network.disconnect()

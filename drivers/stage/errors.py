@@ -49,6 +49,11 @@ class ReplyTimeout(StageError, TimeoutError):
     """The device did not answer within the time allowed."""
 
 
+class MoveTimeout(ReplyTimeout):
+    """The device answers but a move did not finish in the time it should take (a stall, an
+    obstruction, speeds slower than the config says); the stage was stopped."""
+
+
 class Disconnected(StageError, ConnectionError):
     """The connection to the device was lost."""
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import termios
 import time
 
 import serial
@@ -26,6 +27,11 @@ def open_line_link(url: str, baudrate: int, write_timeout_s: float, device: str)
     return LineLink(port, f"{device} on {url}")
 
 
+# What a vanished port raises: pyserial's own error, the OS's, and termios.error (not an
+# OSError) from tcdrain when a USB adapter is unplugged mid-write.
+LINK_ERRORS = (serial.SerialException, OSError, termios.error)
+
+
 class LineLink:
     """Writes bytes and reads newline-terminated replies, each read bounded by a deadline,
     so a silent device or one that streams garbage without a newline still times out."""
@@ -40,7 +46,7 @@ class LineLink:
         try:
             self._port.write(data)
             self._port.flush()
-        except (serial.SerialException, OSError) as error:
+        except LINK_ERRORS as error:
             raise Disconnected(f"{self._device}: write failed ({error}); check the cable and power") from error
 
     def readline(self, deadline: float) -> str:
@@ -63,10 +69,10 @@ class LineLink:
                     else ""
                 )
                 raise ReplyTimeout(f"{self._device}: no reply in time{garbage}")
-            self._port.timeout = min(remaining, 0.05)
             try:
+                self._port.timeout = min(remaining, 0.05)
                 chunk = self._port.read(max(1, self._port.in_waiting))
-            except (serial.SerialException, OSError) as error:
+            except LINK_ERRORS as error:
                 raise Disconnected(f"{self._device}: connection lost ({error}); check the cable and power") from error
             self._buffer += chunk
 

@@ -195,7 +195,7 @@ def test_a_malformed_status_report_ends_the_session_failed_with_the_stage_stoppe
     data = session.read()
     assert data.status == "failed" and data.reason.startswith("MalformedReply: GRBL status field MPos:")
     assert "has 2 coordinates, not 3" in data.reason and [r.index for r in session.frames()] == [0, 1]
-    assert data.reason.endswith("; the stage was stopped")
+    assert "; the stage was stopped; to go on: check the cable, its shielding and the baud rate" in data.reason
 
 
 def test_a_lost_link_is_reported_as_what_is_known_never_as_stopped(tmp_path, small_rig_config):
@@ -210,7 +210,11 @@ def test_a_lost_link_is_reported_as_what_is_known_never_as_stopped(tmp_path, sma
 
         assert acquire(session, plan, rig, [], fault) == "failed"
     reason = session.read().reason
-    assert reason.startswith("Disconnected: ") and "stopping it failed too" in reason and reason.endswith("the stage may still be moving")
+    assert (
+        reason.startswith("Disconnected: ")
+        and "stopping it failed the same way" in reason
+        and "the stage may still be moving; to go on: check the cable" in reason
+    )
     assert "the stage was stopped" not in reason
 
 

@@ -1,0 +1,52 @@
+"""What to do about a failure, in words, for the reason a failed session records."""
+
+from __future__ import annotations
+
+import errno
+
+from drivers.stage import (
+    CommandRejected,
+    DeviceAlarm,
+    Disconnected,
+    LimitViolation,
+    MalformedReply,
+    MotionIncomplete,
+    MoveTimeout,
+    NotHomedError,
+    PortInUse,
+    ReplyTimeout,
+)
+
+RESUME = "then resume with --resume"
+
+# The first class an error is an instance of decides; subclasses come before their bases.
+_REMEDIES: list[tuple[type[BaseException], str]] = [
+    (PortInUse, "close the other program that holds the controller's port"),
+    (Disconnected, "check the cable and the controller's power, and that 'rig stage position' answers"),
+    (MoveTimeout, "check the axis for a stall or an obstruction, and the config's speeds against the controller's"),
+    (ReplyTimeout, "check the cable, the controller's power and the config's port (and baud rate), and that 'rig stage position' answers"),
+    (DeviceAlarm, "check the stage for what raised the alarm, clear it with 'rig stage unlock' and home with 'rig stage home'"),
+    (MalformedReply, "check the cable, its shielding and the baud rate (a corrupted reply arrived)"),
+    (MotionIncomplete, "check the axis for a stall, an obstruction or a slipping coupling (and [stage] tolerance_mm)"),
+    (NotHomedError, "home the stage with 'rig stage home'"),
+    (LimitViolation, "check the plan against the config's soft limits"),
+    (CommandRejected, "check that the controller's settings match the config"),
+]
+
+
+def remedy(error: BaseException, then: str = RESUME) -> str:
+    """One clause saying how to go on after ``error``, ending with ``then`` (how to resume)."""
+    if isinstance(error, OSError) and error.errno == errno.ENOSPC:
+        return f"free space on the disk, {then}"
+    for kind, advice in _REMEDIES:
+        if isinstance(error, kind):
+            return f"{advice}, {then}"
+    return f"fix the cause, {then}"
+
+
+def failure_reason(error: BaseException, stopped: str, then: str = RESUME) -> str:
+    """What a failed session records: the error, what became of the stage, what to do."""
+    said = f"{type(error).__name__}: {error}"
+    if not said.endswith(stopped):  # a driver that stopped the stage itself has said so
+        said = f"{said}; {stopped}"
+    return f"{said}; to go on: {remedy(error, then)}"
