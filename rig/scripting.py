@@ -20,7 +20,7 @@ from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.sequence import orthogonality_problem
 from drivers.stage import StageError
 from drivers.stage.base import Millimetres
-from rig.config import RigConfig, tomllib
+from rig.config import AxisConfig, RigConfig, tomllib
 from rig.hardware import open_rig
 from rig.records import FrameRecord, SessionError
 from rig.remedies import failure_reason
@@ -230,8 +230,65 @@ def run_steps(session: Session, steps: Sequence[Step], on_step: Callable[[], Non
             on_step()
 
 
+# Beyond this many unrolled steps the static check stops; the driver still checks every move.
+ENVELOPE_CHECK_STEPS = 200_000
+
+
+def check_script_envelope(script: Script, axes: Sequence[AxisConfig]) -> None:
+    """Refuse, before anything moves, a script whose moves would leave the soft limits, as
+    far as they are known before it runs: every move_to and selfcal_group position, and each
+    move_by from the last absolute position (unknown after a home until the next move_to;
+    such moves are left to the driver, which checks every target before sending it)."""
+    position: np.ndarray | None = None
+    visited = 0
+
+    def inside(where: str, target: Sequence[float] | np.ndarray) -> np.ndarray:
+        target = np.asarray(target, float)
+        if len(target) != len(axes):
+            raise SessionError(f"{where}: a position needs {len(axes)} coordinates ({', '.join(a.name for a in axes)}), got {len(target)}")
+        for value, axis in zip(target, axes, strict=True):
+            if not axis.minimum_mm <= value <= axis.maximum_mm:
+                raise SessionError(
+                    f"{where}: {axis.name}={value:.3f} mm is outside the soft limits [{axis.minimum_mm:g}, {axis.maximum_mm:g}] mm;"
+                    " nothing was moved, fix the script"
+                )
+        return target
+
+    def walk(steps: Sequence[Step], trail: str) -> None:
+        nonlocal position, visited
+        for number, step in enumerate(steps, start=1):
+            visited += 1
+            if visited > ENVELOPE_CHECK_STEPS:
+                return
+            where = f"{trail}step {number} ({step.type})"
+            if isinstance(step, HomeStep):
+                position = None
+            elif isinstance(step, MoveToStep):
+                position = inside(where, step.position_mm)
+            elif isinstance(step, MoveByStep) and position is not None:
+                position = inside(where, position + inside_shape(where, step.delta_mm, len(axes)))
+            elif isinstance(step, SelfcalGroupStep):
+                base = inside(where, step.base_mm)
+                for move in step.moves_mm:
+                    position = inside(where, base + inside_shape(where, move, len(axes)))
+            elif isinstance(step, RepeatStep):
+                for repetition in range(1, step.count + 1):
+                    walk(step.steps, f"{where}, repetition {repetition}: ")
+                    if visited > ENVELOPE_CHECK_STEPS:
+                        return
+
+    walk(script.steps, "")
+
+
+def inside_shape(where: str, delta: Sequence[float], coordinates: int) -> np.ndarray:
+    if len(delta) != coordinates:
+        raise SessionError(f"{where}: a move needs {coordinates} coordinates, got {len(delta)}")
+    return np.asarray(delta, float)
+
+
 def run_script(script: Script, out: str | Path, config: RigConfig, dry_run: bool, progress: ProgressCallback = no_progress) -> str:
     """Run a script into a new session; returns its final status."""
+    check_script_envelope(script, config.stage.axes)
     total = count_steps(script.steps)
     done = 0
 

@@ -28,7 +28,7 @@ from drivers.stage import NotHomedError, StageError
 from drivers.stage.base import Millimetres
 from rig.config import RigConfig
 from rig.hardware import Rig
-from rig.plan import Plan, PlanStep
+from rig.plan import Plan, PlanError, PlanStep, check_plan
 from rig.records import FrameRecord, SessionDirectory, SessionError, SessionRecord, index_gaps
 from rig.remedies import failure_reason
 from rig.storage import leftover_temporaries, write_png_atomic
@@ -94,6 +94,10 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
             f"{session.root}: the stage, camera or simulated world in the config differ from those the session started"
             " with; resume with the same config (it is saved in session.json)"
         )
+    try:  # the plan in session.json is checked again, as a new plan would be
+        check_plan(data.plan, config.stage.axes)
+    except PlanError as error:
+        raise SessionError(f"{session.session_json}: its plan cannot be run: {error}") from None
     if not session.frames_jsonl.exists():
         raise SessionError(f"{session.root} has no frames.jsonl: what was recorded is unknown, so resuming could overwrite it")
     records = session.frames()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -83,6 +84,17 @@ def check_limits(target_mm: np.ndarray, limits: Sequence[AxisLimits]) -> None:
             )
 
 
+def units_inside(target_mm: float, unit_mm: float, axis: AxisLimits) -> int:
+    """``target_mm`` in whole device units of ``unit_mm`` (microsteps, encoder counts, the
+    last decimal of a G-code word): the nearest, except that a target at a soft limit is
+    never rounded past it, so no byte sent ever names a position outside the limits."""
+    units = round(target_mm / unit_mm)
+    lowest, highest = math.ceil(axis.minimum_mm / unit_mm), math.floor(axis.maximum_mm / unit_mm)
+    if lowest <= highest:
+        units = min(max(units, lowest), highest)
+    return units
+
+
 def trapezoid_time_s(distance_mm: float, speed_mm_s: float, acceleration_mm_s2: float) -> float:
     """Duration of a rest-to-rest move under a trapezoidal (or triangular) velocity profile."""
     distance_mm = abs(distance_mm)
@@ -108,7 +120,7 @@ def straight_move_time_s(
     if length == 0:
         return 0.0
     share = np.abs(delta) / length
-    moving = share > 0
+    moving = share > 1e-9  # an axis with a billionth of the path never limits it (and v / u would overflow)
     speed = float(np.min(np.asarray(speeds_mm_s)[moving] / share[moving]))
     if feed_mm_s is not None:
         speed = min(speed, feed_mm_s)

@@ -26,7 +26,7 @@ import canopen
 import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
-from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s
+from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s, units_inside
 from drivers.stage.errors import DeviceAlarm, Disconnected, ReplyTimeout, StageError
 
 T = TypeVar("T")
@@ -266,7 +266,10 @@ class Cia402Stage(StageBase):
         )
 
     def _send_target(self, target_mm: np.ndarray) -> None:
-        self._sdo(self._start_moves, [round(t * a.counts_per_mm) for t, a in zip(target_mm, self.cia_axes, strict=True)])
+        self._sdo(
+            self._start_moves,
+            [units_inside(t, 1.0 / a.counts_per_mm, limits) for t, a, limits in zip(target_mm, self.cia_axes, self.limits, strict=True)],
+        )
 
     def _complete_move(self, target_mm: np.ndarray, timeout_s: float, settle: bool = True) -> np.ndarray:
         self._last_read_back = super()._complete_move(target_mm, timeout_s, settle)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.stage import grbl_codec as codec
-from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, straight_move_time_s
+from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, straight_move_time_s, units_inside
 from drivers.stage.errors import CommandRejected, DeviceAlarm, ReplyTimeout
 from drivers.stage.lines import open_line_link
 
@@ -239,7 +239,11 @@ class GrblStage(StageBase):
         )
 
     def _send_target(self, target_mm: np.ndarray) -> None:
-        self._command(codec.move_line(target_mm, "".join(self.axes), self.feed_mm_min))
+        words = [
+            units_inside(t, codec.WORD_RESOLUTION_MM, limits) * codec.WORD_RESOLUTION_MM
+            for t, limits in zip(target_mm, self.limits, strict=True)
+        ]
+        self._command(codec.move_line(words, "".join(self.axes), self.feed_mm_min))
 
     def _at_rest(self) -> bool:
         report = self._query_status()

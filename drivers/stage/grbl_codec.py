@@ -81,6 +81,10 @@ def alarm_text(code: int) -> str:
     return ALARM_CODES.get(code, "unknown alarm code")
 
 
+# A coordinate word carries four decimals (GRBL parses more, but reports three).
+WORD_RESOLUTION_MM = 1e-4
+
+
 def move_line(target_mm: Sequence[float] | np.ndarray, axes: str, feed_mm_min: float) -> bytes:
     """An absolute linear move: ``G90 G1 X.. Y.. Z.. F..`` (G90 in the same block, so a
     resent or misordered modal state can never turn it into a relative move)."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.stage import zaber_codec as codec
-from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s
+from drivers.stage.base import AxisLimits, StageBase, StageStatus, move_timeout_s, trapezoid_time_s, units_inside
 from drivers.stage.errors import CommandRejected, DeviceAlarm, ReplyTimeout
 from drivers.stage.lines import open_line_link
 
@@ -133,8 +133,8 @@ class ZaberStage(StageBase):
         )
 
     def _send_target(self, target_mm: np.ndarray) -> None:
-        for axis, target in zip(self.zaber_axes, target_mm, strict=True):
-            self._ask(axis, f"move abs {round(target / axis.microstep_mm)}")
+        for axis, target, limits in zip(self.zaber_axes, target_mm, self.limits, strict=True):
+            self._ask(axis, f"move abs {units_inside(target, axis.microstep_mm, limits)}")
 
     def _at_rest(self) -> bool:
         return not any(r.busy for r in self._poll())

@@ -23,7 +23,12 @@ MOMENTS = (
     "image-written",  # the PNG durable under its name, its record not yet appended
     "record-appended",  # the record durable, the next frame not yet started
     "session-json-rewrite",  # session.json's replacement written, not yet renamed into place
+    "marking-complete",  # every frame recorded, the rewrite that says "complete" not yet in place
 )
+# How many times a run reaches each moment at least (a frame-by-frame moment once a frame):
+# a kill is drawn at one of its first occurrences, so that it strikes.
+OCCURRENCES = {"start-up": 1, "session-json-rewrite": 1, "marking-complete": 1}
+FRAME_MOMENT_OCCURRENCES = 3
 
 
 def kill() -> None:
@@ -56,15 +61,15 @@ def main() -> None:
 
         setattr(owner, attribute, wrapped)
 
-    import drivers.stage.base
     import fakes.camera
     import rig.records
     import rig.session
     import rig.storage
+    from drivers.stage.grbl import GrblStage  # the built-in fake rig's driver
 
-    wrap(drivers.stage.base.StageBase, "home", before="start-up")
-    wrap(drivers.stage.base.StageBase, "move_to", before="between-frames")
-    wrap(drivers.stage.base.StageBase, "_send_target", after="during-move")
+    wrap(GrblStage, "home", before="start-up")
+    wrap(GrblStage, "move_to", before="between-frames")
+    wrap(GrblStage, "_send_target", after="during-move")
     wrap(fakes.camera.FakeCamera, "_render", before="during-grab")
     wrap(rig.session, "write_png_atomic", after="image-written")
     wrap(rig.records, "append_line_durably", after="record-appended")
@@ -76,7 +81,8 @@ def main() -> None:
         if name.endswith(".png"):
             count("image-half-written")
         elif name == "session.json":
-            count("session-json-rewrite")
+            with open(source, encoding="utf-8") as replacement:
+                count("marking-complete" if '"status": "complete"' in replacement.read() else "session-json-rewrite")
         replace(source, target, *args, **kwargs)
 
     rig.storage.os.replace = replace_counting  # type: ignore[assignment]

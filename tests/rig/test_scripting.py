@@ -60,15 +60,25 @@ def test_a_bad_script_is_one_line_naming_the_step(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
-def test_a_script_moving_outside_the_limits_fails_with_the_stage_stopped_and_frames_kept(tmp_path, small_rig_config):
+def test_a_script_moving_outside_the_limits_is_refused_before_anything_moves(tmp_path, small_rig_config):
     script = tmp_path / "far.toml"
     script.write_text(
         '[[steps]]\ntype = "home"\n[[steps]]\ntype = "move_to"\nposition_mm = [-10.0, -10.0, -10.0]\n'
-        '[[steps]]\ntype = "grab"\n[[steps]]\ntype = "move_by"\ndelta_mm = [50.0, 0.0, 0.0]\n'
+        '[[steps]]\ntype = "grab"\n[[steps]]\ntype = "repeat"\ncount = 3\n[[steps.steps]]\ntype = "move_by"\ndelta_mm = [4.0, 0.0, 0.0]\n'
     )
+    out = tmp_path / "far"
+    result = runner.invoke(app, ["run", str(script), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
+    assert result.exit_code == 1, result.output
+    assert "step 4 (repeat), repetition 3: step 1 (move_by): X=2.000 mm is outside the soft limits [-300, 0] mm" in result.output
+    assert not out.exists()  # refused before the session was created
+
+
+def test_a_move_only_known_at_run_time_fails_with_the_stage_stopped_and_frames_kept(tmp_path, small_rig_config):
+    script = tmp_path / "far.toml"  # after homing the position is the controller's to say
+    script.write_text('[[steps]]\ntype = "home"\n[[steps]]\ntype = "grab"\n[[steps]]\ntype = "move_by"\ndelta_mm = [50.0, 0.0, 0.0]\n')
     out = tmp_path / "far"
     result = runner.invoke(app, ["run", str(script), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 1 and "outside the soft limits" in result.output
     data = json.loads((out / "session.json").read_text())
-    assert data["status"] == "failed" and "LimitViolation" in data["reason"]
+    assert data["status"] == "failed" and "LimitViolation" in data["reason"] and "run the script again" in data["reason"]
     assert len(SessionDirectory(out).frames()) == 1
