@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
 from calib.selfcal.stage_geometry import StageGeometry
@@ -26,6 +26,10 @@ from calib.selfcal.stage_geometry import StageGeometry
 WORLD_SCHEMA_VERSION: Literal[1] = 1
 
 Vector3 = tuple[float, float, float]
+
+
+class WorldFileError(ValueError):
+    """A world file that cannot be read or is not a valid world, with the reason."""
 
 
 class _Model(BaseModel):
@@ -219,8 +223,16 @@ class World(_Model):
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> World:
-        """Read and validate a world file; pydantic's ValidationError names bad fields."""
-        return cls.model_validate_json(Path(path).read_text())
+        """Read and validate a world file; WorldFileError names the file and its first problem."""
+        path = Path(path)
+        try:
+            return cls.model_validate_json(path.read_bytes())
+        except OSError as error:
+            raise WorldFileError(f"{path} cannot be read ({error.strerror}); check the [fake] world path") from None
+        except ValidationError as error:
+            first = error.errors()[0]
+            where = ".".join(str(p) for p in first["loc"]) or "(top level)"
+            raise WorldFileError(f"{path} is not a valid world file ({where}: {first['msg']}); see docs/world-format.md") from None
 
 
 def default_world(seed: int = 0) -> World:

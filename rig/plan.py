@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from calib import DegenerateMotionError, observability
 from calib.selfcal.observability import DEFAULT_MIN_FIGURE
 from rig.config import AxisConfig, PlanDefaults
+from rig.reading import read_text
 from rig.storage import write_model_atomic
 
 PLAN_SCHEMA_VERSION = 1
@@ -111,10 +112,9 @@ def _padded(moves: list[list[float]]) -> np.ndarray:
 
 
 def load_plan(path: str | os.PathLike, axes: Sequence[AxisConfig]) -> Plan:
+    text = read_text(Path(path), PlanError)
     try:
-        plan = Plan.model_validate_json(Path(path).read_text())
-    except FileNotFoundError:
-        raise PlanError(f"{path}: not found; check the path") from None
+        plan = Plan.model_validate_json(text)
     except ValidationError as error:
         first = error.errors()[0]
         where = ".".join(str(p) for p in first["loc"])

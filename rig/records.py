@@ -20,15 +20,16 @@ import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
 from calib import PARAMETER_NAMES, SelfcalMethod, WandMethod
 from calib.compare import CameraModel
 from rig.devices.models import StageGeometryConfig
 from rig.plan import Plan
+from rig.reading import read_text
 from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_model_atomic
 from rig.version import __version__
 
@@ -36,7 +37,29 @@ SCHEMA_VERSION: Literal[1] = 1
 Status = Literal["running", "complete", "interrupted", "failed"]
 CALIBRATE_COMMAND = {"selfcal": "rig calibrate SESSION", "wand": "rig wand calibrate SESSION"}
 Matrix = list[list[float]]
+
+
+def _shaped(rows: int | None, columns: int | None) -> AfterValidator:
+    """A matrix of ``rows`` x ``columns`` (None: as many as it has rows, a square one)."""
+
+    def check(matrix: list[list[float]]) -> list[list[float]]:
+        wanted_rows = len(matrix) if rows is None else rows
+        wanted_columns = wanted_rows if columns is None else columns
+        if len(matrix) != wanted_rows or any(len(row) != wanted_columns for row in matrix):
+            raise ValueError(f"must be a {wanted_rows} x {wanted_columns} matrix, got rows of {[len(row) for row in matrix]}")
+        return matrix
+
+    return AfterValidator(check)
+
+
+Matrix3x3 = Annotated[Matrix, _shaped(3, 3)]
+SquareMatrix = Annotated[Matrix, _shaped(None, None)]
 RecordT = TypeVar("RecordT", bound="Record")
+
+
+# What json.loads raises for text that is not JSON it can hold: a syntax error, an integer
+# past Python's 4300-digit limit (a ValueError), nesting deeper than the interpreter's stack.
+NOT_JSON = (ValueError, RecursionError)
 
 
 class SessionError(Exception):
@@ -57,10 +80,9 @@ class Record(BaseModel):
     def load(cls: type[RecordT], path: str | os.PathLike[str]) -> RecordT:
         """Read and validate ``path``; SessionError names the file and the first problem."""
         path = Path(path)
+        text = read_text(path, SessionError)
         try:
-            return cls.model_validate_json(path.read_text())
-        except FileNotFoundError:
-            raise SessionError(f"{path} does not exist; check the path") from None
+            return cls.model_validate_json(text)
         except ValidationError as error:
             raise invalid_record(path, cls, error) from None
 
@@ -206,8 +228,8 @@ class SessionDirectory:
             hint = "its creation was cut short: start it again without --resume" if unfinished else "check the path"
             raise SessionError(f"{self.root} is not a session (no session.json); {hint}")
         try:
-            data = json.loads(self.session_json.read_text())
-        except json.JSONDecodeError as error:
+            data = json.loads(read_text(self.session_json, SessionError))
+        except NOT_JSON as error:
             raise SessionError(f"{self.session_json} is not valid JSON ({error})") from None
         if not isinstance(data, dict):
             raise SessionError(f"{self.session_json} is not a session record (a JSON object); the session is damaged")
@@ -248,7 +270,7 @@ class SessionDirectory:
         for position, (number, line) in enumerate(numbered):
             try:
                 lines.append((number, json.loads(line)))
-            except json.JSONDecodeError:
+            except NOT_JSON:
                 if position == len(numbered) - 1 and not text.endswith("\n"):
                     raise SessionError(
                         f"{self.frames_jsonl} ends in a torn record (line {number}, written when the rig stopped or lost"
@@ -267,7 +289,7 @@ class SessionDirectory:
         last = text.rsplit("\n", 1)[-1]
         try:
             json.loads(last)
-        except json.JSONDecodeError:
+        except NOT_JSON:
             return last
         return None
 
@@ -306,7 +328,7 @@ def opencv_coefficients(distortion: dict[str, float] | None) -> np.ndarray:
 class Estimate(Record):
     """A camera matrix and its five named intrinsics (paper 000, section 2.1), pixels."""
 
-    K: Matrix
+    K: Matrix3x3
     fu: float
     fv: float
     skew: float
@@ -325,7 +347,7 @@ class ZeroSkewModel(Estimate):
     constraint cost is ``rms_increase_px`` (its RMS less the free model's)."""
 
     std: dict[str, float]
-    covariance: Matrix
+    covariance: SquareMatrix
     distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2 (OpenCV's model)")
     rms_reprojection_px: float
     rms_increase_px: float
@@ -362,7 +384,7 @@ class ErrorBudgetRecord(Record):
     terms: dict[str, dict[str, float]]
     systematic: dict[str, float]
     total: dict[str, float]
-    total_covariance: Matrix
+    total_covariance: SquareMatrix
 
 
 class SelfcalResult(VersionedRecord, Estimate):
@@ -378,7 +400,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     image_size: tuple[int, int] = Field(description="(width, height), pixels")
     std: dict[str, float] | None
     parameter_names: list[str]
-    covariance: Matrix | None
+    covariance: SquareMatrix | None
     distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2 (OpenCV's model)")
     rms_reprojection_px: float | None
     frame_rms_px: dict[str, float]
@@ -390,7 +412,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     zero_skew: ZeroSkewModel | None = Field(None, description="the refit with skew 0 that exports use (refined only)")
     split: SplitCheck | None = Field(None, description="the split-halves check, when asked for (--split)")
     budget: ErrorBudgetRecord | None = Field(None, description="statistical and systematic 1-sigma (refined only)")
-    stage_to_camera: Matrix
+    stage_to_camera: Matrix3x3
     plan: Plan | None = None
     script: dict[str, Any] | None = None
 
@@ -421,15 +443,15 @@ class WandResult(VersionedRecord):
     method: WandMethod
     image_size: tuple[int, int] = Field(description="(width, height) of both cameras, pixels")
     bar_length_mm: float
-    K_left: Matrix
-    K_right: Matrix
+    K_left: Matrix3x3
+    K_right: Matrix3x3
     distortion_left: list[float] = Field(description="k1 k2")
     distortion_right: list[float] = Field(description="k1 k2")
-    R: Matrix
+    R: Matrix3x3
     T_mm: list[float]
     std: dict[str, float]
     parameter_names: list[str]
-    covariance: Matrix | None
+    covariance: SquareMatrix | None
     wand_score: float
     rms_reprojection_px: float | None
     frames: int

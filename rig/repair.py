@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rig.records import SessionDirectory
+from rig.records import NOT_JSON, SessionDirectory
 from rig.storage import leftover_temporaries, write_text_atomic
 
 
@@ -54,7 +54,7 @@ def _unrecorded_images(session: SessionDirectory, ignore_torn_tail: bool) -> lis
     for line in lines:
         try:
             record = json.loads(line)
-        except json.JSONDecodeError:
+        except NOT_JSON:
             continue
         if isinstance(record, dict):
             named.update(str(record[key]) for key in IMAGE_KEYS if key in record)

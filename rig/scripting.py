@@ -22,6 +22,7 @@ from drivers.stage import StageError
 from drivers.stage.base import Millimetres
 from rig.config import AxisConfig, RigConfig, tomllib
 from rig.hardware import open_rig
+from rig.reading import read_text
 from rig.records import FrameRecord, SessionError
 from rig.remedies import failure_reason
 from rig.session import FrameWriter, Interrupted, create_session, frame_record, session_logger, signals_raise_interrupted, stop_quietly
@@ -190,10 +191,9 @@ class Script(BaseModel):
 
 def load_script(path: str | Path) -> Script:
     path = Path(path)
+    text = read_text(path, SessionError)
     try:
-        return Script.model_validate(tomllib.loads(path.read_text()))
-    except FileNotFoundError:
-        raise SessionError(f"{path}: not found; check the path") from None
+        return Script.model_validate(tomllib.loads(text))
     except tomllib.TOMLDecodeError as error:
         raise SessionError(f"{path}: {error}; fix the TOML") from None
     except ValidationError as error:

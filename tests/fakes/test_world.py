@@ -3,7 +3,7 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from fakes.world import CheckerboardTexture, Plane, World, default_world
+from fakes.world import CheckerboardTexture, Plane, World, WorldFileError, default_world
 from rig.storage import write_model_atomic
 
 
@@ -19,17 +19,18 @@ def test_a_world_survives_a_round_trip_through_its_file(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["world.json"]
 
 
-def test_a_broken_world_file_names_the_field(tmp_path):
+def test_a_broken_world_file_names_the_file_and_its_first_bad_field(tmp_path):
     data = default_world().model_dump(mode="json")
     data["camera"]["fu"] = -3
-    data["planes"][0]["texture"]["kind"] = "marble"
     path = tmp_path / "world.json"
     path.write_text(json.dumps(data))
-    with pytest.raises(ValidationError) as raised:
+    with pytest.raises(WorldFileError, match=r"world.json is not a valid world file \(camera.fu: Input should be greater than 0\)"):
         World.load(path)
-    locations = {".".join(str(p) for p in error["loc"]) for error in raised.value.errors()}
-    assert "camera.fu" in locations
-    assert any(location.startswith("planes.0.texture") for location in locations)
+    data["camera"]["fu"] = 1000.0
+    data["planes"][0]["texture"]["kind"] = "marble"
+    path.write_text(json.dumps(data))
+    with pytest.raises(WorldFileError, match=r"\(planes.0.texture: Input tag 'marble'"):
+        World.load(path)
 
 
 def test_plane_names_must_be_unique():

@@ -14,3 +14,12 @@ def small_rig_config(tmp_path):
     config = tmp_path / "rig.toml"
     config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n')
     return config
+
+
+@pytest.fixture(scope="session")
+def noise_free_session(tmp_path_factory):
+    """(config, plan, complete session) of the noise-free world, shared by the crash-safety
+    and the parser fuzzing tests (a fixture, as acquiring it takes seconds)."""
+    from tests.rig.crash_sessions import plan_and_reference
+
+    return plan_and_reference(tmp_path_factory.mktemp("noise-free"))
