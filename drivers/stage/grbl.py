@@ -10,6 +10,7 @@ read-back is within tolerance of the target and the settle time has passed.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -77,13 +78,20 @@ class GrblStage(StageBase):
         self.settings = self._read_settings()
         if self._locked:
             self._forget_homing()
+            self._alarm = self._remembered_alarm()
+        else:
+            self._forget_alarm()  # unlocked since (by another program): the note is stale
         # Without homing configured ($22=0) there is no cycle to wait for: GRBL's position is
         # whatever it was switched on at, and moves are allowed as GRBL allows them.
         self.homed = not self.settings.homing or (not self._locked and self.homed_marker is not None and self.homed_marker.exists())
         if limits is None:
             limits = [AxisLimits(a, -float(t), 0.0) for a, t in zip(self.axes, self.settings.max_travel_mm, strict=True)]
         self.limits = list(limits)
-        self.warnings = ([self.found_moving] if self.found_moving else []) + self._limit_warnings()
+        self.warnings = (
+            ([self.found_moving] if self.found_moving else [])
+            + ([f"GRBL is still locked by an earlier {self._alarm}"] if self._alarm else [])
+            + self._limit_warnings()
+        )
         self.feed_mm_min = float(feed_mm_min or np.min(self.settings.max_rate_mm_min))
 
     def _hold_if_moving(self) -> str | None:
@@ -143,9 +151,36 @@ class GrblStage(StageBase):
             self._forget_homing()
             text += " The machine position is lost: check the axis, clear the alarm, then home."
         self._alarm = DeviceAlarm(code, text, "GRBL")
+        self._remember_alarm(code, text)
         if code in CRITICAL_ALARMS:
             self._critical = self._alarm
         return self._alarm
+
+    @property
+    def _alarm_marker(self) -> Path | None:
+        return self.homed_marker.with_suffix(".alarm") if self.homed_marker is not None else None
+
+    def _remember_alarm(self, code: int, text: str) -> None:
+        """Keep an alarm's cause beside the homed marker: the reset every connection begins
+        with keeps GRBL's lock but erases why it was locked."""
+        if self._alarm_marker is not None:
+            self._alarm_marker.parent.mkdir(parents=True, exist_ok=True)
+            self._alarm_marker.write_text(json.dumps({"code": code, "text": text, "at": time.strftime("%Y-%m-%dT%H:%M:%S")}))
+
+    def _remembered_alarm(self) -> DeviceAlarm | None:
+        """The alarm an earlier connection saw, when GRBL is still locked by it."""
+        if self._alarm_marker is None or not self._alarm_marker.exists():
+            return None
+        try:
+            saved = json.loads(self._alarm_marker.read_text())
+            return DeviceAlarm(int(saved["code"]), f"{saved['text']} (raised at {saved['at']}, before this command)", "GRBL")
+        except (ValueError, KeyError, TypeError, OSError):
+            return None  # a damaged note of an old alarm: GRBL's own lock still stands
+
+    def _forget_alarm(self) -> None:
+        self._alarm = None
+        if self._alarm_marker is not None:
+            self._alarm_marker.unlink(missing_ok=True)
 
     def _forget_homing(self) -> None:
         self.homed = False
@@ -217,7 +252,7 @@ class GrblStage(StageBase):
         search_s = 1.5 * float(np.max(self.settings.max_travel_mm)) / (self.settings.homing_seek_mm_min / 60.0)
         self._command(b"$H\n", timeout_s=move_timeout_s(2.0 * search_s, margin_s=2.0))
         self.homed = True
-        self._alarm = None
+        self._forget_alarm()
         if self.homed_marker is not None:
             self.homed_marker.parent.mkdir(parents=True, exist_ok=True)
             self.homed_marker.write_text(f"homed at {time.strftime('%Y-%m-%dT%H:%M:%S')}\n")
@@ -226,7 +261,7 @@ class GrblStage(StageBase):
         """``$X``: the explicit unlock, for a user who has checked the machine. It leaves the
         stage not homed: the position it reports is not trusted until ``$H``."""
         self._command(b"$X\n")
-        self._alarm = None
+        self._forget_alarm()
         if self.settings.homing:
             self._forget_homing()
 

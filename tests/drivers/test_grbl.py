@@ -207,6 +207,25 @@ def test_homed_means_a_homing_cycle_finished_never_merely_unlocked(sim, tmp_path
         assert status.idle and not status.homed  # idle after an unlock, and still not homed
 
 
+def test_an_alarms_cause_outlives_the_command_that_saw_it_until_the_user_clears_it(sim, tmp_path):
+    marker = tmp_path / "state" / "grbl.homed"
+    with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as first:
+        first.home()
+        sim.inject("alarm_mid_move", code=1, at=0.3)
+        with pytest.raises(DeviceAlarm, match="alarm 1: Hard limit"):
+            first.move_to([-200.0, -10.0, -10.0])
+    for _ in range(2):  # each later command resets GRBL on connecting; the lock and its cause stay
+        with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as later:
+            status = later.status()
+            assert status.state == "Alarm" and not status.homed
+            assert status.alarm.startswith("GRBL alarm 1: Hard limit triggered") and "before this command" in status.alarm
+            assert later.warnings[0].startswith("GRBL is still locked by an earlier GRBL alarm 1")
+    with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as user:
+        user.clear_alarm()  # what 'rig stage unlock' does, when the user has checked the axis
+    with GrblStage(sim.port, reply_timeout_s=0.5, settle_s=0.0, homed_marker=marker) as after:
+        assert after.status().alarm is None and after.warnings == [] and not marker.with_suffix(".alarm").exists()
+
+
 def test_config_limits_beyond_the_controllers_own_are_warned_of_on_connect():
     from drivers.stage import AxisLimits
 
