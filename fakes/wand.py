@@ -203,12 +203,20 @@ class FakeWandCamera:
 
 
 def fake_wand_cameras(
-    frames: int, seed: int = 0, rig: StereoRig | None = None, spread_mm: tuple[float, float, float] = (350.0, 200.0, 400.0)
+    frames: int,
+    seed: int = 0,
+    rig: StereoRig | None = None,
+    spread_mm: tuple[float, float, float] = (350.0, 200.0, 400.0),
+    first_frame: int = 0,
 ) -> tuple[FakeWandCamera, FakeWandCamera]:
     """The left and right cameras of the simulated rig (``paper_rig()`` by default) watching
-    a wand waved through ``frames`` seeded poses."""
+    a wand waved through ``frames`` seeded poses, from pose ``first_frame`` on (a resumed
+    session: the earlier poses are rendered and dropped, so each frame keeps its noise)."""
     rig = rig or paper_rig()
-    feed = _WandFeed(rendered_wand_poses(rig, wand_trajectory(frames, seed=seed, spread_mm=spread_mm), WandImaging(seed=seed)))
+    poses = rendered_wand_poses(rig, wand_trajectory(frames, seed=seed, spread_mm=spread_mm), WandImaging(seed=seed))
+    for _ in range(first_frame):
+        next(poses, None)
+    feed = _WandFeed(poses)
     return FakeWandCamera(feed, "left"), FakeWandCamera(feed, "right")
 
 

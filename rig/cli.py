@@ -658,6 +658,9 @@ def wand_acquire(
     frames: int = typer.Option(300, min=20, help="Frame pairs to record."),
     seed: int = typer.Option(0, min=0, help="Seed of the simulated wand motion and noise."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Record the simulated stereo rig instead of the configured cameras."),
+    resume: bool = typer.Option(
+        False, "--resume", help="Continue an interrupted or failed wand session in --out (its own frames, seed, dry run)."
+    ),
     config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Record frame pairs of a waved wand: the [wand] cameras of the config, or the
@@ -665,19 +668,24 @@ def wand_acquire(
     from rig.wand import acquire_wand
 
     rig_config = _config(config)
-    if not dry_run and rig_config.wand is None:
+    if not dry_run and not resume and rig_config.wand is None:
         fail("no camera pair configured: add a [wand] section with left and right cameras (docs/config.md), or use --dry-run")
     try:
         with _progress() as progress:
             task = progress.add_task("frame pairs", total=frames, group="")
 
             def report(done: int, total: int) -> None:
-                progress.update(task, completed=done)
+                progress.update(task, completed=done, total=total)
 
-            acquire_wand(out, rig_config, frames, dry_run=dry_run, seed=seed, on_frame=report)
+            session, status = acquire_wand(out, rig_config, frames, dry_run=dry_run, seed=seed, on_frame=report, resume=resume)
     except USER_ERRORS as error:
         fail(explain(error))
-    console.print(f"wand session complete: {frames} frame pairs in {out}")
+    kept = session.frame_count()
+    if status == "interrupted":
+        fail(f"interrupted; {kept} frame pairs kept in {out}; continue with 'rig wand acquire --resume --out {out}'", code=130)
+    if status == "failed":
+        fail(f"wand acquisition failed: {session.read().reason}; {kept} frame pairs are kept in {out}")
+    console.print(f"wand session complete: {kept} frame pairs in {out}")
 
 
 @wand_app.command("calibrate")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 
+from drivers.camera import CameraError
 from drivers.stage import (
     CommandRejected,
     DeviceAlarm,
@@ -31,6 +32,7 @@ _REMEDIES: list[tuple[type[BaseException], str]] = [
     (NotHomedError, "home the stage with 'rig stage home'"),
     (LimitViolation, "check the plan against the config's soft limits"),
     (CommandRejected, "check that the controller's settings match the config"),
+    (CameraError, "check the camera's cable and power, and that no other program holds it"),
 ]
 
 

@@ -60,6 +60,13 @@ class _NoSdoFallbackWarnings(logging.Filter):
 logging.getLogger("canopen.profiles.p402").addFilter(_NoSdoFallbackWarnings())
 
 
+def fault_alarm(node_id: int, code: int) -> DeviceAlarm:
+    """A drive's fault by its error code (0x603F, or the EMCY that announced it), described the
+    same way whichever was read first."""
+    description = canopen.emcy.EmcyError(code, 0, b"", 0).get_desc() or "drive fault"
+    return DeviceAlarm(f"0x{code:04X}", f"{description} (drive fault)", f"CiA 402 node {node_id}")
+
+
 @dataclass(frozen=True)
 class Cia402Axis:
     """One stage axis on one drive: node id, counts per mm, soft limits (mm), the profile
@@ -154,7 +161,7 @@ class Cia402Stage(StageBase):
             emcy = dict(self._emcy)
             beats = dict(self._heartbeat)
         for node_id, error in emcy.items():
-            raise DeviceAlarm(f"0x{error.code:04X}", error.get_desc() or "drive fault", f"CiA 402 node {node_id}")
+            raise fault_alarm(node_id, error.code)
         if self.heartbeat_ms:
             limit = 4 * self.heartbeat_ms / 1000.0 + 0.05
             for axis in self.cia_axes:
@@ -299,7 +306,7 @@ class Cia402Stage(StageBase):
         for axis, word in zip(self.cia_axes, words, strict=True):
             if word & SW_FAULT:
                 code = self._sdo(lambda n=self.nodes[axis.name]: n.sdo[0x603F].raw)
-                raise DeviceAlarm(f"0x{code:04X}", "drive fault", f"CiA 402 node {axis.node_id}")
+                raise fault_alarm(axis.node_id, code)
         return all(word & SW_TARGET_REACHED for word in words)
 
     def stop(self) -> None:

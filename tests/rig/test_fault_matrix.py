@@ -194,7 +194,9 @@ def table() -> str:
         outcome = OUTCOMES[case]
         options = ", ".join(f"{k}={v}" for k, v in fault.options.items())
         when = "before homing" if fault.at_start else f"after frame {FRAMES_BEFORE_THE_FAULT}"
-        motion = "at rest" if outcome.at_rest else "unknown (link lost)" if fault.link_lost else "MOVING"
+        # Where the link is lost the simulator may or may not have finished its move by now:
+        # the page says what the session can know.
+        motion = "unknown (link lost)" if fault.link_lost else "at rest" if outcome.at_rest else "MOVING"
         reason = outcome.reason.replace("|", "\\|") or "(none)"
         lines.append(
             f"| {fault.driver} | `{fault.name}`{f' ({options})' if options else ''}, {when} | {outcome.status} | {outcome.frames_kept} | {motion} | {reason} |"

@@ -127,3 +127,31 @@ def test_a_wand_session_that_lies_is_refused_before_calibrating(tmp_path):
     (out / "frames.jsonl").write_text("\n".join([lines[0], *lines]) + "\n")
     result = runner.invoke(app, ["wand", "calibrate", str(out)])
     assert result.exit_code == 1 and "once each in order (duplicated: [0])" in result.output, result.output
+
+
+def test_an_interrupted_wand_session_resumes_to_the_pairs_an_uninterrupted_one_records(tmp_path):
+    import os
+    import signal
+
+    from rig.config import RigConfig
+    from rig.records import SessionDirectory
+    from rig.wand import acquire_wand
+
+    whole = tmp_path / "whole"
+    assert runner.invoke(app, ["wand", "acquire", "--out", str(whole), "--frames", "24", "--seed", "3", "--dry-run"]).exit_code == 0
+
+    def ctrl_c_after_ten(done, total):
+        if done == 10:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    cut = tmp_path / "cut"
+    _, status = acquire_wand(cut, RigConfig(), 24, dry_run=True, seed=3, on_frame=ctrl_c_after_ten)
+    assert status == "interrupted" and SessionDirectory(cut).read().reason == "SIGINT received; resume with --resume"
+    # The next pair half-written when it stopped (its left image, no record) is taken again.
+    (cut / "images" / "left_00010.png").write_bytes((cut / "images" / "left_00009.png").read_bytes())
+    result = runner.invoke(app, ["wand", "acquire", "--out", str(cut), "--resume"])  # its own frames, seed and dry run
+    assert result.exit_code == 0 and "wand session complete: 24 frame pairs" in result.output, result.output
+    pairs = lambda out: [(r.index, r.left_sha256, r.right_sha256) for r in SessionDirectory(out).wand_frames()]  # noqa: E731
+    assert pairs(cut) == pairs(whole)
+    result = runner.invoke(app, ["wand", "acquire", "--out", str(cut), "--resume"])
+    assert result.exit_code == 1 and "is complete; only an interrupted or failed session can be resumed" in result.output
