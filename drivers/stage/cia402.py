@@ -38,6 +38,8 @@ CW_HALT = 0x0100
 SW_FAULT = 0x0008
 SW_TARGET_REACHED = 0x0400
 SW_SETPOINT_ACK = 0x1000
+SW_STATE_MASK = 0x006F
+SW_OPERATION_ENABLED = 0x0027
 PROFILE_POSITION_MODE = 1
 NOTIFIER_CYCLE_S = 0.1
 HOMING_MODE = 6
@@ -141,6 +143,10 @@ class Cia402Stage(StageBase):
                 node.emcy.add_callback(functools.partial(self._on_emcy, axis.node_id))
                 node.nmt.add_heartbeat_callback(functools.partial(self._on_heartbeat, axis.node_id))
                 self.nodes[axis.name] = node
+        # A drive found moving (a killed command's last move) is halted before anything of
+        # its motion profile is rewritten.
+        self.found_moving = self._sdo(self._halt_if_moving)
+        self.warnings = [self.found_moving] if self.found_moving else []
         self._sdo(self._configure)
         self.homed = False
 
@@ -183,6 +189,25 @@ class Cia402Stage(StageBase):
             ) from error
         except canopen.SdoAbortedError as error:
             raise StageError(f"CiA 402: the drive refused an object access ({error})") from error
+
+    def _halt_if_moving(self) -> str | None:
+        """Halt every drive that is moving as this connection opens; what was found, or None."""
+        moving = []
+        for axis in self.cia_axes:
+            node = self.nodes[axis.name]
+            word = node.sdo[0x6041].raw
+            enabled = word & SW_STATE_MASK == SW_OPERATION_ENABLED
+            if enabled and not word & SW_TARGET_REACHED and node.sdo[0x6061].raw in (PROFILE_POSITION_MODE, HOMING_MODE):
+                moving.append(axis)
+        if not moving:
+            return None
+        where = [round(self.nodes[a.name].sdo[0x6064].raw / a.counts_per_mm, 4) for a in moving]
+        for axis in moving:
+            self.nodes[axis.name].sdo[0x6040].raw = CW_ENABLE | CW_HALT
+            self._controlword[axis.node_id] = CW_ENABLE | CW_HALT
+        self._wait_halted()
+        nodes = ", ".join(str(a.node_id) for a in moving)
+        return f"CiA 402: node {nodes} was moving (at {where} mm) when this command connected; it was halted"
 
     def _configure(self) -> None:
         for axis in self.cia_axes:
@@ -321,6 +346,9 @@ class Cia402Stage(StageBase):
 
         self._last_read_back = None
         self._sdo(halt)
+        self._wait_halted()
+
+    def _wait_halted(self) -> None:
         slowest = max(a.speed_mm_s / a.acceleration_mm_s2 for a in self.cia_axes)
         timeout_s = move_timeout_s(slowest, margin_s=0.5)
         deadline = time.monotonic() + timeout_s

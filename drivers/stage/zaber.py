@@ -57,11 +57,26 @@ class ZaberStage(StageBase):
         self.reply_timeout_s, self.poll_interval_s = reply_timeout_s, poll_interval_s
         self._link = open_line_link(url, baudrate, reply_timeout_s, "Zaber")
         self._pending_alert: DeviceAlarm | None = None
+        self.found_moving = self._stop_if_moving()
+        self.warnings = [self.found_moving] if self.found_moving else []
         if alerts:
             # Devices then push "!" alerts when motion ends or a fault strikes; a fault seen in
             # one is raised by the next exchange, after its own reply has been read.
             for axis in self.zaber_axes:
                 self._ask(axis, "set comm.alert 1", check_flags=False)
+
+    def _stop_if_moving(self) -> str | None:
+        """Stop a stage that is moving when this connection opens (a killed command's last
+        move); what was found, in words, or None (at rest, or not answering yet)."""
+        try:
+            replies = [self._ask(axis, "get pos", check_flags=False) for axis in self.zaber_axes]
+        except ReplyTimeout:
+            return None
+        if not any(r.busy for r in replies):
+            return None
+        where = [round(self._millimetres(r, a), 4) for r, a in zip(replies, self.zaber_axes, strict=True)]
+        self.stop()
+        return f"Zaber: the stage was moving (at {where} mm) when this command connected; it was stopped with a controlled deceleration"
 
     def _ask(self, axis: ZaberAxis, text: str, check_flags: bool = True) -> codec.Reply:
         """Send one command to one axis and return its reply (alerts and info skipped)."""

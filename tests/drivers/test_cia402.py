@@ -119,3 +119,20 @@ def test_an_unanswered_sdo_is_a_timeout_and_slow_replies_are_tolerated(stage, si
     with pytest.raises(ReplyTimeout, match="did not answer an SDO request"):
         stage.position()
     assert time.monotonic() - started < 1.0
+
+
+def test_connecting_to_a_moving_drive_halts_it_before_rewriting_its_profile(channel):
+    bus = {"interface": "virtual", "channel": channel}
+    with Cia402Simulator(channel, heartbeat_ms=20) as sim:
+        first = Cia402Stage(bus, axes(speed_mm_s=20.0), heartbeat_ms=20, settle_s=0.0)
+        first.home()
+        first.move_to([100.0, 0.0, 0.0], wait=False)
+        deadline = time.monotonic() + 5.0
+        while first.position()[0] < 1.0:  # under way
+            assert time.monotonic() < deadline, "the move never started"
+        first.close()
+        with Cia402Stage(bus, axes(speed_mm_s=20.0), heartbeat_ms=20, settle_s=0.0) as second:
+            assert second.found_moving.startswith("CiA 402: node 1 was moving (at [") and second.found_moving.endswith("it was halted")
+            status = second.status()
+            assert status.idle and 1.0 < status.position_mm[0] < 100.0
+            assert all(axis.move is None for axis in sim.axes.values())

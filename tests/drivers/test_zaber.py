@@ -158,3 +158,22 @@ def test_a_reply_without_the_data_it_should_carry_is_malformed_not_an_index_erro
                 parsed.integer("a position")
 
     any_line()
+
+
+def test_connecting_to_a_moving_stage_stops_it_and_says_so():
+    with ZaberSimulator() as sim:
+        sim.axes[(1, 1)].speed = 100_000.0  # 10 mm/s
+        first = ZaberStage(sim.port, axes(speed_mm_s=10.0), settle_s=0.0, reply_timeout_s=0.5)
+        first.home()
+        first.move_to([150.0, 0.0, 0.0], wait=False)
+        deadline = time.monotonic() + 5.0
+        while first.position()[0] < 1.0:  # under way
+            assert time.monotonic() < deadline, "the move never started"
+        first.close()  # the command that started the move is gone; the stage still moves
+        with ZaberStage(sim.port, axes(speed_mm_s=10.0), settle_s=0.0, reply_timeout_s=0.5) as second:
+            assert second.found_moving.startswith("Zaber: the stage was moving (at [") and "it was stopped" in second.found_moving
+            assert second.warnings == [second.found_moving]
+            status = second.status()
+            assert status.idle and 1.0 < status.position_mm[0] < 150.0
+        with ZaberStage(sim.port, axes(), settle_s=0.0, reply_timeout_s=0.5) as third:
+            assert third.found_moving is None and third.warnings == []
