@@ -19,6 +19,7 @@ import fcntl
 import json
 import os
 from collections.abc import Iterator
+from collections.abc import Set as AbstractSet
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
@@ -158,6 +159,30 @@ def index_gaps(indices: list[int]) -> tuple[list[int], list[int]] | None:
         return None
     duplicated = sorted({i for i in indices if indices.count(i) > 1})
     return duplicated, sorted(set(range(max(indices, default=-1) + 1)) - set(indices))
+
+
+def require_each_index_once(session: SessionDirectory, indices: list[int], unit: str, remedy: str) -> None:
+    """SessionError, naming what is duplicated and missing, unless frames.jsonl records the
+    ``unit`` (frames, frame pairs) 0 to N-1 once each in order; ``remedy`` says what to do."""
+    gaps = index_gaps(indices)
+    if gaps is not None:
+        duplicated, missing = gaps
+        raise SessionError(
+            f"{session.root}: frames.jsonl does not record {unit} 0 to {len(indices) - 1} once each in order"
+            f" (duplicated: {duplicated or 'none'}, missing: {missing or 'none'}); {remedy}"
+        )
+
+
+def require_no_unnamed_images(session: SessionDirectory, named: set[str], in_flight: AbstractSet[str] = frozenset()) -> None:
+    """SessionError when images/ holds a PNG outside ``named`` (session-relative paths) other
+    than those ``in_flight`` (the next frame's, which a kill between image and record leaves):
+    a resume would write over what no record accounts for."""
+    stray = sorted(str(p.relative_to(session.root)) for p in session.images.glob("*.png") if str(p.relative_to(session.root)) not in named)
+    if set(stray) - in_flight:
+        raise SessionError(
+            f"{session.root}: images/ holds {len(stray)} image(s) no record names ({', '.join(stray[:3])}"
+            f"{', ...' if len(stray) > 3 else ''}); resuming would write over them"
+        )
 
 
 class SessionDirectory:

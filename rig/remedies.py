@@ -4,34 +4,26 @@ from __future__ import annotations
 
 import errno
 
+from drivers import stage
 from drivers.camera import CameraError
-from drivers.stage import (
-    CommandRejected,
-    DeviceAlarm,
-    Disconnected,
-    LimitViolation,
-    MalformedReply,
-    MotionIncomplete,
-    MoveTimeout,
-    NotHomedError,
-    PortInUse,
-    ReplyTimeout,
-)
 
 RESUME = "then resume with --resume"
 
 # The first class an error is an instance of decides; subclasses come before their bases.
 _REMEDIES: list[tuple[type[BaseException], str]] = [
-    (PortInUse, "close the other program that holds the controller's port"),
-    (Disconnected, "check the cable and the controller's power, and that 'rig stage position' answers"),
-    (MoveTimeout, "check the axis for a stall or an obstruction, and the config's speeds against the controller's"),
-    (ReplyTimeout, "check the cable, the controller's power and the config's port (and baud rate), and that 'rig stage position' answers"),
-    (DeviceAlarm, "check the stage for what raised the alarm, clear it with 'rig stage unlock' and home with 'rig stage home'"),
-    (MalformedReply, "check the cable, its shielding and the baud rate (a corrupted reply arrived)"),
-    (MotionIncomplete, "check the axis for a stall, an obstruction or a slipping coupling (and [stage] tolerance_mm)"),
-    (NotHomedError, "home the stage with 'rig stage home'"),
-    (LimitViolation, "check the plan against the config's soft limits"),
-    (CommandRejected, "check that the controller's settings match the config"),
+    (stage.PortInUse, "close the other program that holds the controller's port"),
+    (stage.Disconnected, "check the cable and the controller's power, and that 'rig stage position' answers"),
+    (stage.MoveTimeout, "check the axis for a stall or an obstruction, and the config's speeds against the controller's"),
+    (
+        stage.ReplyTimeout,
+        "check the cable, the controller's power and the config's port (and baud rate), and that 'rig stage position' answers",
+    ),
+    (stage.DeviceAlarm, "check the stage for what raised the alarm, clear it with 'rig stage unlock' and home with 'rig stage home'"),
+    (stage.MalformedReply, "check the cable, its shielding and the baud rate (a corrupted reply arrived)"),
+    (stage.MotionIncomplete, "check the axis for a stall, an obstruction or a slipping coupling (and [stage] tolerance_mm)"),
+    (stage.NotHomedError, "home the stage with 'rig stage home'"),
+    (stage.LimitViolation, "check the plan against the config's soft limits"),
+    (stage.CommandRejected, "check that the controller's settings match the config"),
     (CameraError, "check the camera's cable and power, and that no other program holds it"),
 ]
 

@@ -29,7 +29,7 @@ from drivers.stage.base import Millimetres
 from rig.config import RigConfig
 from rig.hardware import Rig
 from rig.plan import Plan, PlanError, PlanStep, check_plan
-from rig.records import FrameRecord, SessionDirectory, SessionError, SessionRecord, index_gaps
+from rig.records import FrameRecord, SessionDirectory, SessionError, SessionRecord, require_each_index_once, require_no_unnamed_images
 from rig.remedies import failure_reason
 from rig.storage import leftover_temporaries, write_png_atomic
 
@@ -101,33 +101,20 @@ def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirecto
     if not session.frames_jsonl.exists():
         raise SessionError(f"{session.root} has no frames.jsonl: what was recorded is unknown, so resuming could overwrite it")
     records = session.frames()
-    gaps = index_gaps([r.index for r in records])
-    if gaps is not None:
-        duplicated, missing = gaps
-        raise SessionError(
-            f"{session.root}: frames.jsonl does not record frames 0 to {len(records) - 1} once each in order"
-            f" (duplicated: {duplicated or 'none'}, missing: {missing or 'none'}); the session cannot be continued safely,"
-            " calibrate what it has or start a new one"
-        )
-    named = {str(Path(r.image)) for r in records}
-    stray = sorted(
-        str(path.relative_to(session.root)) for path in session.images.glob("*.png") if str(path.relative_to(session.root)) not in named
+    require_each_index_once(
+        session, [r.index for r in records], "frames", "the session cannot be continued safely, calibrate what it has or start a new one"
     )
     # The writer makes a frame's image durable, then appends its record: a process killed
     # between the two leaves exactly the next frame's image without a record. That frame was
     # never recorded, so it is taken again; any other unnamed image is not ours to replace.
-    in_flight = [image_name(len(records))]
-    if stray and stray != in_flight:
-        raise SessionError(
-            f"{session.root}: images/ holds {len(stray)} image(s) no record names ({', '.join(stray[:3])}"
-            f"{', ...' if len(stray) > 3 else ''}); resuming would write over them"
-        )
+    in_flight = session.root / image_name(len(records))
+    require_no_unnamed_images(session, {str(Path(r.image)) for r in records}, in_flight={image_name(len(records))})
     for record in records:
         session.verify_image(record.image, record.sha256, f"frame {record.index}")
     for leftover in leftover_temporaries(session.root):
         leftover.unlink()
-    if stray == in_flight:
-        (session.root / in_flight[0]).unlink()
+    if in_flight.exists():
+        in_flight.unlink()
         log.warning(
             f"{session.root}: frame {len(records)}'s image was written but not its record (the acquisition stopped between"
             " the two); it is taken again"

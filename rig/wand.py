@@ -22,7 +22,15 @@ from fakes.wand import BAR_LENGTH_MM, fake_wand_cameras
 from rig.calibration import read_image
 from rig.config import RigConfig, WandConfig
 from rig.devices import CAMERA_KINDS
-from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord, WandResult, index_gaps
+from rig.records import (
+    SessionDirectory,
+    SessionError,
+    SessionRecord,
+    WandFrameRecord,
+    WandResult,
+    require_each_index_once,
+    require_no_unnamed_images,
+)
 from rig.remedies import failure_reason
 from rig.report import build_report, save_wand_observations
 from rig.session import RESUMABLE, Interrupted, signals_raise_interrupted
@@ -117,19 +125,9 @@ def open_wand_for_resume(session: SessionDirectory, dry_run: bool) -> tuple[Sess
     if dry_run and not data.dry_run:
         raise SessionError(f"{session.root} recorded the configured cameras; resume it without --dry-run")
     records = session.wand_frames()
-    gaps = index_gaps([r.index for r in records])
-    if gaps is not None:
-        duplicated, missing = gaps
-        raise SessionError(
-            f"{session.root}: frames.jsonl does not record frame pairs 0 to {len(records) - 1} once each in order"
-            f" (duplicated: {duplicated or 'none'}, missing: {missing or 'none'}); calibrate what it has or start a new one"
-        )
-    named = {name for r in records for name in (r.left_image, r.right_image)} | set(image_names(len(records)).values())
-    stray = sorted(str(p.relative_to(session.root)) for p in session.images.glob("*.png") if str(p.relative_to(session.root)) not in named)
-    if stray:
-        raise SessionError(
-            f"{session.root}: images/ holds {len(stray)} image(s) no record names ({', '.join(stray[:3])}); resuming would write over them"
-        )
+    require_each_index_once(session, [r.index for r in records], "frame pairs", "calibrate what it has or start a new one")
+    in_flight = set(image_names(len(records)).values())  # the pair being written when it stopped
+    require_no_unnamed_images(session, {name for r in records for name in (r.left_image, r.right_image)}, in_flight)
     for record in records:
         session.verify_image(record.left_image, record.left_sha256, f"left frame {record.index}")
         session.verify_image(record.right_image, record.right_sha256, f"right frame {record.index}")
@@ -172,13 +170,7 @@ def calibrate_wand_session(
     dropped: dict[str, int] = {}
     sizes: set[tuple[int, int]] = set()
     records = session.wand_frames()
-    gaps = index_gaps([r.index for r in records])
-    if gaps is not None:
-        duplicated, _ = gaps
-        raise SessionError(
-            f"{session.root}: frames.jsonl does not record frame pairs 0 to {len(records) - 1} once each in order"
-            f" (duplicated: {duplicated or 'none'}); the session is damaged"
-        )
+    require_each_index_once(session, [r.index for r in records], "frame pairs", "the session is damaged")
     for number, record in enumerate(records):
         progress("finding markers", number, len(records))
         for side, image_name, sha256 in (

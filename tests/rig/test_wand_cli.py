@@ -126,7 +126,9 @@ def test_a_wand_session_that_lies_is_refused_before_calibrating(tmp_path):
     lines = (out / "frames.jsonl").read_text().splitlines()
     (out / "frames.jsonl").write_text("\n".join([lines[0], *lines]) + "\n")
     result = runner.invoke(app, ["wand", "calibrate", str(out)])
-    assert result.exit_code == 1 and "once each in order (duplicated: [0])" in result.output, result.output
+    assert result.exit_code == 1 and "once each in order (duplicated: [0], missing: none); the session is damaged" in result.output, (
+        result.output
+    )
 
 
 def test_an_interrupted_wand_session_resumes_to_the_pairs_an_uninterrupted_one_records(tmp_path):
