@@ -228,6 +228,7 @@ class Cia402Simulator:
         with generic_eds() as eds:
             for node_id in node_ids:
                 node = canopen.LocalNode(node_id, str(eds))
+                node.set_data(0x1018, 4, (70000 + node_id).to_bytes(4, "little"), check_writable=False)  # its serial number
                 self.network.add_node(node)
                 self.axes[node_id] = _Axis(self, node, travel_counts)
                 node.nmt.state = "PRE-OPERATIONAL"

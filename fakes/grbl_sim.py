@@ -36,8 +36,10 @@ class GrblSimulator(PtyDevice):
         soft_limits: bool = True,
         instant: bool = False,
         listener: Callable[[np.ndarray], None] | None = None,
+        build_info: str = "",
     ) -> None:
         super().__init__()
+        self.build_info = build_info  # what $I= stores in a real controller (a machine's name, say)
         self.settings = {
             0: 10,
             1: 25,
@@ -221,7 +223,11 @@ class GrblSimulator(PtyDevice):
                 self._reply("[MSG:Caution: Unlocked]")
                 self.state, self.locked = "Idle", False
             self._reply("ok")
-        elif line in ("$G", "$#", "$I", "$N", "$C"):
+        elif line == "$I":
+            self._reply(f"[VER:1.1h.20190825:{self.build_info}]")
+            self._reply("[OPT:V,15,128]")
+            self._reply("ok")
+        elif line in ("$G", "$#", "$N", "$C"):
             self._reply("ok")
         else:
             self._reply("error:3")

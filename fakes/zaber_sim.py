@@ -58,6 +58,7 @@ class ZaberSimulator(PtyDevice):
         }
         self.lines: list[str] = []
         self.alerts = False
+        self.serial_base = 40000  # device N answers serial 40000 + N
         self._line = bytearray()
         self._faults: dict[str, dict] = {}
         self._garbage = random.Random(1)
@@ -157,6 +158,8 @@ class ZaberSimulator(PtyDevice):
             for key in keys:
                 self.axes[key].flags -= {"WL", "WS", "FS", "FE", "NI"}
             self._reply(address, axis, True, busy, flag, "0")
+        elif text == "get system.serial":
+            self._reply(address, 0, True, busy, self._flag(keys), str(self.serial_base + address))
         elif text in ("get maxspeed", "get accel", "get limit.max"):
             first = self.axes[keys[0]]
             setting = {

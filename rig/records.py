@@ -119,6 +119,9 @@ class SessionRecord(VersionedRecord):
     frames_planned: int | None = None
     bar_length_mm: float | None = Field(None, gt=0, allow_inf_nan=False, description="wand sessions: |AC| of the wand")
     seed: int | None = Field(None, description="wand sessions: the simulated rig's seed")
+    stage_identity: str | None = Field(
+        None, description="what the stage controller says it is (version, serial numbers); a resume must find the same"
+    )
     status: Status = "running"
     reason: str | None = None
 

@@ -58,6 +58,7 @@ class Session:
         self.log = session_logger(self.directory)
         try:
             self.rig = self._stack.enter_context(open_rig(self.config, dry_run=self.dry_run))
+            self.directory.update(stage_identity=self.rig.stage.identity())
             self._stack.enter_context(signals_raise_interrupted())
         except BaseException:
             self._stack.close()

@@ -232,6 +232,7 @@ def acquire(
     try:
         with signals_raise_interrupted():
             try:
+                check_stage_identity(session, rig)
                 status = rig.stage.status()
                 if rig.simulator is not None and not status.homed:
                     # A dry run's simulator starts in GRBL's boot lock, as hardware does; the
@@ -278,6 +279,20 @@ def acquire(
     session.update(status="complete", reason=None)
     log.info("complete: %d frames", len(steps))
     return "complete"
+
+
+def check_stage_identity(session: SessionDirectory, rig: Rig) -> None:
+    """Record what the stage controller says it is when a session starts; on a resume,
+    refuse a different one (a swapped controller), whatever port it is plugged into now."""
+    identity = rig.stage.identity()
+    recorded = session.read().stage_identity
+    if recorded is None:
+        session.update(stage_identity=identity)
+    elif recorded != identity:
+        raise SessionError(
+            f"the stage controller connected is {identity!r}, the session started with {recorded!r}; connect that"
+            " controller (on any port) and resume, or start a new session"
+        )
 
 
 def stop_quietly(rig: Rig, log: logging.Logger, failure: BaseException | None) -> str:

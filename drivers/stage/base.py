@@ -154,6 +154,8 @@ class Stage(Protocol):
     byte of a move is sent; a move is done when the device is at rest, its read-back is within
     ``tolerance_mm`` of the target, and ``settle_s`` has passed; every axis arrives from
     ``approach``'s side. ``clear_alarm`` is only ever called on a user's explicit request.
+    ``identity`` is what the controller says it is (version, serial numbers), whatever port
+    it is on.
     """
 
     axes: tuple[str, ...]
@@ -178,6 +180,8 @@ class Stage(Protocol):
 
     def clear_alarm(self) -> None: ...
 
+    def identity(self) -> str: ...
+
     def close(self) -> None: ...
 
     def __enter__(self) -> Stage: ...
@@ -193,7 +197,7 @@ class StageBase(ABC):
     A driver sets ``device``, ``axes``, ``limits``, ``tolerance_mm``, ``settle_s`` and
     ``poll_interval_s`` and fills the hooks: ``_move_reference`` (homed, start position),
     ``_move_time_s``, ``_send_target``, ``_at_rest`` (raising the device's alarm), and the
-    public ``home``, ``position``, ``status``, ``stop``, ``clear_alarm``, ``close``.
+    public ``home``, ``position``, ``status``, ``stop``, ``clear_alarm``, ``identity``, ``close``.
     """
 
     device: str
@@ -239,6 +243,9 @@ class StageBase(ABC):
 
     @abstractmethod
     def clear_alarm(self) -> None: ...
+
+    @abstractmethod
+    def identity(self) -> str: ...
 
     @abstractmethod
     def close(self) -> None: ...

@@ -254,6 +254,18 @@ class Cia402Stage(StageBase):
             alarm="fault on " + ", ".join(faults) if faults else None,
         )
 
+    def identity(self) -> str:
+        """Vendor and serial number of every drive (identity object 0x1018)."""
+
+        def read() -> str:
+            drives = []
+            for axis in self.cia_axes:
+                identity = self.nodes[axis.name].sdo[0x1018]
+                drives.append(f"node {axis.node_id} vendor 0x{identity[1].raw:08X} serial {identity[4].raw}")
+            return ", ".join(drives)
+
+        return f"CiA 402 {self._sdo(read)}"
+
     def position(self) -> np.ndarray:
         self._check_bus()
         return self._sdo(lambda: np.array([self.nodes[a.name].sdo[0x6064].raw / a.counts_per_mm for a in self.cia_axes]))

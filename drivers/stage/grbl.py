@@ -244,6 +244,12 @@ class GrblStage(StageBase):
     def position(self) -> np.ndarray:
         return self.status().position_mm
 
+    def identity(self) -> str:
+        """GRBL's version and build info (``$I``; ``$I=name`` stores a machine's name there):
+        GRBL has no serial number, so this is what tells one controller from another."""
+        lines = [line for line in self._command(b"$I\n") if line.startswith("[VER:")]
+        return f"GRBL {lines[0][1:-1]}" if lines else "GRBL (no version reported)"
+
     def home(self) -> None:
         """``$H``; its ``ok`` arrives when the cycle ends. A failed homing raises the alarm
         and stays locked: unlocking is the caller's explicit ``clear_alarm()``."""

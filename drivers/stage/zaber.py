@@ -119,6 +119,11 @@ class ZaberStage(StageBase):
             alarm="; ".join(alarms) or None,
         )
 
+    def identity(self) -> str:
+        """The serial number of every device in the chain (``get system.serial``)."""
+        serials = {a.device: self._ask(a, "get system.serial", check_flags=False).data for a in self.zaber_axes}
+        return "Zaber " + ", ".join(f"device {device} serial {serial}" for device, serial in sorted(serials.items()))
+
     def position(self) -> np.ndarray:
         return np.array([self._millimetres(r, a) for r, a in zip(self._poll(), self.zaber_axes, strict=True)])
 

@@ -259,6 +259,43 @@ def test_acquire_never_homes_a_real_stage_by_itself(tmp_path, small_rig_config, 
             assert acquire(resumed, resumed_plan, rig, records) == "complete"  # homed in an earlier command: trusted
 
 
+def test_a_resume_finds_the_controller_by_what_it_is_not_by_the_port_it_is_on(tmp_path, small_rig_config, monkeypatch):
+    from fakes.grbl_sim import GrblSimulator
+    from rig.devices.grbl import GrblStageConfig
+
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
+    fast = dict(max_rate_mm_min=(60000.0,) * 3, acceleration_mm_s2=(20000.0,) * 3)
+
+    def on(simulator):
+        config = load_config(small_rig_config)
+        return config.model_copy(update={"stage": GrblStageConfig(driver="grbl", port=simulator.port, settle_s=0.0)})
+
+    plan = load_plan(plan_file(tmp_path, small_rig_config), load_config(small_rig_config).stage.axes)
+    with GrblSimulator(build_info="rig-A", **fast) as first:
+        session = create_session(tmp_path / "session", on(first), plan, dry_run=False)
+        with open_rig(on(first)) as rig:
+            rig.stage.home()
+
+            def unplugged(done, total, step):
+                if done == 3:
+                    first.inject("disconnect_mid_move", at=0.2)
+
+            assert acquire(session, plan, rig, [], unplugged) == "failed"
+    assert session.read().stage_identity == "GRBL VER:1.1h.20190825:rig-A"
+    with GrblSimulator(build_info="rig-B", **fast) as other:  # another controller
+        with open_rig(on(other)) as rig:
+            rig.stage.home()
+            assert acquire(*open_for_resume(session.root, on(other))[:2], rig, session.frames()) == "failed"
+        reason = session.read().reason
+        assert "the stage controller connected is 'GRBL VER:1.1h.20190825:rig-B', the session started with" in reason
+        assert not [line for line in other.lines if line.startswith("G90")]  # nothing moved
+    # The same controller again, on whatever pty it gets.
+    with GrblSimulator(build_info="rig-A", **fast) as replugged, open_rig(on(replugged)) as rig:
+        rig.stage.home()
+        resumed, resumed_plan, records = open_for_resume(session.root, on(replugged))
+        assert acquire(resumed, resumed_plan, rig, records) == "complete"
+
+
 def test_the_hardware_digest_names_the_devices_not_where_they_are_plugged_in():
     from rig.config import RigConfig
     from rig.devices.grbl import GrblStageConfig
