@@ -32,7 +32,7 @@ camera_parameters = st.tuples(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(camera_parameters, st.integers(0, 2**31), st.sampled_from([2, 3]), st.integers(5, 12))
 def test_noise_free_recovery_of_all_five_intrinsics(parameters, seed, group_size, group_count):
     f, aspect, skew, u0, v0 = parameters

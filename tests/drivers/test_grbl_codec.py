@@ -42,7 +42,7 @@ def test_lines_that_are_not_status_reports_are_refused_and_broken_reports_are_ma
     assert codec.parse_code("error:٣", "error") is None and codec.parse_code("error:" + "9" * 5000, "error") is None
 
 
-@settings(max_examples=3000, deadline=None)
+@settings(max_examples=3000, deadline=None, derandomize=True)
 @given(st.text(alphabet=st.sampled_from(list("<>|:,.-+0123456789eEinfaXYZMPosWCOIdleRunHold$=١ ")), max_size=60))
 def test_any_line_is_a_report_nothing_or_malformed_never_another_error(line):
     try:

@@ -148,7 +148,7 @@ def test_a_reply_without_the_data_it_should_carry_is_malformed_not_an_index_erro
     with pytest.raises(MalformedReply):
         codec.parse_reply("@01 1 OK IDLE -- ١٢").integer("a position")
 
-    @settings(max_examples=2000, deadline=None)
+    @settings(max_examples=2000, deadline=None, derandomize=True)
     @given(st.text(alphabet=st.sampled_from(list("@!01 29OKRJIDLEBUSY-WRFS.١")), max_size=40))
     def any_line(line):
         parsed = codec.parse_reply(line)
