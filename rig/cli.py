@@ -89,8 +89,18 @@ def _method(enum: type[MethodT], value: str) -> MethodT:
         fail(f"--{error}")
 
 
+def _print_version(asked: bool) -> None:
+    if asked:
+        from rig.version import __version__
+
+        console.print(f"activecal {__version__}", markup=False)
+        raise typer.Exit()
+
+
 @app.callback()
-def main() -> None:
+def main(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True, help="Print the version and exit."),
+) -> None:
     """activecal: drive a camera-calibration rig and calibrate from it."""
 
 
@@ -420,9 +430,10 @@ def stage_home(config: Path | None = CONFIG_OPTION) -> None:
     console.print(f"homed at {np.round(position, 4).tolist()} mm")
 
 
-@stage_app.command("move")
+# Every GRBL target is negative: "-100" must read as a number, not as an unknown option.
+@stage_app.command("move", context_settings={"ignore_unknown_options": True})
 def stage_move(
-    position: list[float] = typer.Argument(..., help="Target, one value per axis (mm)."),
+    position: list[float] = typer.Argument(..., help="Target, one value per axis (mm), e.g. rig stage move -100 -100 -50."),
     relative: bool = typer.Option(False, "--relative", help="Move by POSITION instead of to it."),
     config: Path | None = CONFIG_OPTION,
 ) -> None:
@@ -553,10 +564,14 @@ def camera_snap(
     config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Grab one frame and save it losslessly."""
+    from rig.hardware import open_camera
     from rig.storage import write_png_atomic
 
-    frame = _with_stage(config, lambda rig: rig.camera.grab(), dry_run=dry_run)
+    _check_output_folder(out)
+    rig_config = _config(config)
     try:
+        with open_camera(rig_config, dry_run=dry_run) as camera:
+            frame = camera.grab()
         write_png_atomic(out, frame.image)
     except USER_ERRORS as error:
         fail(explain(error))

@@ -41,16 +41,33 @@ def simulated_world(config: RigConfig) -> World:
     return world
 
 
+def _camera_config(config: RigConfig, dry_run: bool) -> Any:
+    """A configured camera is used or fails: the fake stands in for it only on a dry run (and
+    then the config's own fake camera, with its simulated buffer, when it has one)."""
+    configured_fake = CAMERA_KINDS[config.camera.driver].simulated
+    return config.camera if not dry_run or configured_fake else FakeCameraConfig()
+
+
+@contextlib.contextmanager
+def open_camera(config: RigConfig, dry_run: bool = False) -> Iterator[Camera]:
+    """The camera of ``config`` alone (a camera command needs no stage): the fake camera
+    sees the simulated world from where its stage stands at rest."""
+    camera_config = _camera_config(config, dry_run)
+    camera_kind = CAMERA_KINDS[camera_config.driver]
+    camera = camera_kind.open(camera_config, simulated_world(config) if camera_kind.simulated else None)
+    try:
+        yield camera
+    finally:
+        camera.close()
+
+
 @contextlib.contextmanager
 def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
     """The stage and camera of ``config`` (simulated when its kinds are fakes or
     ``dry_run``), closed on exit."""
     stage_kind = STAGE_KINDS[config.stage.driver]
     simulated = dry_run or stage_kind.always_simulated
-    # A configured camera is used or fails: the fake stands in for it only on a dry run (and
-    # then the config's own fake camera, with its simulated buffer, when it has one).
-    configured_fake = CAMERA_KINDS[config.camera.driver].simulated
-    camera_config = config.camera if not dry_run or configured_fake else FakeCameraConfig()
+    camera_config = _camera_config(config, dry_run)
     camera_kind = CAMERA_KINDS[camera_config.driver]
     with contextlib.ExitStack() as stack:
         world = simulated_world(config) if simulated or camera_kind.simulated else None

@@ -124,6 +124,31 @@ def test_a_configured_camera_is_used_or_fails_never_silently_replaced_by_the_fak
     assert result.exit_code == 0 and (tmp_path / "snap.png").exists(), result.output  # asked for: the fake
 
 
+def test_a_camera_command_needs_no_stage(tmp_path):
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+
+    path = tmp_path / "rig.toml"  # a stage that is not there, and the fake camera
+    path.write_text('[stage]\ndriver = "grbl"\nport = "/dev/no-such-controller"\n\n[camera]\ndriver = "fake"\n')
+    result = CliRunner().invoke(app, ["camera", "snap", "--out", str(tmp_path / "snap.png"), "--config", str(path)])
+    assert result.exit_code == 0 and (tmp_path / "snap.png").exists(), result.output
+
+
+def test_negative_positions_are_numbers_and_the_version_is_printed():
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+    from rig.version import __version__
+
+    runner = CliRunner()
+    result = runner.invoke(app, ["stage", "move", "-100", "-100", "-100"])
+    # Parsed as a position: the fake rig's fresh simulator is simply not homed.
+    assert result.exit_code == 1 and "the stage is not homed" in result.output, result.output
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.output.strip() == f"activecal {__version__}"
+
+
 def test_ctrl_c_during_a_manual_move_stops_the_stage_and_exits_130(capsys):
     import os
     import signal
