@@ -155,13 +155,18 @@ def _progress() -> Progress:
     )
 
 
-def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool) -> str:
+def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool, resume_hint: str | None = None) -> str:
     from rig.hardware import open_rig
     from rig.session import Interrupted, acquire, create_session, open_for_resume, signals_raise_interrupted
 
     if not resume and plan is None:
         raise ValueError("a new acquisition needs a plan")
-    session = SessionDirectory(out) if resume else create_session(out, config, plan, dry_run)
+    if resume:
+        session = SessionDirectory(out)
+    elif resume_hint is None:
+        session = create_session(out, config, plan, dry_run)
+    else:
+        session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
     if resume:
         session.read()  # a clear "is not a session" before anything else
     with session.owned():
@@ -364,7 +369,9 @@ def demo(
     out = out or Path(tempfile.mkdtemp(prefix="rig-demo-"))
     try:
         plan = plan_selfcal(config.stage.axes, config.plan, groups=groups, seed=seed)
-        status = run_acquisition(config, plan, out, dry_run=True, resume=False)
+        status = run_acquisition(
+            config, plan, out, dry_run=True, resume=False, resume_hint=" (rig demo makes a new one when --out is omitted)"
+        )
         if status != "complete":
             _report_status(status, out)
         with _stages() as progress:

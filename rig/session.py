@@ -62,9 +62,15 @@ def hardware_digest(config: RigConfig) -> str:
 
 
 def create_session(
-    root: str | Path, config: RigConfig, plan: Plan | None, dry_run: bool, script: dict[str, Any] | None = None
+    root: str | Path,
+    config: RigConfig,
+    plan: Plan | None,
+    dry_run: bool,
+    script: dict[str, Any] | None = None,
+    resume_hint: str = ", or add --resume to continue it",
 ) -> SessionDirectory:
-    """A new session directory (refusing a non-empty one) for a plan or a script."""
+    """A new session directory (refusing a non-empty one) for a plan or a script;
+    ``resume_hint`` ends the refusal (only commands that can resume offer it)."""
     session = SessionDirectory(root)
     session.create(
         SessionRecord(
@@ -75,7 +81,7 @@ def create_session(
             script=script,
             frames_planned=len(plan.steps()) if plan else None,
         ),
-        resume_hint=", or add --resume to continue it",
+        resume_hint=resume_hint if plan is not None else "",
     )
     return session
 

@@ -1,0 +1,49 @@
+"""Every hint the CLI prints names an option that exists: globally (every --option in the
+rig package's strings is one some command has) and where a command cannot do what another
+can (rig demo and rig run have no --resume, so their refusals do not offer it)."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import typer.main
+from typer.testing import CliRunner
+
+from rig.cli import app
+
+RIG = Path(__file__).resolve().parents[2] / "rig"
+runner = CliRunner()
+
+
+def options_of(command) -> set[str]:
+    found = {o for p in command.params for o in [*p.opts, *getattr(p, "secondary_opts", [])] if o.startswith("--")}
+    for sub in getattr(command, "commands", {}).values():
+        found |= options_of(sub)
+    return found
+
+
+def test_every_option_a_message_names_exists():
+    existing = options_of(typer.main.get_command(app)) | {"--help"}
+    named: dict[str, set[str]] = {}
+    for path in RIG.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                for option in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", node.value):
+                    named.setdefault(option, set()).add(path.name)
+    assert "--resume" in named and "--dry-run" in named  # the scan sees the messages
+    assert {option: files for option, files in named.items() if option not in existing} == {}
+
+
+def test_commands_without_resume_never_offer_it(tmp_path):
+    taken = tmp_path / "taken"
+    taken.mkdir()
+    (taken / "keep.txt").write_text("mine")
+    script = tmp_path / "script.toml"
+    script.write_text('[[steps]]\ntype = "home"\n')
+    for command in (["demo", "--out", str(taken)], ["run", str(script), "--out", str(taken), "--dry-run"]):
+        result = runner.invoke(app, command)
+        assert result.exit_code == 1 and "exists and is not empty" in result.output, result.output
+        assert "--resume" not in result.output, result.output
+    assert (taken / "keep.txt").read_text() == "mine"
