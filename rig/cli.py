@@ -168,7 +168,12 @@ def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bo
     else:
         session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
     if resume:
-        session.read()  # a clear "is not a session" before anything else
+        # A clear "is not a session" before anything else; and a session goes on as it began:
+        # a dry run on the simulators, a real one on the hardware.
+        recorded = session.read()
+        if dry_run and not recorded.dry_run:
+            raise SessionError(f"{out} was acquired with the configured hardware; resume it without --dry-run")
+        dry_run = recorded.dry_run
     with session.owned():
         try:
             # From here on a signal leaves the session with a reason, even during start-up

@@ -346,3 +346,17 @@ def test_a_signal_during_start_up_leaves_the_session_interrupted_with_its_reason
     assert result.exit_code == 130 and "Traceback" not in result.output, result.output
     data = SessionDirectory(out).read()
     assert data.status == "interrupted" and data.reason == "SIGINT received during start-up; resume with --resume"
+
+
+def test_a_dry_run_session_resumes_as_a_dry_run_and_a_real_one_never_as_one(tmp_path, small_rig_config):
+    hardware = tmp_path / "hardware.toml"  # the rig's real config: a controller that is not here
+    hardware.write_text('[stage]\ndriver = "grbl"\nport = "/dev/no-such-controller"\n\n' + small_rig_config.read_text())
+    config = load_config(hardware)
+    plan = load_plan(plan_file(tmp_path, hardware), config.stage.axes)
+    rehearsal = create_session(tmp_path / "rehearsal", config, plan, dry_run=True)  # stopped before its first frame
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(rehearsal.root), "--config", str(hardware)])
+    assert result.exit_code == 0, result.output  # on the simulator, as it began: /dev/no-such-controller is never opened
+    check_complete(rehearsal.root, len(plan.steps()))
+    real = create_session(tmp_path / "real", config, plan, dry_run=False)
+    result = runner.invoke(app, ["acquire", "--resume", "--out", str(real.root), "--config", str(hardware), "--dry-run"])
+    assert result.exit_code == 1 and "was acquired with the configured hardware; resume it without --dry-run" in result.output
