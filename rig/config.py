@@ -116,6 +116,15 @@ _HINTS = {
 }
 
 
+def _resolve_relative_files(data: dict[str, Any], folder: Path) -> None:
+    """Files a config names (the world, the drives' EDS) are found from the config's own
+    folder when relative, wherever the command is run from."""
+    for section, key in (("fake", "world"), ("stage", "eds")):
+        table = data.get(section)
+        if isinstance(table, dict) and isinstance(table.get(key), str) and not Path(table[key]).is_absolute():
+            table[key] = str(folder / table[key])
+
+
 def load_config(path: str | Path | None) -> RigConfig:
     """The config in ``path`` (TOML), or the built-in fake rig when ``path`` is None."""
     if path is None:
@@ -133,6 +142,7 @@ def load_config(path: str | Path | None) -> RigConfig:
         raise ConfigError(str(path), [("file", f"cannot be read ({error.strerror})")]) from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(str(path), [("syntax", f"{error}; fix the TOML")]) from None
+    _resolve_relative_files(data, path.parent)
     try:
         return RigConfig.model_validate(data)
     except ValidationError as error:

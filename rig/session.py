@@ -58,6 +58,8 @@ def hardware_digest(config: RigConfig) -> str:
     for location in ("port", "can_channel"):
         relevant["stage"].pop(location, None)
     relevant["stage"].pop("geometry", None)
+    if config.fake.world:  # what the simulated world is, not only where its file is
+        relevant["fake"]["world_sha256"] = hashlib.sha256(Path(config.fake.world).read_bytes()).hexdigest()
     return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()
 
 

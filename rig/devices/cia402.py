@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from drivers.stage.cia402 import Cia402Axis, Cia402Stage
 from fakes.cia402_sim import Cia402Simulator
@@ -27,6 +28,13 @@ class Cia402StageConfig(StageCommon):
     can_channel: str = Field(description="CAN channel, e.g. can0")
     eds: str | None = Field(None, description="the drives' EDS file; the generic CiA 402 one when omitted")
     axes: list[Cia402AxisConfig] = Field(min_length=1, max_length=3)
+
+    @field_validator("eds")
+    @classmethod
+    def _eds_exists(cls, value: str | None) -> str | None:
+        if value is not None and not Path(value).is_file():
+            raise ValueError(f"the EDS file {value} does not exist (give the drives' EDS, or leave eds out for the generic one)")
+        return value
 
 
 # Each poll is an SDO round trip that already takes milliseconds: no extra wait.

@@ -134,7 +134,7 @@ def test_manual_stage_and_camera_commands_on_the_fake_rig(tmp_path):
         ("[[stage.axes]]\nname = 'X'\nminimum_mm = -inf\nmaximum_mm = 0.0\n", "minimum_mm: Input should be a finite number"),
         ("[fake]\nstage_speed_mm_s = 1e308\n", "fake.stage_speed_mm_s: Input should be less than or equal to 100000"),
         ("[fake]\nseed = -1\n", "fake.seed: Input should be greater than or equal to 0"),
-        ("[fake]\nworld = 'no/such/world.json'\n", "the world file no/such/world.json does not exist"),
+        ("[fake]\nworld = 'no/such/world.json'\n", "no/such/world.json does not exist"),
         ("[stage]\nsettle_s = inf\n", "settle_s: Input should be a finite number"),
         ("[[stage.axes]]\nname = 'Q'\nminimum_mm = -10\nmaximum_mm = 0\n", "GRBL's axes are X in that order, got ['Q']"),
         ("[[stage.axes]]\nname = 'Ä'\nminimum_mm = -10\nmaximum_mm = 0\n", "name: String should match pattern"),
@@ -182,3 +182,36 @@ def test_a_full_disk_is_said_in_words():
         "the disk is full writing /data/s1/session.json; free some space, then run the command again (an acquisition resumes with --resume)"
     )
     assert explain(ValueError("plain")) == "plain"
+
+
+def test_files_a_config_names_are_found_from_its_folder_and_must_exist(tmp_path, monkeypatch):
+    from fakes.world import default_world
+    from rig.config import ConfigError, load_config
+    from rig.storage import write_model_atomic
+
+    rig_folder = tmp_path / "rig"
+    rig_folder.mkdir()
+    write_model_atomic(rig_folder / "world.json", default_world(2))
+    (rig_folder / "rig.toml").write_text('[fake]\nworld = "world.json"\n')
+    monkeypatch.chdir(tmp_path)  # run from elsewhere
+    assert load_config(rig_folder / "rig.toml").fake.world == str(rig_folder / "world.json")
+    (rig_folder / "drives.toml").write_text(
+        '[stage]\ndriver = "cia402"\ncan_channel = "can0"\neds = "drives.eds"\n'
+        '[[stage.axes]]\nname = "x"\nnode_id = 1\nunits_per_mm = 1000.0\nminimum_mm = 0.0\nmaximum_mm = 100.0\n'
+    )
+    with pytest.raises(ConfigError, match=r"the EDS file .*drives.eds does not exist"):
+        load_config(rig_folder / "drives.toml")
+
+
+def test_an_edited_world_file_is_a_different_rig_to_resume_on(tmp_path, small_rig_config):
+    import json
+
+    from rig.config import load_config
+    from rig.session import hardware_digest
+
+    before = hardware_digest(load_config(small_rig_config))
+    world = tmp_path / "world.json"
+    data = json.loads(world.read_text())
+    data["camera"]["fu"] += 1.0
+    world.write_text(json.dumps(data))
+    assert hardware_digest(load_config(small_rig_config)) != before
