@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.sequence import orthogonality_problem
 from drivers.stage import StageError
-from drivers.stage.base import Millimetres
+from drivers.stage.base import Millimetres, check_limits
 from rig.config import AxisConfig, RigConfig, tomllib
 from rig.hardware import open_rig
 from rig.reading import read_text
@@ -120,8 +120,10 @@ class Session:
         problem = orthogonality_problem(moves_mm)
         if problem:
             raise ValueError(f"selfcal_group: {problem}")
-        self._group += 1
         base = np.asarray(base_mm, float)
+        for position in [base, *(base + np.asarray(m, float) for m in moves_mm)]:
+            check_limits(position, self.rig.stage.limits)  # the whole group, before its first move
+        self._group += 1
         self.move_to(base)
         self.grab(self._group, "base", 0)
         for number, move in enumerate(moves_mm, start=1):

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from rig.cli import app
@@ -82,3 +84,22 @@ def test_a_move_only_known_at_run_time_fails_with_the_stage_stopped_and_frames_k
     data = json.loads((out / "session.json").read_text())
     assert data["status"] == "failed" and "LimitViolation" in data["reason"] and "run the script again" in data["reason"]
     assert len(SessionDirectory(out).frames()) == 1
+
+
+def test_a_python_group_reaching_outside_the_limits_moves_nothing(tmp_path, small_rig_config):
+    from drivers.stage import LimitViolation
+    from rig.config import load_config
+    from rig.scripting import Session
+
+    out = tmp_path / "group"
+    with (
+        pytest.raises(LimitViolation, match="outside the soft limits"),
+        Session(out, load_config(small_rig_config), dry_run=True) as session,
+    ):
+        session.home()
+        before = session.rig.stage.position()
+        try:
+            session.selfcal_group([-150.0, -150.0, -150.0], [[100.0, 0.0, 0.0], [0.0, 200.0, 0.0]])  # Y would reach +50
+        finally:
+            assert np.allclose(session.rig.stage.position(), before)  # not even the base was visited
+    assert SessionDirectory(out).read().status == "failed" and SessionDirectory(out).frames() == []
