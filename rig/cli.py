@@ -32,13 +32,18 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
-app = typer.Typer(help="activecal: drive a camera-calibration rig and calibrate from it.", no_args_is_help=True, add_completion=False)
-plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True)
-stage_app = typer.Typer(help="Manual stage control.", no_args_is_help=True)
-camera_app = typer.Typer(help="Manual camera control.", no_args_is_help=True)
-config_app = typer.Typer(help="Check configuration files.", no_args_is_help=True)
-session_app = typer.Typer(help="Session housekeeping.", no_args_is_help=True)
-wand_app = typer.Typer(help="Two-camera calibration from a moving three-marker wand.", no_args_is_help=True)
+app = typer.Typer(
+    help="activecal: drive a camera-calibration rig and calibrate from it.",
+    no_args_is_help=True,
+    add_completion=False,
+    rich_markup_mode=None,
+)
+plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True, rich_markup_mode=None)
+stage_app = typer.Typer(help="Manual stage control.", no_args_is_help=True, rich_markup_mode=None)
+camera_app = typer.Typer(help="Manual camera control.", no_args_is_help=True, rich_markup_mode=None)
+config_app = typer.Typer(help="Check configuration files.", no_args_is_help=True, rich_markup_mode=None)
+session_app = typer.Typer(help="Session housekeeping.", no_args_is_help=True, rich_markup_mode=None)
+wand_app = typer.Typer(help="Two-camera calibration from a moving three-marker wand.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(plan_app, name="plan")
 app.add_typer(stage_app, name="stage")
 app.add_typer(camera_app, name="camera")

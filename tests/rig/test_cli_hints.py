@@ -47,3 +47,10 @@ def test_commands_without_resume_never_offer_it(tmp_path):
         assert result.exit_code == 1 and "exists and is not empty" in result.output, result.output
         assert "--resume" not in result.output, result.output
     assert (taken / "keep.txt").read_text() == "mine"
+
+
+def test_help_shows_what_was_written_and_flags_as_flags():
+    result = runner.invoke(app, ["wand", "acquire", "--help"], env={"COLUMNS": "100"})
+    assert result.exit_code == 0
+    assert "the [wand] cameras of the config" in " ".join(result.output.split())  # no markup eats the section name
+    assert "--dry-run" in result.output and "<bool>" not in result.output
