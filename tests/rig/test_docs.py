@@ -1,0 +1,67 @@
+"""Docs that cannot rot: every `rig ...` command the README and docs/ print names a command
+that exists and only options that command has; the plan JSON the user guide shows is a plan."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+from pathlib import Path
+
+import typer.main
+
+from rig.cli import app
+from rig.plan import Plan
+
+ROOT = Path(__file__).resolve().parents[2]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+COMMAND = typer.main.get_command(app)
+
+
+def commands_in(text: str) -> list[str]:
+    """`rig ...` in inline code, and lines of code blocks that start with rig."""
+    found = re.findall(r"`(rig [^`]+)`", text)
+    for block in re.findall(r"```[a-z]*\n(.*?)```", text, flags=re.S):
+        found += [line.strip() for line in block.splitlines() if line.strip().startswith("rig ")]
+    return found
+
+
+def resolve(words: list[str]):
+    """The command a line names, and the words after its name."""
+    command, rest = COMMAND, words[1:]
+    while rest and hasattr(command, "commands"):
+        names = rest[0].split("|")  # "home|move|position" in a synopsis
+        if not all(name in command.commands for name in names):
+            break
+        command, rest = command.commands[names[0]], rest[1:]
+    return command, rest
+
+
+def test_every_documented_command_and_option_exists():
+    checked = 0
+    problems = []
+    for page in PAGES:
+        for line in commands_in(page.read_text()):
+            try:
+                words = shlex.split(line.replace("[", " ").replace("]", " ").replace("|", "|"))
+            except ValueError:
+                words = line.split()
+            command, rest = resolve(words)
+            if command is COMMAND and rest and not rest[0].startswith("-"):
+                problems.append(f"{page.name}: {line!r}: no command {rest[0]!r}")
+                continue
+            options = {o for p in command.params for o in [*p.opts, *getattr(p, "secondary_opts", [])]} | {"--help"}
+            for word in rest:
+                option = word.split("=")[0]
+                if option.startswith("--") and option not in options:
+                    problems.append(f"{page.name}: {line!r}: {command.name} has no {option}")
+            checked += 1
+    assert checked > 40  # the scan sees the docs' commands
+    assert problems == []
+
+
+def test_the_plan_the_user_guide_shows_is_a_plan():
+    guide = (ROOT / "docs" / "user-guide.md").read_text()
+    block = guide.split("## The plan file", 1)[1].split("```json", 1)[1].split("```", 1)[0]
+    plan = Plan.model_validate(json.loads(block))
+    assert plan.axes == ["X", "Y", "Z"] and len(plan.steps()) == 3
