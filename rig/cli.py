@@ -43,10 +43,12 @@ stage_app = typer.Typer(help="Manual stage control.", no_args_is_help=True, rich
 camera_app = typer.Typer(help="Manual camera control.", no_args_is_help=True, rich_markup_mode=None)
 config_app = typer.Typer(help="Check configuration files.", no_args_is_help=True, rich_markup_mode=None)
 session_app = typer.Typer(help="Session housekeeping.", no_args_is_help=True, rich_markup_mode=None)
+sim_app = typer.Typer(help="A simulated machine that stays on between commands.", no_args_is_help=True, rich_markup_mode=None)
 wand_app = typer.Typer(help="Two-camera calibration from a moving three-marker wand.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(plan_app, name="plan")
 app.add_typer(stage_app, name="stage")
 app.add_typer(camera_app, name="camera")
+app.add_typer(sim_app, name="sim")
 app.add_typer(config_app, name="config")
 app.add_typer(wand_app, name="wand")
 app.add_typer(session_app, name="session")
@@ -54,6 +56,9 @@ console = Console()
 errors = Console(stderr=True)
 USER_ERRORS = (ConfigError, PlanError, SessionError, StageError, CalibrationError, CameraError, ValueError, OSError)
 CONFIG_OPTION = typer.Option(None, "--config", help="rig.toml; the built-in fake rig when omitted.")
+STAGE_DRY_RUN = typer.Option(
+    False, "--dry-run", help="Use the configured stage's simulator: the one 'rig sim start' serves, else one for this command only."
+)
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
@@ -160,7 +165,9 @@ def _progress() -> Progress:
     )
 
 
-def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool, resume_hint: str | None = None) -> str:
+def run_acquisition(
+    config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool, resume_hint: str | None = None, use_served: bool = True
+) -> str:
     from rig.hardware import open_rig
     from rig.session import Interrupted, acquire, create_session, open_for_resume, signals_raise_interrupted
 
@@ -189,7 +196,7 @@ def run_acquisition(config: RigConfig, plan: Plan | None, out: Path, dry_run: bo
                     session, plan, records = open_for_resume(out, config)
                 assert plan is not None
                 total = len(plan.steps())
-                with _progress() as progress, open_rig(config, dry_run=dry_run) as rig:
+                with _progress() as progress, open_rig(config, dry_run=dry_run, use_served=use_served) as rig:
                     task = progress.add_task("frames", total=total, completed=len(records), group="")
                     groups = len(plan.groups)
 
@@ -379,8 +386,9 @@ def demo(
     out = out or Path(tempfile.mkdtemp(prefix="rig-demo-"))
     try:
         plan = plan_selfcal(config.stage.axes, config.plan, groups=groups, seed=seed)
+        # The demo is self-contained: its own simulator, never one 'rig sim start' serves.
         status = run_acquisition(
-            config, plan, out, dry_run=True, resume=False, resume_hint=" (rig demo makes a new one when --out is omitted)"
+            config, plan, out, dry_run=True, resume=False, resume_hint=" (rig demo makes a new one when --out is omitted)", use_served=False
         )
         if status != "complete":
             _report_status(status, out)
@@ -436,14 +444,14 @@ def _with_stage(config: Path | None, action: Callable[[Rig], T], dry_run: bool =
 
 
 @stage_app.command("home")
-def stage_home(config: Path | None = CONFIG_OPTION) -> None:
+def stage_home(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Home the stage."""
 
     def home(rig: Rig) -> np.ndarray:
         rig.stage.home()
         return rig.stage.position()
 
-    position = _with_stage(config, home)
+    position = _with_stage(config, home, dry_run=dry_run)
     console.print(f"homed at {np.round(position, 4).tolist()} mm")
 
 
@@ -453,6 +461,7 @@ def stage_move(
     position: list[float] = typer.Argument(..., help="Target, one value per axis (mm), e.g. rig stage move -100 -100 -50."),
     relative: bool = typer.Option(False, "--relative", help="Move by POSITION instead of to it."),
     config: Path | None = CONFIG_OPTION,
+    dry_run: bool = STAGE_DRY_RUN,
 ) -> None:
     """Move to an absolute position (or by a relative one)."""
 
@@ -461,7 +470,7 @@ def stage_move(
             fail("the stage is not homed; run 'rig stage home' first")
         return rig.stage.move_by(position) if relative else rig.stage.move_to(position)
 
-    console.print(f"at {np.round(_with_stage(config, move), 4).tolist()} mm")
+    console.print(f"at {np.round(_with_stage(config, move, dry_run=dry_run), 4).tolist()} mm")
 
 
 @stage_app.command("check-geometry")
@@ -544,9 +553,9 @@ def stage_check_geometry(
 
 
 @stage_app.command("position")
-def stage_position(config: Path | None = CONFIG_OPTION) -> None:
+def stage_position(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Print the stage's read-back position and state."""
-    status = _with_stage(config, lambda rig: rig.stage.status())
+    status = _with_stage(config, lambda rig: rig.stage.status(), dry_run=dry_run)
     console.print(
         f"{np.round(status.position_mm, 4).tolist()} mm, {status.state}, {'homed' if status.homed else 'not homed'}"
         + (f", alarm: {status.alarm}" if status.alarm else ""),
@@ -555,7 +564,7 @@ def stage_position(config: Path | None = CONFIG_OPTION) -> None:
 
 
 @stage_app.command("stop")
-def stage_stop(config: Path | None = CONFIG_OPTION) -> None:
+def stage_stop(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Stop any motion (controlled deceleration), saying what was found."""
 
     def stop(rig: Rig) -> str:
@@ -564,14 +573,55 @@ def stage_stop(config: Path | None = CONFIG_OPTION) -> None:
         status = rig.stage.status()
         return f"{found + '; ' if found else ''}stopped: {status.state} at {np.round(status.position_mm, 3).tolist()} mm"
 
-    console.print(_with_stage(config, stop), markup=False, soft_wrap=True)
+    console.print(_with_stage(config, stop, dry_run=dry_run), markup=False, soft_wrap=True)
 
 
 @stage_app.command("unlock")
-def stage_unlock(config: Path | None = CONFIG_OPTION) -> None:
+def stage_unlock(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Clear an alarm or fault, after you have checked the machine (never done automatically)."""
-    _with_stage(config, lambda rig: rig.stage.clear_alarm())
+    _with_stage(config, lambda rig: rig.stage.clear_alarm(), dry_run=dry_run)
     console.print("alarm cleared; home the stage before trusting its position")
+
+
+@sim_app.command("start")
+def sim_start(config: Path | None = CONFIG_OPTION) -> None:
+    """Start the configured stage's simulator and the fake camera in the background: a
+    machine that stays on, which every --dry-run command (and the built-in fake rig) uses."""
+    from rig.sim import SimError, start
+
+    _config(config)  # one clear line for a bad config before anything starts
+    try:
+        record = start(config)
+    except (SimError, *USER_ERRORS) as error:
+        fail(explain(error))
+    console.print(
+        f"simulator running: {record['driver']} on {record['port']} (process {record['pid']}); stop it with 'rig sim stop'", markup=False
+    )
+
+
+@sim_app.command("stop")
+def sim_stop() -> None:
+    """Stop the simulator 'rig sim start' started."""
+    from rig.sim import SimError, stop
+
+    try:
+        record = stop()
+    except SimError as error:
+        fail(explain(error))
+    console.print(
+        "no simulator was running" if record is None else f"simulator stopped ({record['driver']} on {record['port']})", markup=False
+    )
+
+
+@sim_app.command("status")
+def sim_status() -> None:
+    """Say whether a simulator runs, and where."""
+    from rig.sim import running
+
+    record = running()
+    console.print(
+        "no simulator running" if record is None else f"{record['driver']} on {record['port']} (process {record['pid']})", markup=False
+    )
 
 
 @camera_app.command("snap")

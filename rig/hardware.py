@@ -48,13 +48,27 @@ def _camera_config(config: RigConfig, dry_run: bool) -> Any:
     return config.camera if not dry_run or configured_fake else FakeCameraConfig()
 
 
+def served_simulator(config: RigConfig) -> dict[str, Any] | None:
+    """The simulator ``rig sim start`` serves, when one runs for this config's stage kind."""
+    from rig.sim import running
+
+    record = running()
+    return record if record is not None and record["driver"] == config.stage.driver else None
+
+
 @contextlib.contextmanager
-def open_camera(config: RigConfig, dry_run: bool = False) -> Iterator[Camera]:
+def open_camera(config: RigConfig, dry_run: bool = False, use_served: bool = True) -> Iterator[Camera]:
     """The camera of ``config`` alone (a camera command needs no stage): the fake camera
-    sees the simulated world from where its stage stands at rest."""
+    sees the simulated world from where its stage stands (the served simulator's, when one runs)."""
+    from rig.sim import ServedCamera
+
     camera_config = _camera_config(config, dry_run)
     camera_kind = CAMERA_KINDS[camera_config.driver]
-    camera = camera_kind.open(camera_config, simulated_world(config) if camera_kind.simulated else None)
+    served = served_simulator(config) if use_served and camera_kind.simulated else None
+    if served is not None:
+        camera: Camera = ServedCamera(served)
+    else:
+        camera = camera_kind.open(camera_config, simulated_world(config) if camera_kind.simulated else None)
     try:
         yield camera
     finally:
@@ -62,13 +76,29 @@ def open_camera(config: RigConfig, dry_run: bool = False) -> Iterator[Camera]:
 
 
 @contextlib.contextmanager
-def open_rig(config: RigConfig, dry_run: bool = False) -> Iterator[Rig]:
+def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) -> Iterator[Rig]:
     """The stage and camera of ``config`` (simulated when its kinds are fakes or
-    ``dry_run``), closed on exit."""
+    ``dry_run``: on the simulator ``rig sim start`` serves, when one runs and ``use_served``,
+    else on one started for the command), closed on exit."""
     stage_kind = STAGE_KINDS[config.stage.driver]
     simulated = dry_run or stage_kind.always_simulated
     camera_config = _camera_config(config, dry_run)
     camera_kind = CAMERA_KINDS[camera_config.driver]
+    served = served_simulator(config) if simulated and use_served and stage_kind.connect is not None else None
+    if served is not None:
+        from rig.sim import ServedCamera
+
+        assert stage_kind.connect is not None
+        with contextlib.ExitStack() as stack:
+            stage = stack.enter_context(stage_kind.connect(config.stage, served["port"]))
+            stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
+            for warning in getattr(stage, "warnings", ()):
+                log.warning(warning)
+            camera = ServedCamera(served) if camera_kind.simulated else camera_kind.open(camera_config, None)
+            stack.callback(camera.close)
+            # A served machine behaves as hardware does: no simulator to home it by itself.
+            yield Rig(stage=stage, camera=camera, simulator=None)
+        return
     with contextlib.ExitStack() as stack:
         world = simulated_world(config) if simulated or camera_kind.simulated else None
         simulator = None

@@ -49,11 +49,15 @@ GRBL_POLL_INTERVAL_S = 0.2
 SIMULATOR_POLL_INTERVAL_S = 0.02
 
 
+def state_directory() -> Path:
+    """What rig keeps between commands (homed markers, a served simulator): the user's state directory."""
+    return Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "activecal"
+
+
 def homed_marker(port: str) -> Path:
     """Where a real controller's "homed in this controller session" is kept between rig
-    commands (each command is a new connection): the user's state directory."""
-    state = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "activecal"
-    return state / ("grbl-" + re.sub(r"[^A-Za-z0-9._-]", "_", port) + ".homed")
+    commands (each command is a new connection)."""
+    return state_directory() / ("grbl-" + re.sub(r"[^A-Za-z0-9._-]", "_", port) + ".homed")
 
 
 def _connect(config: _GrblFields, port: str, marker: Path | None = None) -> GrblStage:
@@ -77,6 +81,16 @@ def open_grbl(config: GrblStageConfig) -> GrblStage:
 
 
 def simulate_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack) -> tuple[GrblStage, GrblSimulator]:
+    simulator = serve_grbl(config, fake, world, stack)
+    return _connect(config, simulator.port), simulator
+
+
+def connect_served_grbl(config: _GrblFields, port: str) -> GrblStage:
+    """The driver on a served simulator's pty: homed in an earlier command counts, as on hardware."""
+    return _connect(config, port, homed_marker(port))
+
+
+def serve_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack) -> GrblSimulator:
     # The simulator's machine space covers the soft limits with 10 mm to spare on each axis.
     travel = [max(abs(a.minimum_mm), abs(a.maximum_mm)) + 10.0 for a in config.axes] + [300.0] * (3 - len(config.axes))
     rate = fake.stage_speed_mm_s * 60.0
@@ -88,8 +102,8 @@ def simulate_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack:
             listener=WorldLink(world),
         )
     )
-    return _connect(config, simulator.port), simulator
+    return simulator
 
 
-GRBL = StageKind("grbl", GrblStageConfig, open_grbl, simulate_grbl)
-FAKE_GRBL = StageKind("fake-grbl", FakeGrblStageConfig, None, simulate_grbl)
+GRBL = StageKind("grbl", GrblStageConfig, open_grbl, simulate_grbl, serve_grbl, connect_served_grbl)
+FAKE_GRBL = StageKind("fake-grbl", FakeGrblStageConfig, None, simulate_grbl, serve_grbl, connect_served_grbl)

@@ -22,12 +22,17 @@ class StageKind(Generic[ConfigT]):
     """``open(config)`` connects the real driver (None for a kind with no hardware behind
     it: the built-in fake rig); ``simulate(config, fake, world, stack)`` starts the protocol
     simulator of the same device (moving ``world``), connects the real driver to it, and
-    returns (driver, simulator)."""
+    returns (driver, simulator); ``serve`` and ``connect`` split that in two for a simulator that
+    outlives the command (``rig sim start``)."""
 
     name: str
     config: type[ConfigT]
     open: Callable[[ConfigT], Stage] | None
     simulate: Callable[[ConfigT, FakeRigConfig, World, contextlib.ExitStack], tuple[Stage, Any]]
+    # For `rig sim start`: the simulator alone, on a port other processes can open (None for a
+    # kind whose simulator lives on an in-process bus), and the driver connected to that port.
+    serve: Callable[[ConfigT, FakeRigConfig, World, contextlib.ExitStack], Any] | None = None
+    connect: Callable[[ConfigT, str], Stage] | None = None
 
     @property
     def always_simulated(self) -> bool:

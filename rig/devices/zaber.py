@@ -53,6 +53,11 @@ def open_zaber(config: ZaberStageConfig) -> ZaberStage:
 def simulate_zaber(
     config: ZaberStageConfig, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack
 ) -> tuple[ZaberStage, ZaberSimulator]:
+    simulator = serve_zaber(config, fake, world, stack)
+    return _connect(config, simulator.port), simulator
+
+
+def serve_zaber(config: ZaberStageConfig, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack) -> ZaberSimulator:
     axes = config.axes
     units = np.array([a.units_per_mm for a in axes])
     simulator = stack.enter_context(
@@ -64,7 +69,7 @@ def simulate_zaber(
             listener=WorldLink(world, 1.0 / units),
         )
     )
-    return _connect(config, simulator.port), simulator
+    return simulator
 
 
-ZABER = StageKind("zaber", ZaberStageConfig, open_zaber, simulate_zaber)
+ZABER = StageKind("zaber", ZaberStageConfig, open_zaber, simulate_zaber, serve_zaber, _connect)

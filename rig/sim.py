@@ -1,0 +1,199 @@
+"""``rig sim start``/``stop``: the configured stage's simulator and the fake camera as a
+machine that stays on between commands.
+
+``serve`` runs in a background process: the stage simulator on a pseudo-terminal (GRBL and
+Zaber; CiA 402's virtual CAN bus lives inside one process, so it cannot be served) moving one
+simulated world, and the fake camera rendering that world, handed out frame by frame over a
+Unix socket. ``sim.json`` in the state directory says where; every simulated command
+(``--dry-run``, the built-in fake rig) then connects its real driver to that pty and grabs
+through the socket, so manual commands, acquisitions and scripts see one persistent machine:
+homed once, it stays homed; moved, it stays where it was moved.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import threading
+import time
+from multiprocessing.connection import Client, Connection, Listener
+from pathlib import Path
+from typing import Any
+
+from drivers.camera import CameraError, Frame
+from rig.devices import CAMERA_KINDS, STAGE_KINDS, FakeCameraConfig
+from rig.devices.grbl import state_directory
+from rig.storage import write_json_atomic
+
+START_TIMEOUT_S = 20.0
+STOP_TIMEOUT_S = 10.0
+
+
+class SimError(Exception):
+    """A simulator that cannot be started, found or stopped, with the reason."""
+
+
+def sim_folder() -> Path:
+    return state_directory() / "sim"
+
+
+def record_path() -> Path:
+    return sim_folder() / "sim.json"
+
+
+def _alive(pid: int) -> bool:
+    try:  # a simulator this process started is its child: reap it, or it lingers as a zombie
+        reaped, _ = os.waitpid(pid, os.WNOHANG)
+        if reaped == pid:
+            return False
+    except ChildProcessError:
+        pass
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def running() -> dict[str, Any] | None:
+    """The served simulator's record (pid, driver, port, socket), or None when none runs; a
+    record left by a simulator that died is removed."""
+    path = record_path()
+    try:
+        record = json.loads(path.read_text())
+        pid = int(record["pid"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not _alive(pid):
+        path.unlink(missing_ok=True)
+        return None
+    return dict(record)
+
+
+def start(config_path: Path | None) -> dict[str, Any]:
+    """Start ``serve`` in the background for the config (the built-in fake rig when None);
+    returns its record once it serves. SimError when one already runs or it does not start."""
+    from rig.config import load_config
+
+    config = load_config(config_path)
+    if STAGE_KINDS[config.stage.driver].serve is None:
+        raise SimError(
+            f"rig sim serves GRBL and Zaber stages; a {config.stage.driver} simulator runs on an in-process CAN bus,"
+            " so use --dry-run, which starts one for each command"
+        )
+    existing = running()
+    if existing is not None:
+        raise SimError(
+            f"a simulator already runs (process {existing['pid']}, {existing['driver']} on {existing['port']}); 'rig sim stop' first"
+        )
+    sim_folder().mkdir(parents=True, exist_ok=True)
+    log = (sim_folder() / "sim.log").open("w")
+    arguments = [sys.executable, "-m", "rig.sim", "serve", *([str(Path(config_path).resolve())] if config_path else [])]
+    process = subprocess.Popen(arguments, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        record = running()
+        if record is not None and record["pid"] == process.pid:
+            return record
+        if process.poll() is not None:
+            raise SimError(f"the simulator exited at start (code {process.returncode}); see {sim_folder() / 'sim.log'}")
+        time.sleep(0.05)
+    process.terminate()
+    raise SimError(f"the simulator did not start within {START_TIMEOUT_S:g} s; see {sim_folder() / 'sim.log'}")
+
+
+def stop() -> dict[str, Any] | None:
+    """SIGTERM the served simulator and wait for it; its record, or None when none ran."""
+    record = running()
+    if record is None:
+        return None
+    os.kill(int(record["pid"]), signal.SIGTERM)
+    deadline = time.monotonic() + STOP_TIMEOUT_S
+    while _alive(int(record["pid"])):
+        if time.monotonic() > deadline:
+            raise SimError(f"the simulator (process {record['pid']}) did not stop within {STOP_TIMEOUT_S:g} s")
+        time.sleep(0.05)
+    record_path().unlink(missing_ok=True)
+    return record
+
+
+def serve(config_path: str | None) -> None:
+    """The background process: simulator, world and camera until SIGTERM."""
+    from rig.config import load_config
+    from rig.hardware import simulated_world
+
+    config = load_config(config_path)
+    kind = STAGE_KINDS[config.stage.driver]
+    assert kind.serve is not None  # start() refuses the others
+    world = simulated_world(config)
+    camera_config = config.camera if CAMERA_KINDS[config.camera.driver].simulated else FakeCameraConfig()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    with contextlib.ExitStack() as stack:
+        simulator = kind.serve(config.stage, config.fake, world, stack)
+        camera = CAMERA_KINDS["fake"].open(camera_config, world)
+        lock = threading.Lock()
+        socket_path = sim_folder() / f"camera-{os.getpid()}.sock"
+        authkey = secrets.token_bytes(16)
+        listener = stack.enter_context(Listener(str(socket_path), family="AF_UNIX", authkey=authkey))
+        stack.callback(lambda: record_path().unlink(missing_ok=True))
+        write_json_atomic(
+            record_path(),
+            {
+                "pid": os.getpid(),
+                "driver": config.stage.driver,
+                "port": simulator.port,
+                "socket": str(socket_path),
+                "authkey": authkey.hex(),
+            },
+        )
+
+        def answer(connection: Connection) -> None:
+            with connection:
+                while True:
+                    try:
+                        request = connection.recv()
+                    except (EOFError, OSError):
+                        return
+                    if request != "grab":
+                        return
+                    with lock:  # one world, one renderer: grabs from two commands take turns
+                        frame = camera.grab()
+                    connection.send((frame.image, frame.timestamp_s, frame.metadata))
+
+        while True:
+            connection = listener.accept()
+            threading.Thread(target=answer, args=(connection,), daemon=True).start()
+
+
+class ServedCamera:
+    """Implements ``drivers.camera.Camera``: frames of the served simulator's fake camera,
+    which sees the world where the served stage has put it."""
+
+    def __init__(self, record: dict[str, Any]) -> None:
+        try:
+            self._connection = Client(record["socket"], family="AF_UNIX", authkey=bytes.fromhex(record["authkey"]))
+        except OSError as error:
+            raise CameraError(f"cannot reach the simulator's camera ({error}); 'rig sim stop', then 'rig sim start'") from error
+
+    def grab(self) -> Frame:
+        try:
+            self._connection.send("grab")
+            image, timestamp_s, metadata = self._connection.recv()
+        except (EOFError, OSError) as error:
+            raise CameraError(f"the simulator's camera stopped answering ({error}); was 'rig sim stop' run?") from error
+        return Frame(image=image, timestamp_s=timestamp_s, metadata=metadata)
+
+    def close(self) -> None:
+        self._connection.close()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) >= 2 and sys.argv[1] == "serve":
+        serve(sys.argv[2] if len(sys.argv) > 2 else None)
