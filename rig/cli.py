@@ -624,6 +624,40 @@ def sim_status() -> None:
     )
 
 
+@camera_app.command("live")
+def camera_live(
+    port: int = typer.Option(8765, "--port", min=0, max=65535, help="Port on 127.0.0.1 to serve the page on (0: any free one)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Show the fake camera in the simulated world instead."),
+    config: Path | None = CONFIG_OPTION,
+) -> None:
+    """A focusing aid: a local page with the live frame, a sharpness figure and the exposure
+    histogram, a few updates a second; Ctrl-C stops it."""
+    import threading
+
+    from rig.hardware import open_camera
+    from rig.live import LiveView
+    from rig.session import Interrupted, signals_raise_interrupted
+
+    rig_config = _config(config)
+    try:
+        with open_camera(rig_config, dry_run=dry_run) as camera:
+            try:
+                view = LiveView(camera, port).start()
+            except OSError as error:
+                fail(f"cannot serve on 127.0.0.1:{port} ({error.strerror}); choose another --port")
+            console.print(f"live view on {view.url} (Ctrl-C to stop)", markup=False)
+            try:
+                with signals_raise_interrupted():
+                    threading.Event().wait()
+            except Interrupted:
+                pass
+            finally:
+                view.close()
+    except USER_ERRORS as error:
+        fail(explain(error))
+    console.print("live view stopped")
+
+
 @camera_app.command("snap")
 def camera_snap(
     out: Path = typer.Option(..., "--out", help="PNG file to write."),
