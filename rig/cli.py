@@ -616,7 +616,7 @@ def sim_stop() -> None:
 @sim_app.command("status")
 def sim_status() -> None:
     """Say whether a simulator runs, and where."""
-    from rig.sim import running
+    from rig.served import running
 
     record = running()
     console.print(

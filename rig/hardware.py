@@ -50,7 +50,7 @@ def _camera_config(config: RigConfig, dry_run: bool) -> Any:
 
 def served_simulator(config: RigConfig) -> dict[str, Any] | None:
     """The simulator ``rig sim start`` serves, when one runs for this config's stage kind."""
-    from rig.sim import running
+    from rig.served import running
 
     record = running()
     return record if record is not None and record["driver"] == config.stage.driver else None
@@ -60,7 +60,7 @@ def served_simulator(config: RigConfig) -> dict[str, Any] | None:
 def open_camera(config: RigConfig, dry_run: bool = False, use_served: bool = True) -> Iterator[Camera]:
     """The camera of ``config`` alone (a camera command needs no stage): the fake camera
     sees the simulated world from where its stage stands (the served simulator's, when one runs)."""
-    from rig.sim import ServedCamera
+    from rig.served import ServedCamera
 
     camera_config = _camera_config(config, dry_run)
     camera_kind = CAMERA_KINDS[camera_config.driver]
@@ -86,7 +86,7 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
     camera_kind = CAMERA_KINDS[camera_config.driver]
     served = served_simulator(config) if simulated and use_served and stage_kind.connect is not None else None
     if served is not None:
-        from rig.sim import ServedCamera
+        from rig.served import ServedCamera
 
         assert stage_kind.connect is not None
         with contextlib.ExitStack() as stack:

@@ -13,7 +13,6 @@ homed once, it stays homed; moved, it stays where it was moved.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import secrets
 import signal
@@ -21,13 +20,12 @@ import subprocess
 import sys
 import threading
 import time
-from multiprocessing.connection import Client, Connection, Listener
+from multiprocessing.connection import Connection, Listener
 from pathlib import Path
 from typing import Any
 
-from drivers.camera import CameraError, Frame
 from rig.devices import CAMERA_KINDS, STAGE_KINDS, FakeCameraConfig
-from rig.devices.grbl import state_directory
+from rig.served import alive, record_path, running, sim_folder
 from rig.storage import write_json_atomic
 
 START_TIMEOUT_S = 20.0
@@ -36,45 +34,6 @@ STOP_TIMEOUT_S = 10.0
 
 class SimError(Exception):
     """A simulator that cannot be started, found or stopped, with the reason."""
-
-
-def sim_folder() -> Path:
-    return state_directory() / "sim"
-
-
-def record_path() -> Path:
-    return sim_folder() / "sim.json"
-
-
-def _alive(pid: int) -> bool:
-    try:  # a simulator this process started is its child: reap it, or it lingers as a zombie
-        reaped, _ = os.waitpid(pid, os.WNOHANG)
-        if reaped == pid:
-            return False
-    except ChildProcessError:
-        pass
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def running() -> dict[str, Any] | None:
-    """The served simulator's record (pid, driver, port, socket), or None when none runs; a
-    record left by a simulator that died is removed."""
-    path = record_path()
-    try:
-        record = json.loads(path.read_text())
-        pid = int(record["pid"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    if not _alive(pid):
-        path.unlink(missing_ok=True)
-        return None
-    return dict(record)
 
 
 def start(config_path: Path | None) -> dict[str, Any]:
@@ -116,7 +75,7 @@ def stop() -> dict[str, Any] | None:
         return None
     os.kill(int(record["pid"]), signal.SIGTERM)
     deadline = time.monotonic() + STOP_TIMEOUT_S
-    while _alive(int(record["pid"])):
+    while alive(int(record["pid"])):
         if time.monotonic() > deadline:
             raise SimError(f"the simulator (process {record['pid']}) did not stop within {STOP_TIMEOUT_S:g} s")
         time.sleep(0.05)
@@ -170,28 +129,6 @@ def serve(config_path: str | None) -> None:
         while True:
             connection = listener.accept()
             threading.Thread(target=answer, args=(connection,), daemon=True).start()
-
-
-class ServedCamera:
-    """Implements ``drivers.camera.Camera``: frames of the served simulator's fake camera,
-    which sees the world where the served stage has put it."""
-
-    def __init__(self, record: dict[str, Any]) -> None:
-        try:
-            self._connection = Client(record["socket"], family="AF_UNIX", authkey=bytes.fromhex(record["authkey"]))
-        except OSError as error:
-            raise CameraError(f"cannot reach the simulator's camera ({error}); 'rig sim stop', then 'rig sim start'") from error
-
-    def grab(self) -> Frame:
-        try:
-            self._connection.send("grab")
-            image, timestamp_s, metadata = self._connection.recv()
-        except (EOFError, OSError) as error:
-            raise CameraError(f"the simulator's camera stopped answering ({error}); was 'rig sim stop' run?") from error
-        return Frame(image=image, timestamp_s=timestamp_s, metadata=metadata)
-
-    def close(self) -> None:
-        self._connection.close()
 
 
 if __name__ == "__main__":
