@@ -36,7 +36,7 @@ class Session:
 
         with Session("out/session", dry_run=True) as session:
             session.home()
-            session.selfcal_group([-150, -150, -150], [[120, 0, 60], [-30, 100, 50]])
+            session.selfcal_group([-150, -150, -150], [[120, 0, 60], [-30, 100, 60]])
 
     On a clean exit the session is ``complete``; on Ctrl-C, SIGTERM or an error the stage is
     stopped, every grabbed frame is kept, and the status says why.

@@ -65,3 +65,18 @@ def test_the_plan_the_user_guide_shows_is_a_plan():
     block = guide.split("## The plan file", 1)[1].split("```json", 1)[1].split("```", 1)[0]
     plan = Plan.model_validate(json.loads(block))
     assert plan.axes == ["X", "Y", "Z"] and len(plan.steps()) == 3
+
+
+def test_every_python_snippet_in_the_docs_runs(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    snippets = [block for page in PAGES for block in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)]
+    assert snippets  # the user guide's Session example at least
+    for number, code in enumerate(snippets):
+        folder = tmp_path / f"snippet-{number}"
+        folder.mkdir()
+        environment = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "XDG_STATE_HOME": str(tmp_path / "state")}
+        result = subprocess.run([sys.executable, "-c", code], cwd=folder, capture_output=True, text=True, timeout=120, env=environment)
+        assert result.returncode == 0, f"snippet {number}:\n{code}\n{result.stderr[-2000:]}"
