@@ -15,9 +15,11 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from multiprocessing.connection import Connection, Listener
@@ -98,7 +100,11 @@ def serve(config_path: str | None) -> None:
         simulator = kind.serve(config.stage, config.fake, world, stack)
         camera = CAMERA_KINDS["fake"].open(camera_config, world)
         lock = threading.Lock()
-        socket_path = sim_folder() / f"camera-{os.getpid()}.sock"
+        # A socket's path is limited to 107 bytes: a folder of its own under the temporary
+        # directory (mode 0700), not the state directory, which may lie deep.
+        socket_folder = Path(tempfile.mkdtemp(prefix="rig-sim-"))
+        stack.callback(shutil.rmtree, socket_folder, True)
+        socket_path = socket_folder / "camera.sock"
         authkey = secrets.token_bytes(16)
         listener = stack.enter_context(Listener(str(socket_path), family="AF_UNIX", authkey=authkey))
         stack.callback(lambda: record_path().unlink(missing_ok=True))

@@ -1,3 +1,9 @@
+import os
+
+# Two test workers share two cores (pytest-xdist, -n 2): one BLAS thread each, or they
+# oversubscribe (a Monte Carlo run was 6x slower so).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 
