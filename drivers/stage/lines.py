@@ -47,7 +47,7 @@ class LineLink:
             self._port.write(data)
             self._port.flush()
         except LINK_ERRORS as error:
-            raise Disconnected(f"{self._device}: write failed ({error}); check the cable and power") from error
+            raise Disconnected(f"{self._device}: connection lost (writing: {error}); check the cable and power") from error
 
     def readline(self, deadline: float) -> str:
         """The next line (without its terminator), or ReplyTimeout at ``deadline``
@@ -73,7 +73,7 @@ class LineLink:
                 self._port.timeout = min(remaining, 0.05)
                 chunk = self._port.read(max(1, self._port.in_waiting))
             except LINK_ERRORS as error:
-                raise Disconnected(f"{self._device}: connection lost ({error}); check the cable and power") from error
+                raise Disconnected(f"{self._device}: connection lost (reading: {error}); check the cable and power") from error
             self._buffer += chunk
 
     def close(self) -> None:
