@@ -88,6 +88,18 @@ def test_every_example_config_checks_and_plans_on_its_simulator(tmp_path, name):
         np.testing.assert_allclose(rig.stage.move_to(target), target, atol=rig.stage.tolerance_mm)
 
 
+def test_the_example_wand_pair_config_checks():
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+
+    config = load_config(EXAMPLES / "rig-wand.toml")
+    assert config.wand is not None and config.wand.bar_length_mm == 750.6
+    assert [config.wand.left.source, config.wand.right.source] == [0, 1]
+    result = CliRunner().invoke(app, ["config", "check", str(EXAMPLES / "rig-wand.toml")])
+    assert result.exit_code == 0 and result.output.strip().endswith("rig-wand.toml: ok"), result.output
+
+
 def test_the_documented_config_blocks_load(tmp_path):
     blocks = re.findall(r"```toml\n(.*?)```", (DOCS / "config.md").read_text(), re.S)
     assert len(blocks) == 2
