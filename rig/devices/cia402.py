@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -14,7 +13,7 @@ from fakes.cia402_sim import Cia402Simulator
 from fakes.world import World
 from fakes.world_link import WorldLink
 from rig.devices.kinds import StageKind
-from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon
+from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon, existing_file
 
 
 class Cia402AxisConfig(AxisConfig):
@@ -29,12 +28,7 @@ class Cia402StageConfig(StageCommon):
     eds: str | None = Field(None, description="the drives' EDS file; the generic CiA 402 one when omitted")
     axes: list[Cia402AxisConfig] = Field(min_length=1, max_length=3)
 
-    @field_validator("eds")
-    @classmethod
-    def _eds_exists(cls, value: str | None) -> str | None:
-        if value is not None and not Path(value).is_file():
-            raise ValueError(f"the EDS file {value} does not exist (give the drives' EDS, or leave eds out for the generic one)")
-        return value
+    _eds_exists = field_validator("eds")(existing_file("the EDS file", "give the drives' EDS, or leave eds out for the generic one"))
 
 
 # Each poll is an SDO round trip that already takes milliseconds: no extra wait.

@@ -4,9 +4,21 @@ fields, and the simulated world behind the fakes."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+
+def existing_file(what: str, remedy: str) -> Any:
+    """A field validator for an optional path that must name a file (the config's world, the
+    drives' EDS): ValueError saying which, and what to give instead."""
+
+    def check(cls: type, value: str | None) -> str | None:
+        if value is not None and not Path(value).is_file():
+            raise ValueError(f"{what} {value} does not exist ({remedy})")
+        return value
+
+    return classmethod(check)
 
 
 class StrictModel(BaseModel):
@@ -102,9 +114,4 @@ class FakeRigConfig(StrictModel):
     stage_speed_mm_s: float = Field(2000.0, gt=0, le=1e5)
     stage_acceleration_mm_s2: float = Field(20000.0, gt=0, le=1e7)
 
-    @field_validator("world")
-    @classmethod
-    def _world_exists(cls, value: str | None) -> str | None:
-        if value is not None and not Path(value).is_file():
-            raise ValueError(f"the world file {value} does not exist (give a fakes.World JSON, or leave world out)")
-        return value
+    _world_exists = field_validator("world")(existing_file("the world file", "give a fakes.World JSON, or leave world out"))
