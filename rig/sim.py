@@ -55,9 +55,9 @@ def start(config_path: Path | None) -> dict[str, Any]:
             f"a simulator already runs (process {existing['pid']}, {existing['driver']} on {existing['port']}); 'rig sim stop' first"
         )
     sim_folder().mkdir(parents=True, exist_ok=True)
-    log = (sim_folder() / "sim.log").open("w")
     arguments = [sys.executable, "-m", "rig.sim", "serve", *([str(Path(config_path).resolve())] if config_path else [])]
-    process = subprocess.Popen(arguments, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    with (sim_folder() / "sim.log").open("w") as log:  # the child keeps its own handle on it
+        process = subprocess.Popen(arguments, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
         record = running()
