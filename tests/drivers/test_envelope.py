@@ -1,15 +1,14 @@
 """Never outside the envelope: random soft limits, approach settings and absolute or relative
 targets (inside, on and beyond the limits) against each real driver on its simulator. What
 the simulator receives (the G-code lines and Zaber commands on the pseudo-terminal, the SDO
-frames on the virtual CAN bus) never names a position outside the limits, and a target
-outside them is refused with nothing sent.
+writes the simulated drives take from the virtual CAN bus) never names a position outside the
+limits, and a target outside them is refused with nothing sent.
 """
 
 from __future__ import annotations
 
-import threading
+from typing import Any
 
-import can
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -29,24 +28,18 @@ EXAMPLES = {"grbl": 1000, "zaber": 700, "cia402": 300}
 # Machine space of each simulator (mm); random limits fall inside it, targets beyond it too.
 SPACE = {"grbl": (-300.0, 0.0), "zaber": (0.0, 190.0), "cia402": (-200.0, 200.0)}
 FLOAT_SLACK_MM = 1e-9  # a command's value times the unit, in floating point
-SDO_DOWNLOAD_4_BYTES = 0x23
 TARGET_POSITION = 0x607A
 
 
 class Received:
-    """What a simulator was sent, as targets in mm per axis."""
+    """What a simulator was sent: ``count()`` marks where its record stands, ``since(mark)``
+    lists the targets (axis index, mm) sent after the mark."""
 
-    def __init__(self) -> None:
-        self.targets: list[tuple[int, float]] = []  # (axis index, mm)
-        self.lock = threading.Lock()
+    def count(self) -> Any:
+        raise NotImplementedError
 
-    def count(self) -> int:
-        with self.lock:
-            return len(self.targets)
-
-    def since(self, start: int) -> list[tuple[int, float]]:
-        with self.lock:
-            return self.targets[start:]
+    def since(self, start: Any) -> list[tuple[int, float]]:
+        raise NotImplementedError
 
 
 def grbl_targets(line: str) -> list[tuple[int, float]]:
@@ -101,25 +94,28 @@ def cia402():
     counts_per_mm = 1000.0
     axes = [Cia402Axis(n, i, counts_per_mm, -200.0, 200.0, 1e3, 1e6) for n, i in (("x", 1), ("y", 2), ("z", 3))]
     channel = "envelope-property"
-    received = Received()
-
-    def on_frame(message: can.Message) -> None:
-        data = message.data
-        node = message.arbitration_id - 0x600
-        if 1 <= node <= 3 and len(data) == 8 and data[0] == SDO_DOWNLOAD_4_BYTES and int.from_bytes(data[1:3], "little") == TARGET_POSITION:
-            with received.lock:
-                received.targets.append((node - 1, int.from_bytes(data[4:8], "little", signed=True) / counts_per_mm))
-
     with Cia402Simulator(channel, instant=True) as simulator:
-        listener_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-        notifier = can.Notifier(listener_bus, [on_frame], 0.05)
         stage = Cia402Stage({"interface": "virtual", "channel": channel}, axes, settle_s=0.0)
         stage.home()
-        yield stage, received
+
+        class FromDrives(Received):
+            """The target positions each simulated drive's SDO server took from the bus: a
+            write is recorded before its confirmation is sent, so a move that returned has
+            all of its writes here (a listener on the bus would see them late)."""
+
+            def count(self):  # where each drive's record stands: moves of other drives interleave
+                return tuple(len(drive.writes) for _, drive in sorted(simulator.axes.items()))
+
+            def since(self, start) -> list[tuple[int, float]]:
+                return [
+                    (number, value / counts_per_mm)
+                    for number, ((_, drive), first) in enumerate(zip(sorted(simulator.axes.items()), start, strict=True))
+                    for index, value in list(drive.writes)[first:]
+                    if index == TARGET_POSITION
+                ]
+
+        yield stage, FromDrives()
         stage.close()
-        notifier.stop()
-        listener_bus.shutdown()
-        del simulator
 
 
 @st.composite
