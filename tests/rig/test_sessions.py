@@ -158,40 +158,38 @@ def test_resume_refuses_a_damaged_frame_and_a_changed_config(tmp_path, small_rig
     assert result.exit_code == 1 and "differ from those the session started with" in result.output
 
 
-def test_a_stage_fault_ends_the_session_failed_with_every_earlier_frame_kept(tmp_path, small_rig_config):
-    config = load_config(small_rig_config)
-    plan = load_plan(plan_file(tmp_path, small_rig_config), config.stage.axes)
-    out = tmp_path / "session"
-    session = create_session(out, config, plan, dry_run=True)
+def acquire_with_fault(tmp_path, config_path, after_frames: int, fault: str, **options):
+    """A dry-run acquisition whose GRBL simulator is given ``fault`` once ``after_frames``
+    frames are stored: (the final status, the session, the simulator)."""
+    config = load_config(config_path)
+    plan = load_plan(plan_file(tmp_path, config_path), config.stage.axes)
+    session = create_session(tmp_path / "session", config, plan, dry_run=True)
     with open_rig(config, dry_run=True) as rig:
 
-        def fault(done, total, record):
-            if done == 4:
-                rig.simulator.inject("alarm_mid_move", code=1, at=0.5)
+        def strike(done, total, step):
+            if done == after_frames:
+                rig.simulator.inject(fault, **options)
 
-        status = acquire(session, plan, rig, [], fault)
-        assert status == "failed"
-        assert rig.simulator.segment is None and rig.simulator.state == "Alarm"
+        status = acquire(session, plan, rig, [], strike)
+    return status, session, rig.simulator
+
+
+def test_a_stage_fault_ends_the_session_failed_with_every_earlier_frame_kept(tmp_path, small_rig_config):
+    status, session, simulator = acquire_with_fault(tmp_path, small_rig_config, 4, "alarm_mid_move", code=1, at=0.5)
+    assert status == "failed"
+    assert simulator.segment is None and simulator.state == "Alarm"
     data = session.read()
     assert data.status == "failed" and "alarm 1: Hard limit triggered" in (data.reason or "")
     records = session.frames()
     assert [r.index for r in records] == [0, 1, 2, 3]
     for record in records:
-        assert hashlib.sha256((out / record.image).read_bytes()).hexdigest() == record.sha256
+        assert hashlib.sha256((session.root / record.image).read_bytes()).hexdigest() == record.sha256
 
 
 def test_a_malformed_status_report_ends_the_session_failed_with_the_stage_stopped(tmp_path, small_rig_config):
-    config = load_config(small_rig_config)
-    plan = load_plan(plan_file(tmp_path, small_rig_config), config.stage.axes)
-    session = create_session(tmp_path / "session", config, plan, dry_run=True)
-    with open_rig(config, dry_run=True) as rig:
-
-        def fault(done, total, record):
-            if done == 2:
-                rig.simulator.inject("lost_coordinate")
-
-        assert acquire(session, plan, rig, [], fault) == "failed"
-        assert "feed hold" in rig.simulator.realtime and rig.simulator.segment is None  # the stage was stopped
+    status, session, simulator = acquire_with_fault(tmp_path, small_rig_config, 2, "lost_coordinate")
+    assert status == "failed"
+    assert "feed hold" in simulator.realtime and simulator.segment is None  # the stage was stopped
     data = session.read()
     assert data.status == "failed" and data.reason.startswith("MalformedReply: GRBL status field MPos:")
     assert "has 2 coordinates, not 3" in data.reason and [r.index for r in session.frames()] == [0, 1]
@@ -199,16 +197,8 @@ def test_a_malformed_status_report_ends_the_session_failed_with_the_stage_stoppe
 
 
 def test_a_lost_link_is_reported_as_what_is_known_never_as_stopped(tmp_path, small_rig_config):
-    config = load_config(small_rig_config)
-    plan = load_plan(plan_file(tmp_path, small_rig_config), config.stage.axes)
-    session = create_session(tmp_path / "session", config, plan, dry_run=True)
-    with open_rig(config, dry_run=True) as rig:
-
-        def fault(done, total, record):
-            if done == 2:
-                rig.simulator.inject("disconnect_mid_move", at=0.3)
-
-        assert acquire(session, plan, rig, [], fault) == "failed"
+    status, session, _ = acquire_with_fault(tmp_path, small_rig_config, 2, "disconnect_mid_move", at=0.3)
+    assert status == "failed"
     reason = session.read().reason
     assert (
         reason.startswith("Disconnected: ")
