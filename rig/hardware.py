@@ -41,7 +41,7 @@ def simulated_world(config: RigConfig) -> World:
     return world
 
 
-def _camera_config(config: RigConfig, dry_run: bool) -> Any:
+def camera_config_for(config: RigConfig, dry_run: bool) -> Any:
     """A configured camera is used or fails: the fake stands in for it only on a dry run (and
     then the config's own fake camera, with its simulated buffer, when it has one)."""
     configured_fake = CAMERA_KINDS[config.camera.driver].simulated
@@ -62,7 +62,7 @@ def open_camera(config: RigConfig, dry_run: bool = False, use_served: bool = Tru
     sees the simulated world from where its stage stands (the served simulator's, when one runs)."""
     from rig.served import ServedCamera
 
-    camera_config = _camera_config(config, dry_run)
+    camera_config = camera_config_for(config, dry_run)
     camera_kind = CAMERA_KINDS[camera_config.driver]
     served = served_simulator(config) if use_served and camera_kind.simulated else None
     if served is not None:
@@ -82,36 +82,32 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
     else on one started for the command), closed on exit."""
     stage_kind = STAGE_KINDS[config.stage.driver]
     simulated = dry_run or stage_kind.always_simulated
-    camera_config = _camera_config(config, dry_run)
+    camera_config = camera_config_for(config, dry_run)
     camera_kind = CAMERA_KINDS[camera_config.driver]
     served = served_simulator(config) if simulated and use_served and stage_kind.connect is not None else None
-    if served is not None:
-        from rig.served import ServedCamera
-
-        assert stage_kind.connect is not None
-        with contextlib.ExitStack() as stack:
-            stage = stack.enter_context(stage_kind.connect(config.stage, served["port"]))
-            stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
-            for warning in getattr(stage, "warnings", ()):
-                log.warning(warning)
-            camera = ServedCamera(served) if camera_kind.simulated else camera_kind.open(camera_config, None)
-            stack.callback(camera.close)
-            # A served machine behaves as hardware does: no simulator to home it by itself.
-            yield Rig(stage=stage, camera=camera, simulator=None)
-        return
     with contextlib.ExitStack() as stack:
-        world = simulated_world(config) if simulated or camera_kind.simulated else None
-        simulator = None
-        if simulated:
-            assert world is not None
-            stage, simulator = stage_kind.simulate(config.stage, config.fake, world, stack)
+        world, simulator = None, None
+        if served is not None:
+            # A served machine behaves as hardware does: no simulator to home it by itself.
+            assert stage_kind.connect is not None
+            stage = stage_kind.connect(config.stage, served["port"])
         else:
-            assert stage_kind.open is not None
-            stage = stage_kind.open(config.stage)
+            world = simulated_world(config) if simulated or camera_kind.simulated else None
+            if simulated:
+                assert world is not None
+                stage, simulator = stage_kind.simulate(config.stage, config.fake, world, stack)
+            else:
+                assert stage_kind.open is not None
+                stage = stage_kind.open(config.stage)
         stack.enter_context(stage)
         stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
         for warning in getattr(stage, "warnings", ()):
             log.warning(warning)
-        camera = camera_kind.open(camera_config, world)
+        if served is not None and camera_kind.simulated:
+            from rig.served import ServedCamera
+
+            camera: Camera = ServedCamera(served)
+        else:
+            camera = camera_kind.open(camera_config, world)
         stack.callback(camera.close)
         yield Rig(stage=stage, camera=camera, simulator=simulator)

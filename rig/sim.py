@@ -26,7 +26,7 @@ from multiprocessing.connection import Connection, Listener
 from pathlib import Path
 from typing import Any
 
-from rig.devices import CAMERA_KINDS, STAGE_KINDS, FakeCameraConfig
+from rig.devices import CAMERA_KINDS, STAGE_KINDS
 from rig.served import alive, record_path, running, sim_folder
 from rig.storage import write_json_atomic
 
@@ -88,17 +88,16 @@ def stop() -> dict[str, Any] | None:
 def serve(config_path: str | None) -> None:
     """The background process: simulator, world and camera until SIGTERM."""
     from rig.config import load_config
-    from rig.hardware import simulated_world
+    from rig.hardware import camera_config_for, simulated_world
 
     config = load_config(config_path)
     kind = STAGE_KINDS[config.stage.driver]
     assert kind.serve is not None  # start() refuses the others
     world = simulated_world(config)
-    camera_config = config.camera if CAMERA_KINDS[config.camera.driver].simulated else FakeCameraConfig()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     with contextlib.ExitStack() as stack:
         simulator = kind.serve(config.stage, config.fake, world, stack)
-        camera = CAMERA_KINDS["fake"].open(camera_config, world)
+        camera = CAMERA_KINDS["fake"].open(camera_config_for(config, dry_run=True), world)
         lock = threading.Lock()
         # A socket's path is limited to 107 bytes: a folder of its own under the temporary
         # directory (mode 0700), not the state directory, which may lie deep.
