@@ -36,7 +36,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--kills", type=int, default=24, help="kills in all (at least 20 for the full run)")
     parser.add_argument("--seed", type=int, default=1)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     print(__doc__.split("\n")[0])
     print(
         f"versions: {_common.versions()}; seed {arguments.seed}, {arguments.kills} kills wanted, 12-group plans (36 frames), 320x256 noise-free camera"
@@ -67,7 +69,9 @@ def main() -> int:
     for moment in MOMENTS:
         print(f"{moment:<22} {struck[moment]}")
     print(f"{'all':<22} {sum(struck.values())} in {chain} sessions, {time.monotonic() - started:.0f} s")
-    return _common.report_targets(
+    docs.table(["moment of the SIGKILL", "kills survived"], [[moment, str(struck[moment])] for moment in MOMENTS])
+    docs.note(f"{sum(struck.values())} kills in {chain} sessions, {time.monotonic() - started:.0f} s.")
+    return docs.report_targets(
         [
             (
                 f"{sum(struck.values())} kills (at least {arguments.kills}) at {len(+struck)} of {len(MOMENTS)} moments",

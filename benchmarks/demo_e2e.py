@@ -58,12 +58,15 @@ def overhead_per_frame_ms(seed: int) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=5)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     print(__doc__.split("\n")[0])
     print(
         f"versions: {_common.versions()}; fake rig: default world (1024x1024, f=1000, skew 0.2), GRBL simulator at 2000 mm/s, 20000 mm/s^2"
     )
     walls, errors, overheads = [], [], []
+    seed_rows: list[list[str]] = []
     print(f"{'seed':>6}{'wall s':>10}{'fu err %':>12}{'fv err %':>12}{'overhead ms/frame':>20}")
     for seed in range(arguments.seeds):
         with tempfile.TemporaryDirectory() as folder:
@@ -95,13 +98,15 @@ def main() -> int:
         errors.append(error)
         overheads.append(overhead)
         print(f"{seed:>6}{wall:>10.1f}{100 * error[0]:>12.5f}{100 * error[1]:>12.5f}{overhead:>20.2f}")
+        seed_rows.append([str(seed), f"{wall:.1f}", f"{100 * error[0]:.5f}", f"{100 * error[1]:.5f}", f"{overhead:.2f}"])
     wall, error, overhead = float(np.median(walls)), np.median(errors, axis=0), float(np.median(overheads))
     targets = [
         (f"demo wall time median {wall:.1f} s < 20 s", wall < 20.0),
         (f"refined fu, fv median errors {100 * error[0]:.5f}%, {100 * error[1]:.5f}% <= 0.1%", bool(np.all(error <= 1e-3))),
         (f"controller overhead median {overhead:.2f} ms/frame < 10 ms", overhead < 10.0),
     ]
-    return _common.report_targets(targets, "Targets")
+    docs.table(["seed", "rig demo wall time, s", "fu error, %", "fv error, %", "controller overhead, ms a frame"], seed_rows)
+    return docs.report_targets(targets, "Targets")
 
 
 if __name__ == "__main__":

@@ -164,7 +164,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--workers", type=int, default=2)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     print(__doc__.split("\n")[0])
     print(f"versions: {_common.versions()}")
     for name, camera in CAMERAS.items():
@@ -176,6 +178,7 @@ def main() -> int:
         results = pool.map(job, jobs, chunksize=1)
     elapsed = time.perf_counter() - started
     targets = []
+    table_rows = []
     for name, camera in CAMERAS.items():
         mine = [r for r in results if r[0] == name]
         linear = np.median([np.abs(r[2]["linear"]) for r in mine], axis=0)
@@ -192,6 +195,18 @@ def main() -> int:
         ratio = np.divide(refined, board, out=np.full(5, np.nan), where=board > 0)
         ratio[2] = np.nan
         print(row("refined / checkerboard", ratio))
+        for label, values in (
+            ("self-calibration, linear", linear),
+            ("self-calibration, refined", refined),
+            ("reported 1-sigma (median)", std),
+            ("checkerboard", board),
+            ("refined / checkerboard", ratio),
+        ):
+            table_rows.append([name, label, *(f"{v:.3g}" if np.isfinite(v) else "-" for v in values)])
+        calibration_s = np.median([r[2]["calibrate_s"] for r in mine])
+        docs.note(
+            f"{name} camera: the self-calibration of {GROUPS * 3} frames took {calibration_s:.1f} s (median), workers sharing the cores."
+        )
         print(
             f"  refined RMS reprojection {np.median([r[2]['rms_px'] for r in mine]):.3f} px;"
             f" checkerboard RMS {np.median([r[3]['rms_px'] for r in mine]):.3f} px,"
@@ -208,10 +223,11 @@ def main() -> int:
         else:
             chosen = [0, 1, 3, 4]
             targets.append(("realistic camera: refined <= 2x checkerboard (fu, fv, u0, v0)", bool(np.all(ratio[chosen] <= 2.0))))
+    docs.table([f"camera ({arguments.seeds} seeds)", "median absolute error, px", *NAMES], table_rows)
     speed = render_speed()
     print(f"\nrender, 1024x1024 default world, one core: median {speed:.1f} ms")
-    targets.append(("render 1024x1024 <= 60 ms on one core", speed <= 60.0))
-    return _common.report_targets(targets, f"Targets ({elapsed:.0f} s on {arguments.workers} workers)")
+    targets.append((f"render 1024x1024, median {speed:.1f} ms <= 60 ms on one core", speed <= 60.0))
+    return docs.report_targets(targets, f"Targets ({elapsed:.0f} s on {arguments.workers} workers)")
 
 
 if __name__ == "__main__":

@@ -173,7 +173,9 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=100, help="trials per cell (the paper: 100)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=2026)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     print(__doc__.split("\n")[0])
     print(f"versions: {_common.versions()}")
     print(
@@ -193,6 +195,7 @@ def main() -> int:
     targets: list[tuple[str, bool]] = []
 
     print("\nTables 1-2: noise, mean estimate and RMS error (this run beside the paper)")
+    refused_with_5_groups = []
     for groups in (8, 5):
         print(f"\n-- {groups} groups --")
         for noise in NOISE_LEVELS:
@@ -213,6 +216,7 @@ def main() -> int:
             print(format_row("  linear RMS", linear_rms))
             print(format_row("  refined RMS", _common.rms(refined)))
             if groups == 5:
+                refused_with_5_groups.append(f"{len(failures)} of {len(cell)}")
                 unguarded = [r["unguarded"] for r in cell if r["unguarded"] is not None]
                 indefinite = sum(1 for r in cell if r["unguarded_failure"])
                 print(
@@ -227,11 +231,25 @@ def main() -> int:
                     refined_rms = _common.rms(refined)
                     ratio = refined_rms / crb
                     print(format_row("  refined RMS / bound", ratio))
+                    docs.table(
+                        [f"8 groups, 1.0 px noise, {len(cell)} trials: RMS error, px", *PARAMETER_NAMES],
+                        [
+                            ["paper, Table 2", *(f"{v:.2f}" for v in PAPER_TABLE2[noise])],
+                            ["linear", *(f"{v:.2f}" for v in linear_rms)],
+                            ["refined", *(f"{v:.2f}" for v in refined_rms)],
+                            ["Cramer-Rao bound", *(f"{v:.2f}" for v in crb)],
+                            ["refined / bound", *(f"{v:.2f}" for v in ratio)],
+                        ],
+                    )
                     targets.append(("refined 8 groups RMS fu, fv < 10 px at 1.0 px", bool(np.all(refined_rms[:2] < 10))))
                     targets.append(("refined 8 groups RMS <= 1.25x Cramer-Rao bound at 1.0 px", bool(np.all(ratio <= 1.25))))
                     if failures:
                         targets.append(("no failed linear solve with 8 groups at 1.0 px", False))
 
+    docs.table(
+        ["5 groups: linear solves refused as ill-conditioned, by noise (px)", *(f"{noise}" for noise in NOISE_LEVELS)],
+        [["refused", *refused_with_5_groups]],
+    )
     one_px = [r for r in noise_records if r["groups"] == 8 and r["noise"] == 1.0]
     print("\nWhat the design choices buy (8 groups, 1.0 px): linear estimate, mean error and RMS error")
     print(header("  "))
@@ -250,6 +268,13 @@ def main() -> int:
     print(
         f"  raw pixels / normalised RMS (mean over parameters): {np.mean(raw / used):.1f}x;"
         f" eigenvalue / minors: {np.mean(eigen / used):.1f}x"
+    )
+    docs.table(
+        ["the linear method's design choices, 8 groups, 1.0 px", "RMS error / the design used (mean over parameters)"],
+        [
+            ["sigma from the median eigenvalue, not the minors", f"{np.mean(eigen / used):.1f}x"],
+            ["raw pixels with the corner origin", f"{np.mean(raw / used):.1f}x"],
+        ],
     )
 
     print("\nTable 3: angle within a group perturbed, no pixel noise; RMS error (paper / linear / refined)")
@@ -277,10 +302,10 @@ def main() -> int:
         f"\nTiming (one core): linear solve, 8 pairs, median {linear_ms:.3f} ms;"
         f" refinement 8 groups x 20 points, median {refine_s * 1000:.0f} ms"
     )
-    targets.append(("linear solve median < 1 ms", linear_ms < 1.0))
-    targets.append(("refinement median < 0.5 s", refine_s < 0.5))
+    targets.append((f"linear solve of 8 pairs, median {linear_ms:.2f} ms < 1 ms", linear_ms < 1.0))
+    targets.append((f"refinement of 8 groups x 20 points, median {1000 * refine_s:.0f} ms < 0.5 s", refine_s < 0.5))
 
-    return _common.report_targets(targets, f"Targets ({elapsed:.0f} s of trials on {arguments.workers} workers)")
+    return docs.report_targets(targets, f"Targets ({elapsed:.0f} s of trials on {arguments.workers} workers)")
 
 
 if __name__ == "__main__":

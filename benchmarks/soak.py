@@ -51,7 +51,9 @@ def peak_mb() -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=2000)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     if arguments.frames <= WARM_UP_FRAMES:
         parser.error(f"--frames must exceed the {WARM_UP_FRAMES}-frame warm-up")
     print(__doc__.split("\n")[0])
@@ -102,7 +104,11 @@ def main() -> int:
         f"\nstatus {status}; {frames} frames in {wall_s:.1f} s ({1000 * wall_s / frames:.1f} ms a frame);"
         f" peak resident {peak_mb():.0f} MB; growth after frame {WARM_UP_FRAMES}: {growth:+.1f} MB"
     )
-    return _common.report_targets(
+    docs.note(
+        f"{frames} frames in {wall_s:.0f} s ({1000 * wall_s / frames:.1f} ms a frame); resident {after_warm_up:.0f} MB at frame"
+        f" {WARM_UP_FRAMES}, {samples[-1][2]:.0f} MB at the end; peak {peak_mb():.0f} MB."
+    )
+    return docs.report_targets(
         [
             (
                 f"memory growth after the first {WARM_UP_FRAMES} frames {growth:+.1f} MB < {GROWTH_TARGET_MB:g} MB",

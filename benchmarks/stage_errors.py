@@ -98,7 +98,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=40, help="stages drawn for the coverage check (at least 30)")
     parser.add_argument("--workers", type=int, default=2)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     print("An imperfect stage the calibration is not told of, and the error budget beside it.")
     print(f"versions: {_common.versions()}")
     print(f"point level: 1024x1024, f=1000, skew 0.2, {GROUPS} groups x {POINTS} points, Gaussian {NOISE_PX} px")
@@ -117,17 +119,24 @@ def main() -> int:
         + "".join(f"{n:>9}" for n in PARAMETER_NAMES)
         + "   statistical fu   budget's stage 1-sigma (fu fv skew u0 v0)"
     )
+    single_rows = []
     for case, (label, _) in enumerate(CASES):
         rows = singles[8 * case : 8 * case + 8]
         error = np.median([r[0] for r in rows], axis=0)
         statistical = np.median([r[1][0] for r in rows])
         systematic = np.median([r[2][:5] for r in rows], axis=0)
+        single_rows.append([label, *(f"{v:+.3f}" for v in error)])
+        if case == 0:
+            stated_systematic, stated_statistical = systematic, statistical
         print(
             f"  {label:<28}"
             + "".join(f"{v:>+9.3f}" for v in error)
             + f"   {statistical:>14.4f}   "
             + " ".join(f"{v:.3f}" for v in systematic)
         )
+    single_rows.append(["budget's systematic 1-sigma (default stated uncertainty)", *(f"{v:.3f}" for v in stated_systematic)])
+    single_rows.append(["statistical 1-sigma", f"{stated_statistical:.3f}", "", "", "", ""])
+    docs.table(["stage error the calibration is not told of: median signed error, px", *PARAMETER_NAMES], single_rows)
     errors = np.array([t[0] for t in trials])
     statistical = np.array([t[1][:5] for t in trials])
     total = np.array([t[2][:5] for t in trials])
@@ -148,10 +157,22 @@ def main() -> int:
     print(f"  {'RMS error / statistical 1-sigma':<34}" + "".join(f"{v:>9.2f}" for v in np.sqrt(np.mean(informed**2, axis=0))))
     print(f"  all parameters: {100 * floor:.0f}% within 2 statistical sigma")
     print(f"\n{time.perf_counter() - started:.0f} s on {arguments.workers} workers")
-    return _common.report_targets(
+    docs.table(
+        [f"{arguments.seeds} stages drawn from the stated uncertainty", *PARAMETER_NAMES],
+        [
+            ["RMS error told the ideal stage (px)", *(f"{v:.3f}" for v in np.sqrt(np.mean(errors**2, axis=0)))],
+            ["RMS total 1-sigma (px)", *(f"{v:.3f}" for v in np.sqrt(np.mean(total**2, axis=0)))],
+            ["told the injected axis map: RMS error / statistical 1-sigma", *(f"{v:.2f}" for v in np.sqrt(np.mean(informed**2, axis=0)))],
+        ],
+    )
+    return docs.report_targets(
         [
             (f"at least {arguments.seeds} >= 30 seeds", arguments.seeds >= 30),
-            (f"|error| < 2 total sigma for {100 * covered:.0f}% >= 90% of the parameters", covered >= COVERED_FRACTION),
+            (
+                f"|error| < 2 total sigma for {100 * covered:.0f}% >= 90% of the parameters"
+                f" ({100 * naive:.0f}% within 2 statistical sigma alone)",
+                covered >= COVERED_FRACTION,
+            ),
             (f"told the injected geometry, |error| < 2 statistical sigma for {100 * floor:.0f}% >= 90%", floor >= COVERED_FRACTION),
         ]
     )

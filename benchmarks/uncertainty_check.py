@@ -113,7 +113,9 @@ def main() -> int:
     parser.add_argument("--rendered-repeats", type=int, default=50, help="fresh rendered scenes (the target)")
     parser.add_argument("--same-scene-repeats", type=int, default=20, help="one rendered scene with fresh noise (information)")
     parser.add_argument("--workers", type=int, default=2)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     print("Reported 1-sigma against the spread over seeded repeats of one geometry (fresh noise each time).")
     print(f"versions: {_common.versions()}")
     print(
@@ -125,17 +127,28 @@ def main() -> int:
         f" seeds 0-{arguments.rendered_repeats - 1}); {arguments.same_scene_repeats} noise seeds on one scene (plan seed {GEOMETRY_SEED})"
     )
     targets = []
+    ratio_rows = []
     started = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(arguments.workers) as pool:
         point = pool.map(point_repeat, range(arguments.point_repeats))
         point_ratio = ratios(point)
         table("point level", *point_ratio)
+        ratio_rows.append(
+            [f"point level, one geometry, fresh Gaussian noise ({arguments.point_repeats})", *(f"{r:.2f}" for r in point_ratio[2])]
+        )
         targets += [
             (f"point level: {n} ratio {r:.2f} in [{LOW}, {HIGH}]", LOW <= r <= HIGH) for n, r in zip(NAMES, point_ratio[2], strict=True)
         ]
         if arguments.same_scene_repeats:
             rendered = pool.map(rendered_repeat, range(arguments.same_scene_repeats))
-            table("rendered sessions, one texture and plan, fresh sensor noise (information, not a target)", *ratios(rendered))
+            same_scene = ratios(rendered)
+            table("rendered sessions, one texture and plan, fresh sensor noise (information, not a target)", *same_scene)
+            ratio_rows.append(
+                [
+                    f"rendered, one texture and plan, fresh sensor noise ({arguments.same_scene_repeats}; information)",
+                    *(f"{r:.2f}" for r in same_scene[2]),
+                ]
+            )
             print(
                 "  (the residuals also carry the tracking error that is fixed for a given texture and plan, so this spread,"
                 " the noise alone, stays below the reported 1-sigma; what a user meets is the error against the truth of a"
@@ -145,12 +158,19 @@ def main() -> int:
             scenes = pool.map(rendered_scene_repeat, range(arguments.rendered_repeats))
             scene_ratio = error_ratios(scenes, DEMO_TRUTH)
             table("rendered sessions, a fresh texture and plan each (errors against the truth)", *scene_ratio)
+            ratio_rows.append(
+                [
+                    f"rendered, a fresh texture, plan and noise each, errors against the truth ({arguments.rendered_repeats})",
+                    *(f"{r:.2f}" for r in scene_ratio[2]),
+                ]
+            )
             targets += [
                 (f"rendered, fresh scenes: {n} ratio {r:.2f} in [{LOW}, {HIGH}]", LOW <= r <= HIGH)
                 for n, r in zip(NAMES, scene_ratio[2], strict=True)
             ]
     print(f"\n{time.perf_counter() - started:.0f} s on {arguments.workers} workers")
-    return _common.report_targets(targets)
+    docs.table(["repeats: spread (or RMS error) / RMS reported 1-sigma", *NAMES], ratio_rows)
+    return docs.report_targets(targets)
 
 
 if __name__ == "__main__":

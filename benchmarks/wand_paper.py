@@ -156,7 +156,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
+    _common.add_docs_option(parser)
     arguments = parser.parse_args()
+    docs = _common.DocsSection(arguments)
     print(__doc__.split("\n")[0])
     print(f"versions: {_common.versions()}; {arguments.seeds} seeds per noise level")
     jobs = [(noise, seed) for noise in NOISE_LEVELS for seed in range(arguments.seeds)]
@@ -173,6 +175,7 @@ def main() -> int:
         f"\npaper Table 3 (real data): static mean {PAPER_TABLE3['static mean']} std {PAPER_TABLE3['static std']};"
         f" moving mean {PAPER_TABLE3['moving mean']} std {PAPER_TABLE3['moving std']} mm"
     )
+    noise_rows = []
     for noise in NOISE_LEVELS:
         cell = [r for r in records if r["noise"] == noise]
         print(f"\nnoise {noise} px: check bar {CHECK_BAR_MM} mm, medians over {len(cell)} seeds (mean, std, min, max in mm)")
@@ -185,6 +188,24 @@ def main() -> int:
         ba_std = np.median([r["moving.ba"][1] for r in cell])
         es_std = np.median([r["moving.es"][1] for r in cell])
         ba_mean = np.median([r["moving.ba"][0] for r in cell])
+        board_stds = [r["moving.board"][1] for r in cell if "moving.board" in r]
+        focal_errors = {
+            name: np.median(np.abs([r[f"{name}.f_error"] for r in cell if f"{name}.f_error" in r]))
+            for name in ("es", "ba")
+            if any(f"{name}.f_error" in r for r in cell)
+        }
+        noise_rows.append(
+            [
+                f"{noise}",
+                f"{es_std:.3f}",
+                f"{ba_std:.3f}",
+                f"{np.median(board_stds):.3f}" if board_stds else "-",
+                f"{floor:.3f}",
+                f"{ba_mean:.3f}",
+                f"{focal_errors.get('es', np.nan):.1f}",
+                f"{focal_errors.get('ba', np.nan):.1f}",
+            ]
+        )
         for name in ("es", "ba", "board"):
             if not any(f"{name}.f_error" in r for r in cell):
                 continue
@@ -200,9 +221,22 @@ def main() -> int:
                 (f"BA moving |mean - {CHECK_BAR_MM}| = {abs(ba_mean - CHECK_BAR_MM):.4f} < 0.05 mm", abs(ba_mean - CHECK_BAR_MM) < 0.05)
             )
             targets.append((f"ES moving std {es_std:.4f} <= 1.3x floor", es_std <= 1.3 * floor))
+    docs.table(
+        [
+            f"noise, px ({arguments.seeds} seeds, medians)",
+            "moving check bar std, ES (mm)",
+            "BA",
+            "stereoCalibrate",
+            "true calibration (floor)",
+            f"BA mean (bar {CHECK_BAR_MM} mm)",
+            "ES abs focal error (px)",
+            "BA",
+        ],
+        noise_rows,
+    )
     es_time = float(np.median([r["es_seconds"] for r in records]))
     targets.append((f"ES median {es_time:.1f} s < 10 s (one core per worker)", es_time < 10.0))
-    return _common.report_targets(targets, "Targets")
+    return docs.report_targets(targets, "Targets")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
 """Docs that cannot rot: every `rig ...` command the README and docs/ print names a command
-that exists and only options that command has; the plan JSON the user guide shows is a plan."""
+that exists and only options that command has, and every Python snippet runs (the other
+blocks: test_doc_blocks.py)."""
 
 from __future__ import annotations
 
-import json
 import re
 import shlex
 from pathlib import Path
@@ -11,7 +11,6 @@ from pathlib import Path
 import typer.main
 
 from rig.cli import app
-from rig.plan import Plan
 
 ROOT = Path(__file__).resolve().parents[2]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -58,13 +57,6 @@ def test_every_documented_command_and_option_exists():
             checked += 1
     assert checked > 40  # the scan sees the docs' commands
     assert problems == []
-
-
-def test_the_plan_the_user_guide_shows_is_a_plan():
-    guide = (ROOT / "docs" / "user-guide.md").read_text()
-    block = guide.split("## The plan file", 1)[1].split("```json", 1)[1].split("```", 1)[0]
-    plan = Plan.model_validate(json.loads(block))
-    assert plan.axes == ["X", "Y", "Z"] and len(plan.steps()) == 3
 
 
 def test_every_python_snippet_in_the_docs_runs(tmp_path):

@@ -19,7 +19,7 @@ GUIDE = Path(__file__).resolve().parents[2] / "docs" / "user-guide.md"
 
 def rehearsal_lines() -> list[str]:
     section = GUIDE.read_text().split("## A rehearsal from start to end", 1)[1]
-    block = section.split("```\n", 1)[1].split("```", 1)[0]
+    block = section.split("```sh\n", 1)[1].split("```", 1)[0]
     return [line.strip() for line in block.splitlines() if line.strip()]
 
 
