@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import enum
 import errno
 import json
 import tempfile
@@ -372,17 +373,29 @@ def _split_table(split: SplitCheck) -> Table:
 # -- the demo ------------------------------------------------------------------------
 
 
+class DemoCamera(str, enum.Enum):
+    fake = "fake"
+    genicam = "genicam"
+
+
 @app.command()
 def demo(
     out: Path | None = typer.Option(None, "--out", help="Session directory (a new temporary one when omitted)."),
     seed: int = typer.Option(0, min=0, help="Seed of the simulated world and the planner."),
     groups: int = typer.Option(8, help="Groups of orthogonal translations."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (calibration and truth)."),
+    camera_driver: DemoCamera = typer.Option(
+        "fake",
+        "--camera",
+        help="fake: the fake camera; genicam: the GenICam driver on a simulated GigE Vision camera (the genicam extra).",
+    ),
 ) -> None:
     """Plan, acquire on the built-in fake rig, calibrate, and compare with the truth."""
     from rig.calibration import calibrate_session
 
     config = RigConfig(fake=FakeRigConfig(seed=seed))
+    if camera_driver is DemoCamera.genicam:
+        config = RigConfig.model_validate({"fake": {"seed": seed}, "camera": {"driver": "genicam", "serial": "DEMO0001"}})
     out = out or Path(tempfile.mkdtemp(prefix="rig-demo-"))
     try:
         plan = plan_selfcal(config.stage.axes, config.plan, groups=groups, seed=seed)
@@ -656,6 +669,32 @@ def camera_live(
     except USER_ERRORS as error:
         fail(explain(error))
     console.print("live view stopped")
+
+
+@camera_app.command("list")
+def camera_list() -> None:
+    """The GenICam cameras (GigE Vision, USB3 Vision) this machine sees, with the serial that
+    names one in [camera], and the video devices OpenCV can open."""
+    import glob
+
+    from drivers.genicam import list_cameras
+
+    try:
+        found: list | None = list_cameras()
+    except CameraError as error:  # Aravis not installed: the video devices can still be listed
+        console.print(f"GenICam cameras cannot be listed: {error}", markup=False, soft_wrap=True)
+        found = None
+    if found:
+        table = Table("vendor", "model", "serial", "address", "protocol", box=box.SIMPLE)
+        for camera in found:
+            table.add_row(camera.vendor, camera.model, camera.serial, camera.address, camera.protocol)
+        console.print(table)
+    elif found is not None:
+        console.print(
+            "no GenICam camera seen: check its power and cable, and that a GigE camera is on this machine's subnet (docs/hardware.md)"
+        )
+    videos = sorted(glob.glob("/dev/video*"))
+    console.print(f'video devices (driver = "opencv"): {", ".join(videos) if videos else "none"}', markup=False)
 
 
 @camera_app.command("snap")

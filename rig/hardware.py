@@ -42,10 +42,25 @@ def simulated_world(config: RigConfig) -> World:
 
 
 def camera_config_for(config: RigConfig, dry_run: bool) -> Any:
-    """A configured camera is used or fails: the fake stands in for it only on a dry run (and
-    then the config's own fake camera, with its simulated buffer, when it has one)."""
-    configured_fake = CAMERA_KINDS[config.camera.driver].simulated
-    return config.camera if not dry_run or configured_fake else FakeCameraConfig()
+    """A configured camera is used or fails. On a dry run a camera with a protocol simulator
+    (GenICam) is rehearsed on it with its own settings; any other is replaced by the fake
+    camera (the config's own fake camera, with its simulated buffer, when it has one)."""
+    kind = CAMERA_KINDS[config.camera.driver]
+    return config.camera if not dry_run or kind.simulated or kind.simulate is not None else FakeCameraConfig()
+
+
+def _start_camera(camera_config: Any, world: World | None, dry_run: bool, stack: contextlib.ExitStack) -> Camera:
+    """The camera itself, or on a dry run its protocol simulator with the real driver on it."""
+    kind = CAMERA_KINDS[camera_config.driver]
+    if dry_run and kind.simulate is not None:
+        assert world is not None
+        return kind.simulate(camera_config, world, stack)
+    return kind.open(camera_config, world)
+
+
+def _needs_world(camera_config: Any, dry_run: bool) -> bool:
+    kind = CAMERA_KINDS[camera_config.driver]
+    return kind.simulated or (dry_run and kind.simulate is not None)
 
 
 def served_simulator(config: RigConfig) -> dict[str, Any] | None:
@@ -65,14 +80,14 @@ def open_camera(config: RigConfig, dry_run: bool = False, use_served: bool = Tru
     camera_config = camera_config_for(config, dry_run)
     camera_kind = CAMERA_KINDS[camera_config.driver]
     served = served_simulator(config) if use_served and camera_kind.simulated else None
-    if served is not None:
-        camera: Camera = ServedCamera(served)
-    else:
-        camera = camera_kind.open(camera_config, simulated_world(config) if camera_kind.simulated else None)
-    try:
+    with contextlib.ExitStack() as stack:
+        if served is not None:
+            camera: Camera = ServedCamera(served)
+        else:
+            world = simulated_world(config) if _needs_world(camera_config, dry_run) else None
+            camera = _start_camera(camera_config, world, dry_run, stack)
+        stack.callback(camera.close)
         yield camera
-    finally:
-        camera.close()
 
 
 @contextlib.contextmanager
@@ -92,7 +107,7 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
             assert stage_kind.connect is not None
             stage = stage_kind.connect(config.stage, served["port"])
         else:
-            world = simulated_world(config) if simulated or camera_kind.simulated else None
+            world = simulated_world(config) if simulated or _needs_world(camera_config, dry_run) else None
             if simulated:
                 assert world is not None
                 stage, simulator = stage_kind.simulate(config.stage, config.fake, world, stack)
@@ -108,6 +123,6 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
 
             camera: Camera = ServedCamera(served)
         else:
-            camera = camera_kind.open(camera_config, world)
+            camera = _start_camera(camera_config, world, dry_run, stack)
         stack.callback(camera.close)
         yield Rig(stage=stage, camera=camera, simulator=simulator)

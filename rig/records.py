@@ -126,6 +126,18 @@ class SessionRecord(VersionedRecord):
     reason: str | None = None
 
 
+class DeviceFrame(Record):
+    """What the camera itself says of a frame (a GenICam camera): its own clock and counter,
+    and the settings the frame was exposed with."""
+
+    timestamp_ns: int = Field(description="the device's timestamp of the frame, ns on its own clock")
+    frame_id: int
+    exposure_us: float | None = None
+    gain_db: float | None = None
+    pixel_format: str | None = None
+    trigger: str | None = None
+
+
 class FrameRecord(Record):
     """One self-calibration (or scripted) frame: a line of ``frames.jsonl``."""
 
@@ -140,6 +152,7 @@ class FrameRecord(Record):
     timestamp: float = Field(description="host monotonic clock when the frame arrived, s")
     image: str
     sha256: str | None = Field(None, description="of the PNG file; filled in once the image is durable")
+    device: DeviceFrame | None = Field(None, description="what a camera with its own clock says of the frame")
 
 
 class WandFrameRecord(Record):

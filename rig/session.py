@@ -168,8 +168,20 @@ def frame_record(
             "camera_id": frame.metadata.get("camera_id"),
             "timestamp": frame.timestamp_s,
             "image": image_name(index),
+            "device": device_frame(frame.metadata),
         }
     )
+
+
+def device_frame(metadata: dict) -> dict | None:
+    """The device's own account of a frame, from a driver that has one (GenICam)."""
+    if "device_timestamp_ns" not in metadata:
+        return None
+    return {
+        "timestamp_ns": metadata["device_timestamp_ns"],
+        "frame_id": metadata["device_frame_id"],
+        **{key: metadata.get(key) for key in ("exposure_us", "gain_db", "pixel_format", "trigger")},
+    }
 
 
 class FrameWriter:

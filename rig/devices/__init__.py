@@ -13,16 +13,17 @@ from pydantic import Field
 
 from rig.devices.cameras import FAKE, OPENCV, FakeCameraConfig, OpenCVCameraConfig
 from rig.devices.cia402 import CIA402, Cia402AxisConfig, Cia402StageConfig
+from rig.devices.genicam import GENICAM, GenicamCameraConfig
 from rig.devices.grbl import FAKE_GRBL, GRBL, FakeGrblStageConfig, GrblStageConfig
 from rig.devices.kinds import CameraKind, StageKind
 from rig.devices.models import AxisConfig, FakeRigConfig, StrictModel
 from rig.devices.zaber import ZABER, ZaberAxisConfig, ZaberStageConfig
 
 STAGE_KINDS: dict[str, StageKind[Any]] = {kind.name: kind for kind in (FAKE_GRBL, GRBL, CIA402, ZABER)}
-CAMERA_KINDS: dict[str, CameraKind[Any]] = {kind.name: kind for kind in (FAKE, OPENCV)}
+CAMERA_KINDS: dict[str, CameraKind[Any]] = {kind.name: kind for kind in (FAKE, OPENCV, GENICAM)}
 
 StageConfig = Annotated[FakeGrblStageConfig | GrblStageConfig | Cia402StageConfig | ZaberStageConfig, Field(discriminator="driver")]
-CameraConfig = Annotated[FakeCameraConfig | OpenCVCameraConfig, Field(discriminator="driver")]
+CameraConfig = Annotated[FakeCameraConfig | OpenCVCameraConfig | GenicamCameraConfig, Field(discriminator="driver")]
 
 DEFAULT_STAGE_DRIVER = FAKE_GRBL.name
 DEFAULT_CAMERA_DRIVER = FAKE.name

@@ -90,6 +90,8 @@ def test_every_sh_block_is_run_by_something():
             continue  # tests/test_benchmark_docs.py
         if block.page.name == "README.md" and all(c.startswith("pip install") for c in commands):
             continue  # test_the_set_up_commands_are_what_ci_runs
+        if block.heading.startswith("GenICam") and all(c.startswith(("apt-get install", "pip install")) for c in commands):
+            continue  # test_the_genicam_install_is_what_ci_runs
         unclaimed.append(str(block))
     assert unclaimed == []
 
@@ -102,6 +104,15 @@ def test_the_set_up_commands_are_what_ci_runs():
     assert "pip install -e '.[test,lint]'" in ci
     assert any('(cd "$workdir" && rig demo)' in line for line in ci)  # in a scratch folder
     assert "pytest" in ci
+
+
+def test_the_genicam_install_is_what_ci_runs():
+    (install,) = [b for b in blocks() if b.heading.startswith("GenICam") and b.language == "sh"]
+    apt, pip = install.lines()
+    ci = (ROOT / ".ci" / "run").read_text()
+    packages = re.search(r'^packages="([^"]+)"', ci, flags=re.M)
+    assert packages and set(apt.split()[2:]) <= set(packages.group(1).split())
+    assert pip == "pip install '.[genicam]'" and "pip install --quiet -e '.[genicam]'" in ci
 
 
 def test_the_rehearsal_is_the_block_its_own_test_runs():

@@ -1,0 +1,71 @@
+"""Machine-vision cameras through GenICam (GigE Vision, USB3 Vision): the optional Aravis
+driver, and on a dry run the same driver talking to a simulated GigE Vision camera on the
+loopback interface that shows the simulated world."""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from drivers.genicam import GenicamCamera
+from fakes.genicam_sim import GenicamSimulator
+from fakes.world import World
+from rig.devices.kinds import CameraKind
+from rig.devices.models import StrictModel
+
+SIMULATED_SERIAL = "SIM0001"
+
+
+class GenicamCameraConfig(StrictModel):
+    driver: Literal["genicam"]
+    serial: str | None = Field(None, min_length=1, description="the camera's serial number (rig camera list shows it)")
+    user_id: str | None = Field(None, min_length=1, description="the DeviceUserID written into the camera")
+    address: str | None = Field(None, min_length=1, description="a GigE Vision camera's IP address")
+    exposure_us: float | None = Field(None, gt=0, description="exposure time; unset leaves the camera's")
+    gain_db: float | None = Field(None, description="analogue gain; unset leaves the camera's")
+    pixel_format: str = Field("Mono8", description="Mono8, Mono10/12/14/16 (kept as 16-bit), a Bayer*8 or RGB8")
+    bayer: Literal["gray", "raw"] = Field("gray", description="a Bayer pattern converted to gray, or kept raw")
+    region_px: tuple[int, int, int, int] | None = Field(None, description="region of interest: x, y, width, height")
+    trigger: Literal["software", "free-running", "hardware"] = Field(
+        "software", description="software: each grab triggers a fresh exposure; hardware: a line fires it"
+    )
+    trigger_line: str = Field("Line0", description="the input line of a hardware trigger")
+    packet_size_bytes: int | None = Field(None, ge=576, le=65000, description="GigE Vision packet size; unset negotiates the largest")
+    frame_timeout_s: float = Field(2.0, gt=0, le=60)
+
+    @model_validator(mode="after")
+    def one_way_to_find_it(self) -> GenicamCameraConfig:
+        chosen = [name for name in ("serial", "user_id", "address") if getattr(self, name) is not None]
+        if len(chosen) != 1:
+            raise ValueError(f"name the camera by exactly one of serial, user_id and address (given: {', '.join(chosen) or 'none'})")
+        return self
+
+
+def open_genicam(config: GenicamCameraConfig, world: World | None, serial: str | None = None) -> GenicamCamera:
+    return GenicamCamera(
+        serial=serial or config.serial,
+        user_id=None if serial else config.user_id,
+        address=None if serial else config.address,
+        exposure_us=config.exposure_us,
+        gain_db=config.gain_db,
+        pixel_format=config.pixel_format,
+        region=config.region_px,
+        trigger=config.trigger,
+        trigger_line=config.trigger_line,
+        bayer=config.bayer,
+        packet_size=config.packet_size_bytes,
+        frame_timeout_s=config.frame_timeout_s,
+    )
+
+
+def simulate_genicam(config: GenicamCameraConfig, world: World, stack: contextlib.ExitStack) -> GenicamCamera:
+    """The configured camera's settings, on a simulated GigE Vision camera (its serial, or
+    SIM0001 for a camera named otherwise) that shows ``world``."""
+    serial = config.serial or SIMULATED_SERIAL
+    stack.enter_context(GenicamSimulator(world, serial=serial))
+    return open_genicam(config, world, serial=serial)
+
+
+GENICAM = CameraKind("genicam", GenicamCameraConfig, open_genicam, simulate=simulate_genicam)
