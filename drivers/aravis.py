@@ -48,6 +48,9 @@ def _library() -> ctypes.CDLL:
     for dimension in ("width", "height", "x", "y"):
         function = getattr(library, f"arv_buffer_get_image_{dimension}")
         function.restype, function.argtypes = ctypes.c_int, [ctypes.c_void_p]
+    library.arv_buffer_get_timestamp.restype, library.arv_buffer_get_timestamp.argtypes = ctypes.c_uint64, [ctypes.c_void_p]
+    library.arv_buffer_set_timestamp.restype = None
+    library.arv_buffer_set_timestamp.argtypes = [ctypes.c_void_p, ctypes.c_uint64]
     library.arv_fake_camera_set_fill_pattern.restype = None
     library.arv_fake_camera_set_fill_pattern.argtypes = [ctypes.c_void_p, FILL_CALLBACK, ctypes.c_void_p, ctypes.c_void_p]
     return library
@@ -81,6 +84,12 @@ def buffer_region(buffer_pointer: int) -> tuple[int, int, int, int]:
         library.arv_buffer_get_image_width(buffer_pointer),
         library.arv_buffer_get_image_height(buffer_pointer),
     )
+
+
+def shift_buffer_timestamp(buffer_pointer: int, shift_ns: int) -> None:
+    """Move the device timestamp a (fake) camera gave the buffer by ``shift_ns``."""
+    library = _library()
+    library.arv_buffer_set_timestamp(buffer_pointer, library.arv_buffer_get_timestamp(buffer_pointer) + shift_ns)
 
 
 def set_fill_callback(fake_camera: Any, callback: Any) -> None:

@@ -11,6 +11,7 @@ import contextlib
 import itertools
 import re
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -31,6 +32,30 @@ BAYER_TO_GRAY = {
 SIXTEEN_BIT = ("Mono10", "Mono12", "Mono14", "Mono16")  # unpacked: one little-endian 16-bit word a pixel
 SUPPORTED_FORMATS = ("Mono8", *SIXTEEN_BIT, *BAYER_TO_GRAY, "RGB8")
 INCOMPLETE_FRAME_RETRIES = 3
+
+
+def grab_together(cameras: Sequence[GenicamCamera]) -> list[Frame]:
+    """One new frame from each camera, exposed as nearly together as a host can make it: the
+    frames each stream already holds are dropped, then the software triggers go out back to
+    back (cameras on one hardware line are fired together by it), then each frame is
+    collected. A frame that came incomplete even after packet resends has the trigger
+    repeated for all, three times at most."""
+    statuses: list[str] = []
+    for _ in range(INCOMPLETE_FRAME_RETRIES):
+        requested_ns = time.time_ns()
+        for camera in cameras:
+            camera._arm()
+        for camera in cameras:
+            camera._fire()
+        collected = [camera._collect(requested_ns) for camera in cameras]
+        frames = [frame for frame in collected if isinstance(frame, Frame)]
+        if len(frames) == len(cameras):
+            return frames
+        statuses = [f"{camera.camera_id}: {status}" for camera, status in zip(cameras, collected, strict=True) if isinstance(status, str)]
+    raise CameraError(
+        f"{INCOMPLETE_FRAME_RETRIES} frames in a row arrived incomplete ({'; '.join(statuses)}) even after packet resends:"
+        " check the cable, the MTU and the packet size (docs/hardware.md)"
+    )
 
 
 @dataclass(frozen=True)
@@ -101,6 +126,7 @@ class GenicamCamera:
         self._index = itertools.count()
         self._acquiring = False
         self._clock_offset_ns: int | None = None
+        self._latch_tried = False
         self._lost = False
         device_id = self._find(serial, user_id, address)
         try:
@@ -256,37 +282,39 @@ class GenicamCamera:
         return {name: int(getattr(counts, name)) for name in names}
 
     def grab(self) -> Frame:
+        return grab_together([self])[0]
+
+    @contextlib.contextmanager
+    def _answering(self) -> Iterator[None]:
+        """Aravis's errors of a device that stopped answering, as this camera's CameraError."""
         try:
-            return self._grab()
+            yield
         except device_error() as error:
             self._lost = True  # nothing answers to be told to stop: closing must not wait on it
             raise CameraError(
                 f"camera {self.camera_id} stopped answering ({_error_text(error)}): it was unplugged, lost power, or its link dropped"
             ) from None
 
-    def _grab(self) -> Frame:
-        last_status = ""
-        for _ in range(INCOMPLETE_FRAME_RETRIES):
-            requested_ns = time.time_ns()
-            self._drop_waiting_frames()
-            if self.trigger == "software":
+    def _arm(self) -> None:
+        """Drop the frames the stream already holds: none of them is the next exposure."""
+        with self._answering():
+            while (buffer := self._stream.try_pop_buffer()) is not None:
+                self._stream.push_buffer(buffer)
+
+    def _fire(self) -> None:
+        if self.trigger == "software":
+            with self._answering():
                 self._camera.software_trigger()
+
+    def _collect(self, requested_ns: int) -> Frame | str:
+        """The frame begun after ``requested_ns``, or the status of one that came incomplete."""
+        with self._answering():
             buffer = self._next_frame_after(requested_ns)
             try:
                 status = buffer.get_status()
-                if status == aravis().BufferStatus.SUCCESS:
-                    return self._frame(buffer)
-                last_status = status.value_nick
+                return self._frame(buffer) if status == aravis().BufferStatus.SUCCESS else str(status.value_nick)
             finally:
                 self._stream.push_buffer(buffer)
-        raise CameraError(
-            f"camera {self.camera_id}: {INCOMPLETE_FRAME_RETRIES} frames in a row arrived incomplete ({last_status}) even after"
-            " packet resends: check the cable, the MTU and the packet size (docs/hardware.md)"
-        )
-
-    def _drop_waiting_frames(self) -> None:
-        while (buffer := self._stream.try_pop_buffer()) is not None:
-            self._stream.push_buffer(buffer)
 
     def _next_frame_after(self, requested_ns: int) -> Any:
         """The first frame that began after ``requested_ns`` (host clock): a triggered one, or
@@ -306,20 +334,27 @@ class GenicamCamera:
         )
 
     def _began_after(self, buffer: Any, requested_ns: int) -> bool:
-        """Whether the frame's exposure began after ``requested_ns`` on the host's clock, told by
-        the device's timestamp: its clock is related to the host's by a latch read at the first
-        frame, or is the host's own (a PTP-synchronised camera, the simulator)."""
-        device_ns, arrived_ns = int(buffer.get_timestamp()), int(buffer.get_system_timestamp())
-        if self._clock_offset_ns is None:
+        """Whether the frame's exposure began after ``requested_ns`` on the host's clock."""
+        exposed_ns = self._on_host_clock(int(buffer.get_timestamp()), int(buffer.get_system_timestamp()))
+        if exposed_ns is None:
+            raise CameraError(
+                f"camera {self.camera_id}: a {self.trigger} frame cannot be told fresh from stale: the camera's clock"
+                ' can be neither latched nor read as this host\'s; use trigger = "software"'
+            )
+        return exposed_ns >= requested_ns
+
+    def _on_host_clock(self, device_ns: int, arrived_ns: int) -> int | None:
+        """A device timestamp on the host's real-time clock: the device clock is related to the
+        host's by a latch read once, or is the host's own (a PTP-synchronised camera, the
+        simulator: within a second of the arrival); None when neither."""
+        if self._clock_offset_ns is None and not self._latch_tried:
+            self._latch_tried = True  # once: each try is a few register reads
             self._clock_offset_ns = self._latched_clock_offset_ns()
         if self._clock_offset_ns is None:
             if abs(arrived_ns - device_ns) > 1_000_000_000:
-                raise CameraError(
-                    f"camera {self.camera_id}: a {self.trigger} frame cannot be told fresh from stale: the camera's clock"
-                    ' can be neither latched nor read as this host\'s; use trigger = "software"'
-                )
+                return None
             self._clock_offset_ns = 0
-        return device_ns + self._clock_offset_ns >= requested_ns
+        return device_ns + self._clock_offset_ns
 
     def _latched_clock_offset_ns(self) -> int | None:
         """Host time minus device time, from the SFNC or GigE Vision timestamp latch."""
@@ -349,6 +384,7 @@ class GenicamCamera:
             "device_frame_id": int(buffer.get_frame_id()),
             "device_timestamp_ns": int(buffer.get_timestamp()),
             "host_timestamp_ns": int(buffer.get_system_timestamp()),
+            "exposed_host_ns": self._on_host_clock(int(buffer.get_timestamp()), int(buffer.get_system_timestamp())),
             **self._exposed_with,
             "trigger": self.trigger,
         }

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers.aravis import FILL_CALLBACK, aravis, buffer_bytes, buffer_region, set_fill_callback
+from drivers.aravis import FILL_CALLBACK, aravis, buffer_bytes, buffer_region, set_fill_callback, shift_buffer_timestamp
 from drivers.camera import CameraError
 from fakes.render import Renderer
 from fakes.world import World
@@ -40,10 +40,14 @@ class GenicamSimulator:
     """``with GenicamSimulator(world, serial="SIM0001"):`` serves a GigE Vision camera
     ``Aravis-Fake-SIM0001`` at ``address`` until the block ends. Its sensor is the world
     camera's size; exposure (µs, relative to 10 ms) and gain (raw, as dB) scale the world's
-    exposure. ``frames_rendered`` counts the frames it filled."""
+    exposure. ``clock_offset_ns`` sets its device clock that far from the host's (Aravis's fake
+    camera stamps frames with the host's real-time clock, as a PTP-synchronised camera
+    would); a pair of simulators with different offsets exposes frames that far apart as
+    the driver sees it. ``frames_rendered`` counts the frames it filled."""
 
-    def __init__(self, world: World, serial: str = "SIM0001", address: str = "127.0.0.1") -> None:
+    def __init__(self, world: World, serial: str = "SIM0001", address: str = "127.0.0.1", clock_offset_ns: int = 0) -> None:
         self.world = world
+        self.clock_offset_ns = clock_offset_ns
         self.serial = serial
         self.address = address
         self.frames_rendered = 0
@@ -98,6 +102,8 @@ class GenicamSimulator:
                 view = image[y : y + height, x : x + width]
                 target = np.frombuffer(buffer_bytes(buffer, view.nbytes), dtype=view.dtype).reshape(view.shape)
                 target[...] = view
+                if self.clock_offset_ns:
+                    shift_buffer_timestamp(buffer, self.clock_offset_ns)
                 self.frames_rendered += 1
         except Exception as error:  # an exception must not cross into Aravis's thread
             print(f"GigE Vision simulator: a frame could not be rendered: {error}", flush=True)

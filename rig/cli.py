@@ -378,6 +378,14 @@ class DemoCamera(str, enum.Enum):
     genicam = "genicam"
 
 
+def _print_pair_skew(session: SessionDirectory) -> None:
+    from rig.wand import pair_skew_summary
+
+    summary = pair_skew_summary(session.wand_frames())
+    if summary is not None:
+        console.print(summary, markup=False)
+
+
 @app.command()
 def demo(
     out: Path | None = typer.Option(None, "--out", help="Session directory (a new temporary one when omitted)."),
@@ -841,6 +849,7 @@ def wand_acquire(
     if status == "failed":
         fail(f"wand acquisition failed: {session.read().reason}; {kept} frame pairs are kept in {out}")
     console.print(f"wand session complete: {kept} frame pairs in {out}")
+    _print_pair_skew(session)
 
 
 @wand_app.command("calibrate")
@@ -886,3 +895,4 @@ def wand_calibrate(
     console.print(
         f"T {np.round(result.T_mm, 3).tolist()} mm; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used"
     )
+    _print_pair_skew(SessionDirectory(session))

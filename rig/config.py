@@ -53,6 +53,9 @@ class WandConfig(StrictModel):
     left: CameraConfig
     right: CameraConfig
     bar_length_mm: float = Field(750.6, gt=0)
+    max_pair_skew_ms: float = Field(
+        2.0, gt=0, description="cameras with device clocks: a pair exposed further apart than this is dropped and taken again"
+    )
 
     @model_validator(mode="after")
     def _real_cameras(self) -> WandConfig:

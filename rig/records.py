@@ -164,6 +164,12 @@ class WandFrameRecord(Record):
     left_sha256: str
     right_image: str
     right_sha256: str
+    left_timestamp_s: float | None = Field(None, description="host monotonic clock when the left frame arrived, s")
+    right_timestamp_s: float | None = Field(None, description="host monotonic clock when the right frame arrived, s")
+    skew_ms: float | None = Field(None, description="the right frame's exposure (or arrival) less the left's")
+    skew_timebase: Literal["device", "host"] | None = Field(
+        None, description="device: from the cameras' timestamps on the host's clock; host: from the arrival times"
+    )
 
 
 LOCK_FILE = "session.lock"

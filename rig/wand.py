@@ -22,6 +22,7 @@ from fakes.wand import BAR_LENGTH_MM, fake_wand_cameras
 from rig.calibration import read_image
 from rig.config import RigConfig, WandConfig
 from rig.devices import CAMERA_KINDS
+from rig.pair import Pair, grab_pair_in_step
 from rig.records import (
     SessionDirectory,
     SessionError,
@@ -33,7 +34,7 @@ from rig.records import (
 )
 from rig.remedies import failure_reason
 from rig.report import build_report, save_wand_observations
-from rig.session import RESUMABLE, Interrupted, signals_raise_interrupted
+from rig.session import RESUMABLE, Interrupted, session_logger, signals_raise_interrupted
 from rig.storage import leftover_temporaries, write_png_atomic
 
 NO_PAIR = "the config has no [wand] section with the left and right cameras; see docs/config.md, or use --dry-run"
@@ -98,8 +99,12 @@ def acquire_wand(
         session.update(status="running", reason=None)
         try:
             with signals_raise_interrupted(), open_camera_pair(config.wand, dry_run, frames, seed, first_frame=done) as (left, right):
+                log = session_logger(session)
+                max_skew_ms = (
+                    config.wand.max_pair_skew_ms if config.wand is not None else WandConfig.model_fields["max_pair_skew_ms"].default
+                )
                 for index in range(done, frames):
-                    store_pair(session, index, left.grab().image, right.grab().image)
+                    store_pair(session, index, grab_pair_in_step(left, right, max_skew_ms, index, log))
                     if on_frame is not None:
                         on_frame(index + 1, frames)
         except Interrupted as signal_name:
@@ -143,9 +148,11 @@ def clear_in_flight_pair(session: SessionDirectory, index: int) -> None:
         leftover.unlink()
 
 
-def store_pair(session: SessionDirectory, index: int, left: np.ndarray, right: np.ndarray) -> None:
+def store_pair(session: SessionDirectory, index: int, pair: Pair) -> None:
     names = image_names(index)
-    hashes = {side: write_png_atomic(session.root / names[side], image) for side, image in (("left", left), ("right", right))}
+    hashes = {
+        side: write_png_atomic(session.root / names[side], frame.image) for side, frame in (("left", pair.left), ("right", pair.right))
+    }
     session.append(
         WandFrameRecord(
             index=index,
@@ -153,8 +160,22 @@ def store_pair(session: SessionDirectory, index: int, left: np.ndarray, right: n
             left_sha256=hashes["left"],
             right_image=names["right"],
             right_sha256=hashes["right"],
+            left_timestamp_s=pair.left.timestamp_s,
+            right_timestamp_s=pair.right.timestamp_s,
+            skew_ms=round(pair.skew_ms, 6),
+            skew_timebase=pair.timebase,
         )
     )
+
+
+def pair_skew_summary(records: list[WandFrameRecord]) -> str | None:
+    """How far apart the pairs were exposed, in words; None for a session that did not record it."""
+    skews = np.array([abs(r.skew_ms) for r in records if r.skew_ms is not None])
+    if len(skews) == 0:
+        return None
+    timebases = {r.skew_timebase for r in records if r.skew_timebase is not None}
+    basis = "the cameras' clocks" if timebases == {"device"} else "the host's arrival times (free-running cameras)"
+    return f"pair skew by {basis}: median {np.median(skews):.3f} ms, largest {skews.max():.3f} ms"
 
 
 def calibrate_wand_session(
