@@ -34,6 +34,9 @@ HEIGHT_REGISTER = 0x104
 MONO16 = 0x01100007
 NOMINAL_EXPOSURE_US = 10000.0  # the fake camera's default: the world's own exposure
 LOCK_TIMEOUT_S = 60.0
+# A third of a lossy frame's packets are lost: of a frame of 60 packets or more, all arrive
+# with a chance of 1e-10, none with less.
+LOSSY_RATIO = 1 / 3
 
 
 class GenicamSimulator:
@@ -43,11 +46,22 @@ class GenicamSimulator:
     exposure. ``clock_offset_ns`` sets its device clock that far from the host's (Aravis's fake
     camera stamps frames with the host's real-time clock, as a PTP-synchronised camera
     would); a pair of simulators with different offsets exposes frames that far apart as
-    the driver sees it. ``frames_rendered`` counts the frames it filled."""
+    the driver sees it. ``lossy_frames`` lists frames (counted from 0 as they are sent) of
+    which the camera loses a third of the packets on the wire, so that none of them arrives
+    whole (Aravis's fake camera does not answer packet resend requests, so a lost packet stays
+    lost). ``frames_rendered`` counts the frames it filled."""
 
-    def __init__(self, world: World, serial: str = "SIM0001", address: str = "127.0.0.1", clock_offset_ns: int = 0) -> None:
+    def __init__(
+        self,
+        world: World,
+        serial: str = "SIM0001",
+        address: str = "127.0.0.1",
+        clock_offset_ns: int = 0,
+        lossy_frames: frozenset[int] = frozenset(),
+    ) -> None:
         self.world = world
         self.clock_offset_ns = clock_offset_ns
+        self.lossy_frames = lossy_frames
         self.serial = serial
         self.address = address
         self.frames_rendered = 0
@@ -104,6 +118,8 @@ class GenicamSimulator:
                 target[...] = view
                 if self.clock_offset_ns:
                     shift_buffer_timestamp(buffer, self.clock_offset_ns)
+                # Read by the camera as it sends this frame's packets, after this fill.
+                self._camera.set_property("gvsp-lost-ratio", LOSSY_RATIO if self.frames_rendered in self.lossy_frames else 0.0)
                 self.frames_rendered += 1
         except Exception as error:  # an exception must not cross into Aravis's thread
             print(f"GigE Vision simulator: a frame could not be rendered: {error}", flush=True)

@@ -121,3 +121,27 @@ def test_a_camera_that_goes_away_mid_session_fails_the_grab_by_name(world):
     finally:
         camera.close()
         simulator.close()
+
+
+def test_a_frame_that_lost_packets_is_never_returned_the_trigger_is_repeated(world):
+    from drivers.genicam import GenicamCamera
+    from fakes.genicam_sim import GenicamSimulator
+
+    with GenicamSimulator(world, serial="LOSSY1", lossy_frames=frozenset({0, 1})), GenicamCamera(serial="LOSSY1") as camera:
+        frame = camera.grab()  # the third exposure: the first two arrived with holes
+        missing = camera.statistics()["n_missing_packets"]
+    expected = Renderer(world).render(world, noise=False).astype(float)
+    assert np.abs(frame.image - expected).mean() < 4.0  # whole, not a frame with holes
+    assert missing > 0
+
+
+def test_frames_that_keep_losing_packets_fail_the_grab_saying_what_to_check(world):
+    from drivers.genicam import GenicamCamera
+    from fakes.genicam_sim import GenicamSimulator
+
+    with (
+        GenicamSimulator(world, serial="LOSSY2", lossy_frames=frozenset({0, 1, 2})),
+        GenicamCamera(serial="LOSSY2") as camera,
+        pytest.raises(CameraError, match=r"3 frames in a row arrived incomplete \(genicam-LOSSY2: .*check the cable, the MTU"),
+    ):
+        camera.grab()
