@@ -11,7 +11,7 @@ import contextlib
 import itertools
 import re
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -34,10 +34,10 @@ SUPPORTED_FORMATS = ("Mono8", *SIXTEEN_BIT, *BAYER_TO_GRAY, "RGB8")
 INCOMPLETE_FRAME_RETRIES = 3
 
 
-def grab_together(cameras: Sequence[GenicamCamera]) -> list[Frame]:
+def grab_together(cameras: Sequence[GenicamCamera], fire: Callable[[], None] | None = None) -> list[Frame]:
     """One new frame from each camera, exposed as nearly together as a host can make it: the
     frames each stream already holds are dropped, then the software triggers go out back to
-    back (cameras on one hardware line are fired together by it), then each frame is
+    back (or ``fire`` pulses the hardware line the cameras share), then each frame is
     collected. A frame that came incomplete even after packet resends has the trigger
     repeated for all, three times at most."""
     statuses: list[str] = []
@@ -45,8 +45,11 @@ def grab_together(cameras: Sequence[GenicamCamera]) -> list[Frame]:
         requested_ns = time.time_ns()
         for camera in cameras:
             camera._arm()
-        for camera in cameras:
-            camera._fire()
+        if fire is not None:
+            fire()
+        else:
+            for camera in cameras:
+                camera._fire()
         collected = [camera._collect(requested_ns) for camera in cameras]
         frames = [frame for frame in collected if isinstance(frame, Frame)]
         if len(frames) == len(cameras):

@@ -30,6 +30,9 @@ SENSOR_WIDTH_REGISTER = 0x11C
 SENSOR_HEIGHT_REGISTER = 0x118
 WIDTH_REGISTER = 0x100
 HEIGHT_REGISTER = 0x104
+TRIGGER_SOURCE_REGISTER = 0x304  # of the FrameStart trigger; 1 is Software
+TRIGGER_SOFTWARE_REGISTER = 0x30C
+SOFTWARE_SOURCE = 1
 # PFNC values of the two formats rendered at their own depth; any other is rendered as Mono8.
 MONO16 = 0x01100007
 NOMINAL_EXPOSURE_US = 10000.0  # the fake camera's default: the world's own exposure
@@ -70,6 +73,7 @@ class GenicamSimulator:
         self._fill = FILL_CALLBACK(self._fill_buffer)  # kept: the C side holds only its pointer
         self._lock_file: Any = None
         self._camera: Any = None
+        self._line_source: int | None = None  # the line's source value while a line trigger is served
 
     @property
     def device_id(self) -> str:
@@ -118,11 +122,35 @@ class GenicamSimulator:
                 target[...] = view
                 if self.clock_offset_ns:
                     shift_buffer_timestamp(buffer, self.clock_offset_ns)
+                if self._line_source is not None:
+                    self._fake().write_register(TRIGGER_SOURCE_REGISTER, self._line_source)  # the line again
+                    self._line_source = None
                 # Read by the camera as it sends this frame's packets, after this fill.
                 self._camera.set_property("gvsp-lost-ratio", LOSSY_RATIO if self.frames_rendered in self.lossy_frames else 0.0)
                 self.frames_rendered += 1
         except Exception as error:  # an exception must not cross into Aravis's thread
             print(f"GigE Vision simulator: a frame could not be rendered: {error}", flush=True)
+
+    def _fake(self) -> Any:
+        return self._camera.get_fake_camera()
+
+    def fire_line(self) -> None:
+        """A pulse on the camera's trigger input line: with the camera set to trigger on a line
+        it exposes one frame (Aravis's fake camera simulates no input line, so the pulse is
+        served as a software trigger, the source set back to the line once the frame is taken)."""
+        fake = self._fake()
+        _, source = fake.read_register(TRIGGER_SOURCE_REGISTER)
+        if source == SOFTWARE_SOURCE or fake.is_in_free_running_mode():
+            return  # not waiting for a line: a real camera ignores the pulse too
+        with self._lock:
+            self._line_source = source
+            fake.write_register(TRIGGER_SOURCE_REGISTER, SOFTWARE_SOURCE)
+            fake.write_register(TRIGGER_SOFTWARE_REGISTER, 1)
+
+    def on_output(self, output: str, on: bool) -> None:
+        """For a stage simulator's output wired to this camera's line: a rising edge fires it."""
+        if on:
+            self.fire_line()
 
     def _render(self, sixteen_bit: bool, relative_exposure: float) -> np.ndarray:
         photometry = self.world.photometry.model_copy(

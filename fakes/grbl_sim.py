@@ -25,7 +25,9 @@ _WORD = re.compile(r"([A-Z])([-+]?[0-9]*\.?[0-9]+)")
 class GrblSimulator(PtyDevice):
     """GRBL on a pty. ``port`` is the tty path for the driver; ``instant`` makes every move
     and homing cycle take no time (for measuring host-side overhead); ``listener`` is called
-    with the machine position (mm) whenever it changes."""
+    with the machine position (mm) whenever it changes. The coolant outputs (M7 mist, M8
+    flood, M9 both off) switch once the motion queued before them is done, as GRBL's do, and
+    each ``output_listeners`` callable is told of every change as (output, on)."""
 
     def __init__(
         self,
@@ -63,6 +65,9 @@ class GrblSimulator(PtyDevice):
             self.settings[130 + i] = float(max_travel_mm[i])
         self.instant = instant
         self.listener = listener
+        self.output_listeners: list[Callable[[str, bool], None]] = []
+        self.outputs = {"mist": False, "flood": False}
+        self._pending_outputs: dict[str, bool] | None = None
         self.position = np.array([-10.0, -10.0, -10.0])
         self.state = "Alarm" if homing else "Idle"
         self.locked = homing
@@ -166,6 +171,7 @@ class GrblSimulator(PtyDevice):
         if self.segment is not None:
             self.position = self.segment.position(now)
         self.segment, self.queue, self.homing_until = None, [], None
+        self._pending_outputs = None
         self._line.clear()
         self.critical = False
         self.send(WELCOME)
@@ -246,6 +252,17 @@ class GrblSimulator(PtyDevice):
             self._reply("error:25")
             return
         axes = {letter: float(number) for letter, number in words if letter in "XYZ"}
+        coolant = {7.0: {"mist": True}, 8.0: {"flood": True}, 9.0: {"mist": False, "flood": False}}
+        outputs = [coolant[float(number)] for letter, number in words if letter == "M" and float(number) in coolant]
+        if any(letter == "M" for letter in letters) and (len(outputs) != 1 or len(words) != 1):
+            self._reply("error:20")  # of the M codes only the coolant ones, alone on their line, are simulated
+            return
+        if outputs:
+            # GRBL synchronises a coolant change with the planner: it switches, and answers,
+            # once the motion queued before it is done.
+            self._pending_outputs = outputs[0]
+            self._apply_outputs_when_idle()
+            return
         motion = None
         for letter, number in words:
             if letter == "G":
@@ -282,7 +299,19 @@ class GrblSimulator(PtyDevice):
 
     # -- time ---------------------------------------------------------------------------
 
+    def _apply_outputs_when_idle(self) -> None:
+        if self._pending_outputs is None or self.segment is not None or self.queue:
+            return
+        changes, self._pending_outputs = self._pending_outputs, None
+        for output, on in changes.items():
+            if self.outputs[output] != on:
+                self.outputs[output] = on
+                for listener in self.output_listeners:
+                    listener(output, on)
+        self._reply("ok")
+
     def tick(self, now: float) -> None:
+        self._apply_outputs_when_idle()
         if "garbage" in self._faults:
             self.send(bytes(self._garbage.choice(b"abcdefXYZ<>|:0123456789") for _ in range(16)))
         if self.homing_until is not None and now >= self.homing_until:

@@ -76,6 +76,17 @@ class RigConfig(StrictModel):
     fake: FakeRigConfig = Field(default_factory=FakeRigConfig)
     wand: WandConfig | None = None
 
+    @model_validator(mode="after")
+    def _trigger_wiring(self) -> RigConfig:
+        output = getattr(self.stage, "trigger_output", None)
+        camera_trigger = getattr(self.camera, "trigger", None)
+        if output is not None and (self.camera.driver != "genicam" or camera_trigger != "hardware"):
+            raise ValueError(
+                f'[stage] trigger_output = "{output}" pulses a camera\'s trigger line: give [camera] driver = "genicam"'
+                ' and trigger = "hardware"'
+            )
+        return self
+
     @model_validator(mode="before")
     @classmethod
     def _default_drivers(cls, data: Any) -> Any:

@@ -28,6 +28,7 @@ class Rig:
     stage: Stage
     camera: Camera
     simulator: Any | None = None  # the stage simulator when simulated, for fault injection in tests
+    camera_simulator: Any | None = None  # the camera's protocol simulator on a dry run (GenICam)
 
 
 def simulated_world(config: RigConfig) -> World:
@@ -49,13 +50,14 @@ def camera_config_for(config: RigConfig, dry_run: bool) -> Any:
     return config.camera if not dry_run or kind.simulated or kind.simulate is not None else FakeCameraConfig()
 
 
-def _start_camera(camera_config: Any, world: World | None, dry_run: bool, stack: contextlib.ExitStack) -> Camera:
-    """The camera itself, or on a dry run its protocol simulator with the real driver on it."""
+def _start_camera(camera_config: Any, world: World | None, dry_run: bool, stack: contextlib.ExitStack) -> tuple[Camera, Any]:
+    """The camera itself, or on a dry run its protocol simulator with the real driver on it;
+    and that simulator (None for a real camera)."""
     kind = CAMERA_KINDS[camera_config.driver]
     if dry_run and kind.simulate is not None:
         assert world is not None
         return kind.simulate(camera_config, world, stack)
-    return kind.open(camera_config, world)
+    return kind.open(camera_config, world), None
 
 
 def _needs_world(camera_config: Any, dry_run: bool) -> bool:
@@ -85,7 +87,7 @@ def open_camera(config: RigConfig, dry_run: bool = False, use_served: bool = Tru
             camera: Camera = ServedCamera(served)
         else:
             world = simulated_world(config) if _needs_world(camera_config, dry_run) else None
-            camera = _start_camera(camera_config, world, dry_run, stack)
+            camera, _ = _start_camera(camera_config, world, dry_run, stack)
         stack.callback(camera.close)
         yield camera
 
@@ -122,7 +124,23 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
             from rig.served import ServedCamera
 
             camera: Camera = ServedCamera(served)
+            camera_simulator = None
         else:
-            camera = _start_camera(camera_config, world, dry_run, stack)
+            camera, camera_simulator = _start_camera(camera_config, world, dry_run, stack)
         stack.callback(camera.close)
-        yield Rig(stage=stage, camera=camera, simulator=simulator)
+        output = getattr(config.stage, "trigger_output", None)
+        if output is not None:
+            from drivers.genicam import GenicamCamera
+            from drivers.stage.grbl import GrblStage
+            from rig.triggered import StageTriggeredCamera
+
+            assert isinstance(camera, GenicamCamera) and isinstance(stage, GrblStage)  # as the config's validation requires
+            if camera_simulator is not None:
+                if simulator is None:
+                    raise ValueError(
+                        "the simulator 'rig sim start' serves cannot fire the simulated camera's trigger line:"
+                        " stop it (rig sim stop) to rehearse [stage] trigger_output"
+                    )
+                simulator.output_listeners.append(camera_simulator.on_output)  # the simulated wire
+            camera = StageTriggeredCamera(camera, stage, output)
+        yield Rig(stage=stage, camera=camera, simulator=simulator, camera_simulator=camera_simulator)

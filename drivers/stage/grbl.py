@@ -206,6 +206,15 @@ class GrblStage(StageBase):
             if reply:
                 received.append(reply)
 
+    def pulse_output(self, output: str) -> None:
+        """Pulse a coolant output wired to a camera's trigger line: ``M8`` (flood) or ``M7``
+        (mist) on, then ``M9`` off. GRBL switches it once the motion before it is done and
+        answers then, so the frame it triggers is exposed with the stage at rest."""
+        if output not in ("M7", "M8"):
+            raise ValueError(f"a trigger output is M7 (mist) or M8 (flood), not {output!r}")
+        self._command(f"{output}\n".encode())
+        self._command(b"M9\n")
+
     def _query_status(self) -> codec.StatusReport:
         if self._critical is not None:
             raise self._critical  # GRBL answers nothing after a critical alarm until it is reset

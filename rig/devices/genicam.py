@@ -60,12 +60,12 @@ def open_genicam(config: GenicamCameraConfig, world: World | None, serial: str |
     )
 
 
-def simulate_genicam(config: GenicamCameraConfig, world: World, stack: contextlib.ExitStack) -> GenicamCamera:
+def simulate_genicam(config: GenicamCameraConfig, world: World, stack: contextlib.ExitStack) -> tuple[GenicamCamera, GenicamSimulator]:
     """The configured camera's settings, on a simulated GigE Vision camera (its serial, or
     SIM0001 for a camera named otherwise) that shows ``world``."""
     serial = config.serial or SIMULATED_SERIAL
-    stack.enter_context(GenicamSimulator(world, serial=serial))
-    return open_genicam(config, world, serial=serial)
+    simulator = stack.enter_context(GenicamSimulator(world, serial=serial))
+    return open_genicam(config, world, serial=serial), simulator
 
 
 GENICAM = CameraKind("genicam", GenicamCameraConfig, open_genicam, simulate=simulate_genicam)

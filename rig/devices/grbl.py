@@ -22,6 +22,9 @@ from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon, default_a
 class _GrblFields(StageCommon):
     axes: list[AxisConfig] = Field(default_factory=default_axes, min_length=1, max_length=3)
     feed_mm_min: float | None = Field(None, gt=0, le=1e6, description="feed rate; the slowest axis's max rate ($11x) when omitted")
+    trigger_output: Literal["M7", "M8"] | None = Field(
+        None, description="a coolant output (M8 flood, M7 mist) wired to the camera's trigger line, pulsed after each settle"
+    )
 
     @model_validator(mode="after")
     def _grbl_axis_names(self) -> _GrblFields:

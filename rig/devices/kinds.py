@@ -43,11 +43,12 @@ class StageKind(Generic[ConfigT]):
 class CameraKind(Generic[ConfigT]):
     """``open(config, world)`` gives the camera; ``world`` is the simulated world, which only
     ``simulated`` kinds (the fake camera) use. ``simulate(config, world, stack)``, for a kind
-    that has a protocol simulator, starts it (showing ``world``, stopped by ``stack``) and
-    connects the real driver to it; a dry run of a kind without one uses the fake camera."""
+    that has a protocol simulator, starts it (showing ``world``, stopped by ``stack``),
+    connects the real driver to it, and returns (driver, simulator); a dry run of a kind
+    without one uses the fake camera."""
 
     name: str
     config: type[ConfigT]
     open: Callable[[ConfigT, World | None], Camera]
     simulated: bool = False
-    simulate: Callable[[ConfigT, World, contextlib.ExitStack], Camera] | None = None
+    simulate: Callable[[ConfigT, World, contextlib.ExitStack], tuple[Camera, Any]] | None = None
