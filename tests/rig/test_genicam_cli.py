@@ -66,3 +66,12 @@ def test_a_setting_the_camera_does_not_offer_fails_the_dry_run_in_one_line(tmp_p
     assert result.stderr.strip().splitlines() == [
         "error: camera genicam-CAM7: PixelFormat Mono12 is not offered; it offers BayerBG8, BayerGB8, BayerGR8, BayerRG8, Mono8, RGB8, Mono16"
     ]
+
+
+def test_rig_demo_with_the_genicam_camera_calibrates_within_the_fake_camera_s_tolerance(tmp_path):
+    require_aravis()
+    result = run_rig("demo", "--camera", "genicam", "--groups", "5", "--json", "--out", "demo", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert all(abs(report[name] - report["truth"][name]) / report["truth"][name] < 1e-3 for name in ("fu", "fv")), report
+    assert {r.camera_id for r in SessionDirectory(tmp_path / "demo").frames()} == {"genicam-DEMO0001"}
