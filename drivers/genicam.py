@@ -124,6 +124,7 @@ class GenicamCamera:
     ) -> None:
         module = aravis()
         self.trigger = trigger
+        self.trigger_line = trigger_line
         self.bayer = bayer
         self.frame_timeout_s = frame_timeout_s
         self._index = itertools.count()
@@ -330,10 +331,14 @@ class GenicamCamera:
             if self.trigger == "software" or self._began_after(buffer, requested_ns):
                 return buffer
             self._stream.push_buffer(buffer)
+        if self.trigger == "hardware":
+            raise CameraError(
+                f"camera {self.camera_id}: no frame within {self.frame_timeout_s:g} s: nothing fired its trigger line"
+                f" ({self.trigger_line}; [stage] trigger_output fires it after each move), or the camera was unplugged"
+            )
         raise CameraError(
-            f"camera {self.camera_id}: no frame within {self.frame_timeout_s:g} s"
-            + (" of the hardware trigger" if self.trigger == "hardware" else "")
-            + ": the camera was unplugged, lost power, or its link dropped"
+            f"camera {self.camera_id}: no frame within {self.frame_timeout_s:g} s: the camera was unplugged, lost power,"
+            " or its link dropped"
         )
 
     def _began_after(self, buffer: Any, requested_ns: int) -> bool:

@@ -125,8 +125,9 @@ class GenicamSimulator:
                 if self._line_source is not None:
                     self._fake().write_register(TRIGGER_SOURCE_REGISTER, self._line_source)  # the line again
                     self._line_source = None
-                # Read by the camera as it sends this frame's packets, after this fill.
-                self._camera.set_property("gvsp-lost-ratio", LOSSY_RATIO if self.frames_rendered in self.lossy_frames else 0.0)
+                if self.lossy_frames:
+                    # Read by the camera as it sends this frame's packets, after this fill.
+                    self._camera.set_property("gvsp-lost-ratio", LOSSY_RATIO if self.frames_rendered in self.lossy_frames else 0.0)
                 self.frames_rendered += 1
         except Exception as error:  # an exception must not cross into Aravis's thread
             print(f"GigE Vision simulator: a frame could not be rendered: {error}", flush=True)

@@ -145,3 +145,14 @@ def test_frames_that_keep_losing_packets_fail_the_grab_saying_what_to_check(worl
         pytest.raises(CameraError, match=r"3 frames in a row arrived incomplete \(genicam-LOSSY2: .*check the cable, the MTU"),
     ):
         camera.grab()
+
+
+def test_a_line_triggered_camera_that_nothing_fires_says_so(simulator):
+    from drivers.genicam import GenicamCamera
+
+    with (
+        GenicamCamera(serial="TEST42", trigger="hardware", frame_timeout_s=0.3) as camera,
+        pytest.raises(CameraError, match=r"no frame within 0.3 s: nothing fired its trigger line \(Line0; \[stage\] trigger_output"),
+    ):
+        camera.grab()
+    assert simulator.frames_rendered == 0  # a camera waiting on its line exposes nothing by itself
