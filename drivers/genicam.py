@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import re
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -278,12 +277,14 @@ class GenicamCamera:
         return int(x), int(y), int(width), int(height)
 
     def statistics(self) -> dict[str, int]:
-        """The stream's counters, by the names Aravis gives them (for GigE Vision: packets
-        resent and missing)."""
-        counts = self._stream.get_statistics()
-        # Introspection's result tuple names its fields only in its repr.
-        names = re.findall(r"(\w+)=", repr(counts))
-        return {name: int(getattr(counts, name)) for name in names}
+        """The stream's counters, by the names Aravis gives them (for GigE Vision among others
+        n_missing_packets, n_resend_requests, n_resent_packets, n_completed_buffers)."""
+        stream = self._stream
+        return {
+            stream.get_info_name(i): int(stream.get_info_uint64(i))
+            for i in range(stream.get_n_infos())
+            if stream.get_info_type(i).name == "guint64"
+        }
 
     def grab(self) -> Frame:
         return grab_together([self])[0]

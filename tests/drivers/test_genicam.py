@@ -129,10 +129,12 @@ def test_a_frame_that_lost_packets_is_never_returned_the_trigger_is_repeated(wor
 
     with GenicamSimulator(world, serial="LOSSY1", lossy_frames=frozenset({0, 1})), GenicamCamera(serial="LOSSY1") as camera:
         frame = camera.grab()  # the third exposure: the first two arrived with holes
-        missing = camera.statistics()["n_missing_packets"]
+        counts = camera.statistics()
     expected = Renderer(world).render(world, noise=False).astype(float)
     assert np.abs(frame.image - expected).mean() < 4.0  # whole, not a frame with holes
-    assert missing > 0
+    assert counts["n_missing_packets"] > 0 and counts["n_completed_buffers"] >= 1
+    # The stream asked for the lost packets again (Aravis's fake camera does not answer).
+    assert counts["n_resend_requests"] > 0 and counts["n_resent_packets"] == 0
 
 
 def test_frames_that_keep_losing_packets_fail_the_grab_saying_what_to_check(world):
