@@ -1,4 +1,7 @@
-"""The `rig` command line."""
+"""The `rig` command line.
+
+Nothing heavy is imported at module level (numpy, scipy, pydantic, the drivers): each command
+imports what it needs, so that `rig --help` and a mistyped command answer at once."""
 
 from __future__ import annotations
 
@@ -11,25 +14,20 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn, TypeVar
 
-import numpy as np
 import typer
-from rich import box
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-from rich.table import Table
-
-from calib import PARAMETER_NAMES, CalibrationError, SelfcalMethod, WandMethod
-from calib.methods import MethodT, parse_method
-from calib.progress import ProgressCallback
-from drivers.camera import CameraError
-from drivers.stage import StageError
-from rig.config import ConfigError, FakeRigConfig, RigConfig, load_config
-from rig.plan import Plan, PlanError, PlanStep, load_plan, plan_selfcal
-from rig.records import ErrorBudgetRecord, FrameRecord, SelfcalResult, SessionDirectory, SessionError, SplitCheck
 
 if TYPE_CHECKING:
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from calib.methods import MethodT
+    from calib.progress import ProgressCallback
+    from rig.config import RigConfig
     from rig.geometry_check import GeometryCheck
     from rig.hardware import Rig
+    from rig.plan import Plan, PlanStep
+    from rig.records import ErrorBudgetRecord, FrameRecord, SelfcalResult, SessionDirectory, SplitCheck
 
 T = TypeVar("T")
 
@@ -55,7 +53,21 @@ app.add_typer(wand_app, name="wand")
 app.add_typer(session_app, name="session")
 console = Console()
 errors = Console(stderr=True)
-USER_ERRORS = (ConfigError, PlanError, SessionError, StageError, CalibrationError, CameraError, ValueError, OSError)
+
+
+def user_errors() -> tuple[type[Exception], ...]:
+    """The errors that are a user's to fix: one line and a non-zero exit, no traceback.
+    Imported when an exception is being handled, by which time the command has loaded them."""
+    from calib import CalibrationError
+    from drivers.camera import CameraError
+    from drivers.stage import StageError
+    from rig.config import ConfigError
+    from rig.plan import PlanError
+    from rig.records import SessionError
+
+    return (ConfigError, PlanError, SessionError, StageError, CalibrationError, CameraError, ValueError, OSError)
+
+
 CONFIG_OPTION = typer.Option(None, "--config", help="rig.toml; the built-in fake rig when omitted.")
 STAGE_DRY_RUN = typer.Option(
     False, "--dry-run", help="Use the configured stage's simulator: the one 'rig sim start' serves, else one for this command only."
@@ -77,6 +89,8 @@ def explain(error: BaseException) -> str:
 
 
 def _config(path: Path | None) -> RigConfig:
+    from rig.config import ConfigError, load_config
+
     try:
         return load_config(path)
     except ConfigError as error:
@@ -94,6 +108,8 @@ def _check_output_folder(out: Path | None) -> None:
 
 
 def _method(enum: type[MethodT], value: str) -> MethodT:
+    from calib.methods import parse_method
+
     try:
         return parse_method(enum, value)
     except ValueError as error:
@@ -126,12 +142,14 @@ def plan_selfcal_command(
     config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Choose groups of orthogonal translations that make all five intrinsics observable."""
+    from rig.plan import plan_selfcal
+
     _check_output_folder(out)
     rig_config = _config(config)
     try:
         plan = plan_selfcal(rig_config.stage.axes, rig_config.plan, groups=groups, seed=seed)
         plan.save(out)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     console.print(f"plan with {len(plan.groups)} groups ({len(plan.steps())} frames), observability {plan.observability:.3f}: {out}")
 
@@ -142,6 +160,8 @@ def plan_selfcal_command(
 @contextlib.contextmanager
 def _stages() -> Iterator[ProgressCallback]:
     """A bar on stderr that follows a long computation's stages (calib's progress callback)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     with Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=errors, transient=False
     ) as bar:
@@ -155,6 +175,8 @@ def _stages() -> Iterator[ProgressCallback]:
 
 def _progress() -> Progress:
     # Progress is for the person watching, on stderr, so stdout stays data (--json).
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -170,6 +192,7 @@ def run_acquisition(
     config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool, resume_hint: str | None = None, use_served: bool = True
 ) -> str:
     from rig.hardware import open_rig
+    from rig.records import SessionDirectory, SessionError
     from rig.session import Interrupted, acquire, create_session, open_for_resume, signals_raise_interrupted
 
     if not resume and plan is None:
@@ -211,6 +234,8 @@ def run_acquisition(
 
 
 def _report_status(status: str, out: Path) -> None:
+    from rig.records import SessionDirectory
+
     session = SessionDirectory(out)
     data, kept = session.read(), session.frame_count()
     if status == "interrupted":
@@ -229,6 +254,8 @@ def acquire(
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted session from its last frame."),
 ) -> None:
     """Run a plan: move, settle, grab and store every frame of it."""
+    from rig.plan import load_plan
+
     rig_config = _config(config)
     try:
         if resume:
@@ -238,7 +265,7 @@ def acquire(
         else:
             loaded = load_plan(plan, rig_config.stage.axes)
         status = run_acquisition(rig_config, loaded, out, dry_run, resume)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     _report_status(status, out)
 
@@ -257,7 +284,7 @@ def run_command(
     try:
         with _stages() as progress:
             status = run_script(load_script(script), out, rig_config, dry_run, progress)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     if status == "interrupted":
         fail(f"interrupted; the frames grabbed so far are kept in {out}", code=130)
@@ -268,6 +295,10 @@ def run_command(
 
 
 def _intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] | None = None) -> Table:
+    from rich.table import Table
+
+    from calib import PARAMETER_NAMES
+
     table = Table(title=title)
     budget = result.budget
     columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma" + (" (total)" if budget else "")]
@@ -287,7 +318,7 @@ def _intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float]
 @app.command()
 def calibrate(
     session: Path = typer.Argument(..., help="A complete session directory."),
-    method: str = typer.Option(SelfcalMethod.REFINED.value, help="linear (paper 000) or refined (bundle adjustment)."),
+    method: str = typer.Option("refined", help="linear (paper 000) or refined (bundle adjustment)."),
     out: Path | None = typer.Option(None, "--out", help="Also write the camera to this file, as --export says."),
     export_format: str = typer.Option(
         "opencv", "--export", help="Format of --out: opencv, ros (camera_info), kalibr (camchain), colmap (cameras.txt), mrcal, json."
@@ -304,6 +335,7 @@ def calibrate(
     """Calibrate the camera from a session's frames; writes calibration.json into it
     (calibration_linear.json for --method linear). The stage's [stage.geometry] gives the
     true displacements and the systematic part of the 1-sigma."""
+    from calib import SelfcalMethod
     from rig.calibration import calibrate_session
     from rig.export import ExportError, check_export_request, export
 
@@ -323,7 +355,7 @@ def calibrate(
         with _stages() as progress:
             result, _ = calibrate_session(session, chosen, progress, split=split, geometry=geometry)
         note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     if note is not None:
         errors.print(f"{out}: {note}", markup=False, highlight=False, soft_wrap=True)
@@ -350,6 +382,11 @@ def calibrate(
 
 
 def _budget_table(budget: ErrorBudgetRecord) -> Table:
+    from rich import box
+    from rich.table import Table
+
+    from calib import PARAMETER_NAMES
+
     table = Table(title="Error budget (1-sigma, px)", box=box.SIMPLE_HEAD)  # no side rules: it fits 80 columns
     for column in ("parameter", "statistical", *budget.terms, "total"):
         table.add_column(column, justify="right", min_width=max(len(word) for word in column.split()))
@@ -360,6 +397,11 @@ def _budget_table(budget: ErrorBudgetRecord) -> Table:
 
 
 def _split_table(split: SplitCheck) -> Table:
+    import numpy as np
+    from rich.table import Table
+
+    from calib import PARAMETER_NAMES
+
     table = Table(title=f"Split check: groups {split.a.groups} against {split.b.groups}")
     for column in ("parameter", "half A", "half B", "A - B", "1-sigma of A - B", "sigmas"):
         table.add_column(column, justify="right")
@@ -400,6 +442,8 @@ def demo(
 ) -> None:
     """Plan, acquire on the built-in fake rig, calibrate, and compare with the truth."""
     from rig.calibration import calibrate_session
+    from rig.config import FakeRigConfig, RigConfig
+    from rig.plan import plan_selfcal
 
     config = RigConfig(fake=FakeRigConfig(seed=seed))
     if camera_driver is DemoCamera.genicam:
@@ -415,7 +459,7 @@ def demo(
             _report_status(status, out)
         with _stages() as progress:
             result, _ = calibrate_session(out, progress=progress)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     from rig.hardware import simulated_world
 
@@ -460,13 +504,14 @@ def _with_stage(config: Path | None, action: Callable[[Rig], T], dry_run: bool =
                 except Exception as error:  # what the user needs is whether it still moves
                     said = f"stopping it failed ({error}): the stage may still be moving"
                 fail(f"interrupted by {signal_name}; {said}", code=130)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
 
 
 @stage_app.command("home")
 def stage_home(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Home the stage."""
+    import numpy as np
 
     def home(rig: Rig) -> np.ndarray:
         rig.stage.home()
@@ -485,6 +530,7 @@ def stage_move(
     dry_run: bool = STAGE_DRY_RUN,
 ) -> None:
     """Move to an absolute position (or by a relative one)."""
+    import numpy as np
 
     def move(rig: Rig) -> np.ndarray:
         if not rig.stage.status().homed:
@@ -512,6 +558,9 @@ def stage_check_geometry(
 ) -> None:
     """Measure the stage's squareness and scale with the camera and a checkerboard: the
     [stage.geometry] section to paste into rig.toml (docs/stage-geometry.md)."""
+    import numpy as np
+    from rich.table import Table
+
     from calib.geometry.board import Checkerboard
     from rig.export import load_camera_model
     from rig.geometry_check import check_positions, measure_geometry
@@ -531,7 +580,7 @@ def stage_check_geometry(
     rig_config = _config(config)
     try:
         camera, read = load_camera_model(intrinsics)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
 
     def check(rig: Rig) -> GeometryCheck:
@@ -576,6 +625,8 @@ def stage_check_geometry(
 @stage_app.command("position")
 def stage_position(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Print the stage's read-back position and state."""
+    import numpy as np
+
     status = _with_stage(config, lambda rig: rig.stage.status(), dry_run=dry_run)
     console.print(
         f"{np.round(status.position_mm, 4).tolist()} mm, {status.state}, {'homed' if status.homed else 'not homed'}"
@@ -587,6 +638,7 @@ def stage_position(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DR
 @stage_app.command("stop")
 def stage_stop(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Stop any motion (controlled deceleration), saying what was found."""
+    import numpy as np
 
     def stop(rig: Rig) -> str:
         found = getattr(rig.stage, "found_moving", None)  # GRBL holds a moving controller as it connects
@@ -611,9 +663,10 @@ def sim_start(config: Path | None = CONFIG_OPTION) -> None:
     from rig.sim import SimError, start
 
     _config(config)  # one clear line for a bad config before anything starts
+    failures: tuple[type[Exception], ...] = (SimError, *user_errors())
     try:
         record = start(config)
-    except (SimError, *USER_ERRORS) as error:
+    except failures as error:
         fail(explain(error))
     console.print(
         f"simulator running: {record['driver']} on {record['port']} (process {record['pid']}); stop it with 'rig sim stop'", markup=False
@@ -674,7 +727,7 @@ def camera_live(
                 pass
             finally:
                 view.close()
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     console.print("live view stopped")
 
@@ -685,6 +738,10 @@ def camera_list() -> None:
     names one in [camera], and the video devices OpenCV can open."""
     import glob
 
+    from rich import box
+    from rich.table import Table
+
+    from drivers.camera import CameraError
     from drivers.genicam import list_cameras
 
     try:
@@ -721,7 +778,7 @@ def camera_snap(
         with open_camera(rig_config, dry_run=dry_run) as camera:
             frame = camera.grab()
         write_png_atomic(out, frame.image)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     console.print(f"{frame.image.shape[1]}x{frame.image.shape[0]} {frame.bit_depth}-bit frame: {out}")
 
@@ -733,13 +790,14 @@ def session_repair(
 ) -> None:
     """Drop a torn final record of frames.jsonl and the image of the frame that was being
     stored when the rig stopped (and temporary files), saying what is dropped."""
+    from rig.records import SessionDirectory
     from rig.repair import repair, repair_plan
 
     directory = SessionDirectory(session)
     try:
         directory.read()
         actions = repair_plan(directory) if dry_run else repair(directory)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     if not actions:
         console.print(f"{session}: nothing to repair", markup=False, soft_wrap=True)
@@ -757,7 +815,7 @@ def report_command(session: Path = typer.Argument(..., help="A calibrated sessio
 
     try:
         page = build_report(session)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     console.print(f"report: {page}", markup=False)
 
@@ -783,7 +841,7 @@ def compare_command(
             from rig.storage import write_bytes_atomic
 
             write_bytes_atomic(out, projection_difference(comparison, f"{first.name} against {second.name}"))
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     summary = {
         "a": read_a,
@@ -806,6 +864,8 @@ def compare_command(
 @config_app.command("check")
 def config_check(path: Path = typer.Argument(..., help="rig.toml to check.")) -> None:
     """Print every problem of a config file with its field path and a hint."""
+    from rig.config import ConfigError, load_config
+
     try:
         load_config(path)
     except ConfigError as error:
@@ -841,7 +901,7 @@ def wand_acquire(
                 progress.update(task, completed=done, total=total)
 
             session, status = acquire_wand(out, rig_config, frames, dry_run=dry_run, seed=seed, on_frame=report, resume=resume)
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     kept = session.frame_count()
     if status == "interrupted":
@@ -855,7 +915,7 @@ def wand_acquire(
 @wand_app.command("calibrate")
 def wand_calibrate(
     session: Path = typer.Argument(..., help="A wand session."),
-    method: str = typer.Option(WandMethod.BA.value, help="es (paper 002's evolution strategy) or ba (bundle adjustment)."),
+    method: str = typer.Option("ba", help="es (paper 002's evolution strategy) or ba (bundle adjustment)."),
     out: Path | None = typer.Option(None, "--out", help="Also write the pair to this file, as --export says."),
     export_format: str = typer.Option(
         "opencv", "--export", help="Format of --out: opencv (K1 D1 K2 D2 R T), ros (<out>_left/_right camera_info), kalibr, json."
@@ -863,7 +923,11 @@ def wand_calibrate(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Calibrate both cameras, their relative pose and the scale from a wand session."""
+    import numpy as np
+
+    from calib import WandMethod
     from rig.export import ExportError, check_pair_format, export_pair
+    from rig.records import SessionDirectory
     from rig.wand import calibrate_wand_session
 
     chosen = _method(WandMethod, method)
@@ -878,7 +942,7 @@ def wand_calibrate(
         with _stages() as progress:
             result = calibrate_wand_session(session, chosen, progress)
         written = export_pair(result, export_format, out) if out is not None else []
-    except USER_ERRORS as error:
+    except user_errors() as error:
         fail(explain(error))
     for file in written:
         errors.print(f"wrote {file}", markup=False, highlight=False)
