@@ -66,6 +66,7 @@ class GrblSimulator(PtyDevice):
         self.instant = instant
         self.listener = listener
         self.output_listeners: list[Callable[[str, bool], None]] = []
+        self.motion_s = 0.0  # the physical time of every move it was asked to make (trapezoidal profiles)
         self.outputs = {"mist": False, "flood": False}
         self._pending_outputs: dict[str, bool] | None = None
         self.position = np.array([-10.0, -10.0, -10.0])
@@ -349,6 +350,7 @@ class GrblSimulator(PtyDevice):
         speed = min(float(np.min(rates[moving] / share[moving])), (self.feed or rates.min() * 60) / 60.0)
         acceleration = float(np.min(accelerations[moving] / share[moving]))
         self.segment = StraightMove(self.position, target, speed, acceleration, now)
+        self.motion_s += self.segment.duration
         self.state = "Run"
 
     def _advance(self, now: float) -> None:
