@@ -11,6 +11,7 @@ from pathlib import Path
 import typer.main
 
 from rig.cli import app
+from tests.rig.test_doc_blocks import WRITTEN_SECTION
 
 ROOT = Path(__file__).resolve().parents[2]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -40,7 +41,8 @@ def test_every_documented_command_and_option_exists():
     checked = 0
     problems = []
     for page in PAGES:
-        for line in commands_in(page.read_text()):
+        # What the benchmarks printed into their sections is output, not commands to check.
+        for line in commands_in(WRITTEN_SECTION.sub("", page.read_text())):
             try:
                 words = shlex.split(line.replace("[", " ").replace("]", " ").replace("|", "|"))
             except ValueError:
