@@ -66,6 +66,16 @@ def add_docs_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def start(parser: argparse.ArgumentParser, title: str | None = None) -> tuple[argparse.Namespace, DocsSection]:
+    """Every benchmark's opening: its command line (with --write-docs) parsed, the docs
+    section of the run started, and its title (the parser's description) printed."""
+    add_docs_option(parser)
+    arguments = parser.parse_args()
+    docs = DocsSection(arguments)
+    print(title or parser.description)
+    return arguments, docs
+
+
 def _command_line() -> str:
     """How the run was asked for, less --write-docs and its page."""
     words, skip = [], False

@@ -68,10 +68,7 @@ def measure(pixel_format: str, frames: int) -> tuple[np.ndarray, np.ndarray]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=100)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print(__doc__.split("\n")[0])
+    arguments, docs = _common.start(parser)
     print(
         f"versions: {_common.versions()}; simulated GigE Vision camera on 127.0.0.1 (Aravis's fake camera), 1024x1024,"
         f" software trigger, {arguments.frames} frames per format after one warm-up frame"

@@ -36,10 +36,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--kills", type=int, default=24, help="kills in all (at least 20 for the full run)")
     parser.add_argument("--seed", type=int, default=1)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print(__doc__.split("\n")[0])
+    arguments, docs = _common.start(parser)
     print(
         f"versions: {_common.versions()}; seed {arguments.seed}, {arguments.kills} kills wanted, 12-group plans (36 frames), 320x256 noise-free camera"
     )

@@ -58,10 +58,7 @@ def overhead_per_frame_ms(seed: int) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=5)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print(__doc__.split("\n")[0])
+    arguments, docs = _common.start(parser)
     print(
         f"versions: {_common.versions()}; fake rig: default world (1024x1024, f=1000, skew 0.2), GRBL simulator at 2000 mm/s, 20000 mm/s^2"
     )

@@ -173,10 +173,7 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=100, help="trials per cell (the paper: 100)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=2026)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print(__doc__.split("\n")[0])
+    arguments, docs = _common.start(parser)
     print(f"versions: {_common.versions()}")
     print(
         f"geometry: image {IMAGE_SIZE[0]}x{IMAGE_SIZE[1]} centred, K truth fu=fv=1000 s=0.2 u0=v0=0; one plane per group"

@@ -51,12 +51,9 @@ def peak_mb() -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=2000)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
+    arguments, docs = _common.start(parser)
     if arguments.frames <= WARM_UP_FRAMES:
         parser.error(f"--frames must exceed the {WARM_UP_FRAMES}-frame warm-up")
-    print(__doc__.split("\n")[0])
     with tempfile.TemporaryDirectory() as folder:
         root = Path(folder)
         world = default_world(11)

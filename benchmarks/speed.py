@@ -114,10 +114,7 @@ def help_seconds(runs: int = 5) -> float:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print(__doc__.split("\n")[0])
+    _, docs = _common.start(parser)
     print(f"versions: {_common.versions()}; one process, one BLAS thread, OpenCV on one thread; seed 0")
     cv2.setNumThreads(1)
     selfcal_24 = selfcal_seconds(8)

@@ -98,10 +98,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=40, help="stages drawn for the coverage check (at least 30)")
     parser.add_argument("--workers", type=int, default=2)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print("An imperfect stage the calibration is not told of, and the error budget beside it.")
+    arguments, docs = _common.start(parser, "An imperfect stage the calibration is not told of, and the error budget beside it.")
     print(f"versions: {_common.versions()}")
     print(f"point level: 1024x1024, f=1000, skew 0.2, {GROUPS} groups x {POINTS} points, Gaussian {NOISE_PX} px")
     print(

@@ -41,10 +41,7 @@ def random_targets(rng, count, low, high):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--cycles", type=int, default=200)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print(__doc__.split("\n")[0])
+    arguments, docs = _common.start(parser)
     print(f"versions: {_common.versions()}; {arguments.cycles} cycles, settle time 0, seed 0")
     rng = np.random.default_rng(0)
     results = {}

@@ -113,10 +113,9 @@ def main() -> int:
     parser.add_argument("--rendered-repeats", type=int, default=50, help="fresh rendered scenes (the target)")
     parser.add_argument("--same-scene-repeats", type=int, default=20, help="one rendered scene with fresh noise (information)")
     parser.add_argument("--workers", type=int, default=2)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print("Reported 1-sigma against the spread over seeded repeats of one geometry (fresh noise each time).")
+    arguments, docs = _common.start(
+        parser, "Reported 1-sigma against the spread over seeded repeats of one geometry (fresh noise each time)."
+    )
     print(f"versions: {_common.versions()}")
     print(
         f"point level: 1920x1200, f=1400, distortion {REALISTIC_DISTORTION.tolist()}, 8 groups x 40 points, Gaussian"

@@ -156,10 +156,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
-    _common.add_docs_option(parser)
-    arguments = parser.parse_args()
-    docs = _common.DocsSection(arguments)
-    print(__doc__.split("\n")[0])
+    arguments, docs = _common.start(parser)
     print(f"versions: {_common.versions()}; {arguments.seeds} seeds per noise level")
     jobs = [(noise, seed) for noise in NOISE_LEVELS for seed in range(arguments.seeds)]
     started = time.perf_counter()
