@@ -78,7 +78,9 @@ def test_a_run_rewrites_its_own_section_and_nothing_else(tmp_path):
     before = PAGE.read_text()
     page.write_text(before)
     result = run_benchmark("benchmarks/stage_overhead.py", "--cycles", "20", "--write-docs", str(page))
-    assert result.returncode == 0, result.stdout + result.stderr
+    # Its timing targets may be missed on a loaded machine: that is the benchmark's verdict to
+    # write down, not this test's to judge.
+    assert result.returncode in (0, 1), result.stdout + result.stderr
     after = page.read_text()
     begin, end = markers("stage_overhead.py")
     outside = lambda text: text.split(begin)[0] + text.split(end)[1]  # noqa: E731
@@ -86,7 +88,8 @@ def test_a_run_rewrites_its_own_section_and_nothing_else(tmp_path):
     written = section(after, "stage_overhead.py").strip()
     stamp = STAMP.match(written)
     assert stamp and stamp["command"] == "python benchmarks/stage_overhead.py --cycles 20"
-    assert "- PASS: GRBL (pty): move-wait-readback median" in written
+    assert stamp["code"] == str(result.returncode)  # the page says what the run said
+    assert re.search(r"^- (PASS|FAIL): GRBL \(pty\): move-wait-readback median", written, flags=re.M)
     assert "20 cycles" in written  # the printed output, in full
 
 

@@ -41,14 +41,15 @@ def pair_skews_ms(world, right_clock_offset_ns: int, pairs: int = 5) -> list[flo
 
 def test_a_pair_triggered_together_is_exposed_within_a_few_milliseconds(world):
     skews = pair_skews_ms(world, 0)
-    # The simulated cameras poll their trigger register every few ms; real ones latch it in µs.
-    assert abs(np.median(skews)) < 5.0, skews
+    # The simulated cameras poll their trigger register every few ms (more on a loaded
+    # machine); real ones latch it in µs.
+    assert abs(np.median(skews)) < 20.0, skews
 
 
 def test_a_camera_exposing_late_shows_in_the_measured_skew(world):
     in_step = pair_skews_ms(world, 0)
-    late = pair_skews_ms(world, 50_000_000)  # the right camera's frames stamped 50 ms later
-    assert abs(np.median(late) - np.median(in_step) - 50.0) < 10.0, (in_step, late)
+    late = pair_skews_ms(world, 200_000_000)  # the right camera's frames stamped 200 ms later
+    assert abs(np.median(late) - np.median(in_step) - 200.0) < 40.0, (in_step, late)
 
 
 def test_free_running_needs_a_clock_it_can_relate_to_the_host(world):

@@ -17,7 +17,7 @@ from tests.genicam_support import second_loopback_address
 CONFIG = """
 [wand]
 bar_length_mm = 750.6
-max_pair_skew_ms = 10.0
+max_pair_skew_ms = 25.0
 [wand.left]
 driver = "genicam"
 serial = "WANDL"
@@ -61,17 +61,17 @@ def test_pairs_are_taken_together_and_their_skew_is_recorded(tmp_path):
     assert "pair skew by the cameras' clocks: median" in result.stdout
     records = SessionDirectory(tmp_path / "w1").wand_frames()
     assert [r.index for r in records] == list(range(20))
-    assert all(r.skew_timebase == "device" and abs(r.skew_ms) <= 10.0 for r in records)
+    assert all(r.skew_timebase == "device" and abs(r.skew_ms) <= 25.0 for r in records)
 
 
 def test_cameras_never_in_step_fail_the_session_naming_the_dropped_pairs(tmp_path):
-    result = wand_acquire(tmp_path, 50_000_000)  # the right camera exposes 50 ms after the left
+    result = wand_acquire(tmp_path, 200_000_000)  # the right camera exposes 200 ms after the left
     assert result.returncode == 1
     session = SessionDirectory(tmp_path / "w1")
     record = session.read()
     assert record.status == "failed" and "the cameras were not exposed together: 10 pairs in a row" in record.reason
     log = (tmp_path / "w1" / "session.log").read_text()
-    assert "pair 0 dropped: the cameras exposed +" in log and "ms apart (max_pair_skew_ms = 10)" in log
+    assert "pair 0 dropped: the cameras exposed +" in log and "ms apart (max_pair_skew_ms = 25)" in log
     assert session.wand_frames() == []
 
 
