@@ -387,13 +387,14 @@ class GenicamCamera:
         pixel_format = str(self._exposed_with["pixel_format"])
         raw = np.frombuffer(buffer_bytes(gobject_pointer(buffer)), dtype=np.uint8)
         image = self._convert(raw, width, height, pixel_format)
+        device_ns, arrived_ns = int(buffer.get_timestamp()), int(buffer.get_system_timestamp())
         metadata = {
             "camera_id": self.camera_id,
             "frame_index": next(self._index),
             "device_frame_id": int(buffer.get_frame_id()),
-            "device_timestamp_ns": int(buffer.get_timestamp()),
-            "host_timestamp_ns": int(buffer.get_system_timestamp()),
-            "exposed_host_ns": self._on_host_clock(int(buffer.get_timestamp()), int(buffer.get_system_timestamp())),
+            "device_timestamp_ns": device_ns,
+            "host_timestamp_ns": arrived_ns,
+            "exposed_host_ns": self._on_host_clock(device_ns, arrived_ns),
             **self._exposed_with,
             "trigger": self.trigger,
         }
