@@ -88,6 +88,10 @@ class PtyDevice:
                         self.receive(data)
                 now = time.monotonic()
                 self.tick(now)
+                if not self._connected:
+                    # A fault in receive() or tick() pulled the cable: the master's fd number is
+                    # free, and the next file opened anywhere in the process may already hold it.
+                    return
                 due = [item for item in self._outgoing if item[0] <= now]
                 self._outgoing = [item for item in self._outgoing if item[0] > now]
                 for _, payload in due:
