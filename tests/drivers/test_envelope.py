@@ -95,7 +95,9 @@ def cia402():
     axes = [Cia402Axis(n, i, counts_per_mm, -200.0, 200.0, 1e3, 1e6) for n, i in (("x", 1), ("y", 2), ("z", 3))]
     channel = "envelope-property"
     with Cia402Simulator(channel, instant=True) as simulator:
-        stage = Cia402Stage({"interface": "virtual", "channel": channel}, axes, settle_s=0.0)
+        # Heartbeat loss has its own tests; here a slow heartbeat keeps a loaded machine's pauses
+        # from reading as a lost drive while the envelope is what is checked.
+        stage = Cia402Stage({"interface": "virtual", "channel": channel}, axes, settle_s=0.0, heartbeat_ms=500)
         stage.home()
 
         class FromDrives(Received):
