@@ -5,7 +5,8 @@ expansion of a stage move delta is K R delta, with R the rotation from stage axe
 axes. The unknowns are K (all five), optional radial-tangential distortion (k1, k2, p1, p2,
 OpenCV's convention), R, one plane per group and the points on it; the known stage moves
 (mm) fix the metric scale. Residuals are reprojection errors in every frame, minimised by
-``scipy.optimize.least_squares`` with a sparse Jacobian. The linear solution seeds it.
+Levenberg-Marquardt with the points eliminated by the Schur complement (``schur``). The
+linear solution seeds it.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import cv2
 import numpy as np
 import scipy.linalg
 import scipy.sparse
-from scipy.optimize import least_squares
 
 from calib.camera import (
     PARAMETER_NAMES,
@@ -31,9 +31,9 @@ from calib.camera import (
     pixels_from_normalised,
     project,
 )
-from calib.errors import CalibrationError
 from calib.geometry.homography import fit_homography
 from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_from_minors
+from calib.selfcal.schur import ReducedSystem, levenberg_marquardt
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 _SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
@@ -335,65 +335,9 @@ def _as_observations(groups: Sequence[TranslationGroup]) -> list[Observations]:
     return converted
 
 
-class _ReducedSystem:
-    """The normal equations J^T J of the refinement with the points eliminated by the Schur
-    complement: each point's two columns touch only the unknowns before ``point_start`` and
-    itself, so its 2x2 block is eliminated in closed form and only the small global-and-plane
-    system is factored. Columns are scaled to unit norm first so that pixel-scale and
-    plane-scale unknowns do not ruin the conditioning."""
-
-    def __init__(self, jacobian: scipy.sparse.csr_matrix, point_start: int) -> None:
-        column_norms = np.sqrt(np.asarray(jacobian.multiply(jacobian).sum(axis=0))).ravel()
-        if np.any(column_norms == 0):
-            raise CalibrationError("an unknown of the refinement touches no observation")
-        self.column_norms = column_norms
-        self.point_start = point_start
-        self.scaled = (jacobian @ scipy.sparse.diags(1.0 / column_norms)).tocsc()
-        globals_part = self.scaled[:, :point_start].toarray()
-        points_part = self.scaled[:, point_start:]
-        self.cross = (points_part.T @ globals_part).reshape(-1, 2, point_start)  # (P, 2, G)
-        point_normal = (points_part.T @ points_part).tocsr()
-        first = np.arange(0, point_normal.shape[0], 2)
-        blocks = np.empty((len(first), 2, 2))
-        blocks[:, 0, 0] = np.asarray(point_normal[first, first]).ravel()
-        blocks[:, 0, 1] = blocks[:, 1, 0] = np.asarray(point_normal[first, first + 1]).ravel()
-        blocks[:, 1, 1] = np.asarray(point_normal[first + 1, first + 1]).ravel()
-        determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
-        if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
-            raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
-        self.inverse_blocks = np.empty_like(blocks)
-        self.inverse_blocks[:, 0, 0] = blocks[:, 1, 1] / determinant
-        self.inverse_blocks[:, 1, 1] = blocks[:, 0, 0] / determinant
-        self.inverse_blocks[:, 0, 1] = self.inverse_blocks[:, 1, 0] = -blocks[:, 0, 1] / determinant
-        reduced = globals_part.T @ globals_part - np.einsum("pig,pij,pjh->gh", self.cross, self.inverse_blocks, self.cross)
-        try:
-            self.factor = scipy.linalg.cho_factor(reduced)
-        except np.linalg.LinAlgError as error:
-            raise CalibrationError("the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns") from error
-
-    def covariance(self, variance: float, count: int) -> np.ndarray:
-        """variance (J^T J)^-1 for the first ``count`` unknowns."""
-        selector = np.zeros((self.point_start, count))
-        selector[:count, :count] = np.eye(count)
-        inverse_columns = scipy.linalg.cho_solve(self.factor, selector)[:count]
-        scale = 1.0 / self.column_norms[:count]
-        return variance * inverse_columns * np.outer(scale, scale)
-
-    def influence(self, model_derivatives: np.ndarray | scipy.sparse.spmatrix, count: int) -> np.ndarray:
-        """(count, k): the error of the first ``count`` unknowns, to first order, per unit of
-        error in each of k inputs the model takes as exact, given how the model's pixels
-        depend on them (rows, k): (J^T J)^-1 J^T D, the least-squares fit of J dx = D."""
-        right = self.scaled.T @ model_derivatives  # (unknowns, k), scaled columns
-        right = right.toarray() if scipy.sparse.issparse(right) else np.asarray(right)
-        globals_right, points_right = right[: self.point_start], right[self.point_start :].reshape(-1, 2, right.shape[1])
-        reduced_right = globals_right - np.einsum("pig,pij,pjk->gk", self.cross, self.inverse_blocks, points_right)
-        solution = scipy.linalg.cho_solve(self.factor, reduced_right)[:count]
-        return solution / self.column_norms[:count, None]
-
-
 def _covariance(jacobian: scipy.sparse.csr_matrix, variance: float, count: int, point_start: int) -> np.ndarray:
     """Covariance of the first ``count`` unknowns, variance (J^T J)^-1, marginalised over the points."""
-    return _ReducedSystem(jacobian, point_start).covariance(variance, count)
+    return ReducedSystem(jacobian, point_start).covariance(variance, count)
 
 
 def frame_rms(residuals: np.ndarray, layout: _Layout, group_count: int) -> list[np.ndarray]:
@@ -458,23 +402,14 @@ def refine(
         return full_jacobian if fixed_skew is None else full_jacobian[:, free]
 
     seed_residuals = _residuals(x0, layout)
-    result = least_squares(
-        lambda x_free: _residuals(full(x_free), layout),
-        x0[free],
-        jac=jacobian,
-        method="trf",
-        x_scale="jac",
-        xtol=1e-10,
-        ftol=1e-10,
-        # lsmr's default tolerances (1e-6) leave the trust-region steps inexact: measured,
-        # with distortion on, 109 iterations and a higher final cost instead of 4.
-        tr_options={"atol": 1e-12, "btol": 1e-12},
-    )
+    point_start = layout.point_start - int((~free).sum())
+    result = levenberg_marquardt(lambda x_free: _residuals(full(x_free), layout), jacobian, x0[free], point_start)
     K, distortion, R, _, planes, _ = _unpack(full(result.x), layout)
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
-    dof = max(len(result.fun) - len(result.x), 1)
+    dof = max(len(result.residuals) - len(result.x), 1)
     free_names = int(free[: len(names)].sum())
-    covariance_free = _covariance(result.jac, float(result.fun @ result.fun) / dof, free_names, layout.point_start - int((~free).sum()))
+    result.system.factor_with(0.0)
+    covariance_free = result.system.covariance(float(result.residuals @ result.residuals) / dof, free_names)
     covariance = np.zeros((len(names), len(names)))
     kept = np.flatnonzero(free[: len(names)])
     covariance[np.ix_(kept, kept)] = covariance_free
@@ -485,16 +420,16 @@ def refine(
         distortion=distortion,
         stage_to_camera=R,
         planes=planes,
-        rms_px=float(np.sqrt(np.mean(result.fun.reshape(-1, 2) ** 2) * 2)),
-        frame_rms_px=frame_rms(result.fun, layout, len(observations)),
+        rms_px=float(np.sqrt(np.mean(result.residuals.reshape(-1, 2) ** 2) * 2)),
+        frame_rms_px=frame_rms(result.residuals, layout, len(observations)),
         covariance=covariance,
         seed=Intrinsics(seed_K),
         seed_rms_px=float(np.sqrt(np.mean(seed_residuals.reshape(-1, 2) ** 2) * 2)),
-        evaluations=int(result.nfev),
+        evaluations=result.evaluations,
         observation_group=layout.group,
         observation_frame=layout.frame,
         observed_px=layout.pixels,
-        residual_px=result.fun.reshape(-1, 2),
+        residual_px=result.residuals.reshape(-1, 2),
         unknowns=full(result.x),
     )
 
@@ -543,7 +478,7 @@ def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSol
     blocks = int(sum(frame_count))
     rows = np.repeat(np.arange(2 * len(layout.point)), 3)
     columns = (3 * column_block[:, None, None] + np.arange(3)[None, None, :]).repeat(2, axis=1).ravel()
-    system = _ReducedSystem(_jacobian(x, layout), layout.point_start)
+    system = ReducedSystem(_jacobian(x, layout), layout.point_start)
     count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
     per_input = {}
     for name, derivative in (("move", d_move), ("rotation", d_rotation)):

@@ -1,0 +1,45 @@
+import numpy as np
+from scipy.optimize import least_squares
+
+from calib import camera_matrix
+from calib.selfcal import refine as refine_module
+from calib.selfcal.schur import ReducedSystem, levenberg_marquardt
+from fakes.point_scene import simulate_motion_set
+
+
+def _problem(seed=3, with_distortion=True):
+    truth = camera_matrix(1000.0, 1000.0, 0.2, 0.0, 0.0)
+    scene = simulate_motion_set(truth, (-512.0, -512.0, 512.0, 512.0), 5, seed=seed, noise_px=0.5, points_per_group=30)
+    observations = refine_module._as_observations(scene.groups)
+    layout = refine_module._Layout(observations, with_distortion)
+    homographies = refine_module.fit_group_homographies(observations)
+    wrong = camera_matrix(1030.0, 985.0, 2.0, 12.0, -9.0)
+    x0 = refine_module.initial_parameters(observations, homographies, wrong, with_distortion)
+    return layout, x0
+
+
+def test_schur_levenberg_marquardt_reaches_the_minimum_scipy_finds():
+    layout, x0 = _problem()
+    ours = levenberg_marquardt(
+        lambda x: refine_module._residuals(x, layout), lambda x: refine_module._jacobian(x, layout), x0, layout.point_start
+    )
+    reference = least_squares(
+        refine_module._residuals, x0, jac=refine_module._jacobian, args=(layout,), method="trf", x_scale="jac",
+        xtol=1e-12, ftol=1e-12, gtol=1e-12, tr_options={"atol": 1e-14, "btol": 1e-14},
+    )  # fmt: skip
+    assert ours.residuals @ ours.residuals <= (reference.fun @ reference.fun) * (1 + 1e-9)
+    np.testing.assert_allclose(ours.x[:5], reference.x[:5], rtol=0, atol=1e-6)
+
+
+def test_reduced_system_solves_and_inverts_the_full_normal_equations():
+    layout, x0 = _problem(seed=4, with_distortion=False)
+    jacobian = refine_module._jacobian(x0, layout)
+    system = ReducedSystem(jacobian, layout.point_start, damping=0.01)
+    scaled = system.scaled.toarray()
+    normal = scaled.T @ scaled + 0.01 * np.eye(scaled.shape[1])
+    right = np.random.default_rng(0).normal(size=scaled.shape[1])
+    np.testing.assert_allclose(system.solve_scaled(right), np.linalg.solve(normal, right), rtol=1e-7, atol=1e-10)
+    system.factor_with(0.0)
+    dense = jacobian.toarray()
+    expected = np.linalg.inv(dense.T @ dense)[:5, :5]
+    np.testing.assert_allclose(system.covariance(1.0, 5), expected, rtol=1e-6)
