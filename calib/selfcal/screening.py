@@ -29,14 +29,24 @@ def exposure_problem(image: np.ndarray) -> str | None:
     """Why a frame cannot be used on its own merits (black, saturated, featureless), or None."""
     scale = full_scale(image)
     values = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    if np.percentile(values, 99) < BLACK_PERCENTILE_LIMIT * scale:
+    if _percentile_99(values) < BLACK_PERCENTILE_LIMIT * scale:
         return "black (99% of pixels below 5% of full scale): check the lens cap, light and exposure"
-    saturated = float(np.mean(values >= scale))
+    saturated = float(np.count_nonzero(values >= scale)) / values.size
     if saturated > SATURATED_FRACTION_LIMIT:
         return f"saturated ({100 * saturated:.1f}% of pixels at full scale): reduce exposure or gain"
     if float(values.std()) < FEATURELESS_STD_LIMIT * scale:
         return "featureless (contrast under 1% of full scale): the camera sees no texture"
     return None
+
+
+def _percentile_99(values: np.ndarray) -> float:
+    """The 99th percentile, from a histogram for integer images (a sort of a 4-megapixel
+    frame took most of the screening's time)."""
+    if values.dtype in (np.uint8, np.uint16):
+        levels = 256 if values.dtype == np.uint8 else 65536
+        histogram = cv2.calcHist([np.ascontiguousarray(values)], [0], None, [levels], [0, levels]).ravel()
+        return float(np.searchsorted(np.cumsum(histogram), 0.99 * values.size))
+    return float(np.percentile(values, 99))
 
 
 def blur_problem(frame_sharpness: float, reference_sharpness: float) -> str | None:

@@ -42,8 +42,11 @@ OUTLIER_FRAME_FLOOR_PX = 0.3
 # this share of its residuals' mean square.
 TURN_EXPLAINS = 0.8
 MAX_ORTHOGONALITY_ERROR_DEG = 0.5
-# Retracking stops when no parameter moved by more than this fraction of its 1-sigma (the
-# bias shrinks two- to fourfold a pass: two to four passes), or after MAX_RETRACK_PASSES.
+# Retracking stops when no parameter moved by more than this fraction of its 1-sigma, or
+# is expected to move by more in all the passes still to come, or after MAX_RETRACK_PASSES.
+# The bias shrinks geometrically, two- to fourfold a pass (measured: shifts of 2.98, 1.15,
+# 0.34, 0.12, 0.05 sigma), so the passes to come add up to shift * q / (1 - q), q the ratio
+# of the last two shifts; that saves the pass or two which only confirmed the fixed point.
 RETRACK_CONVERGED_SIGMAS = 0.1
 MAX_RETRACK_PASSES = 5
 
@@ -218,6 +221,7 @@ def calibrate_sequence(
     # -0.015 px after the first pass, +0.004 after one retrack, 0.7 sigma on every scene
     # alike), so one retrack leaves a bias; at the fixed point the model and the tracks agree
     # and that bias is gone.
+    shifts: list[float] = []
     for retrack in range(1, MAX_RETRACK_PASSES + 1):
         for index, tracks in enumerate(accepted.values()):
             progress(f"tracking through the refined model (pass {retrack})", index, len(accepted))
@@ -230,8 +234,10 @@ def calibrate_sequence(
             with_distortion=with_distortion,
             homographies=[t.homographies for t in accepted.values()],
         )
-        if _shift_in_sigmas(previous, refined) < RETRACK_CONVERGED_SIGMAS:
+        shift = _shift_in_sigmas(previous, refined)
+        if shift < RETRACK_CONVERGED_SIGMAS or _shift_to_come(shifts[-1] if shifts else None, shift) < RETRACK_CONVERGED_SIGMAS:
             break
+        shifts.append(shift)
     progress("refining", 1, 1)
     for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
         for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
@@ -464,6 +470,16 @@ def _shift_in_sigmas(previous: RefinedSolution, current: RefinedSolution) -> flo
     sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *DISTORTION_NAMES)])
     estimated = sigma > 0
     return float(np.max(np.abs(after - before)[estimated] / sigma[estimated])) if estimated.any() else 0.0
+
+
+def _shift_to_come(previous_shift: float | None, shift: float) -> float:
+    """What the retracking passes still to come will move the parameters by, in sigmas, if
+    they keep shrinking the shift by the ratio the last two passes showed (inf when they do
+    not shrink it, or after one pass)."""
+    if previous_shift is None or shift >= previous_shift:
+        return float("inf")
+    ratio = shift / previous_shift
+    return shift * ratio / (1.0 - ratio)
 
 
 def _reject(report: FrameReport, reason: str) -> None:

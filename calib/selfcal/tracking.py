@@ -26,7 +26,7 @@ import numpy as np
 from calib.errors import CalibrationError
 from calib.geometry.homography import fit_homography, transfer
 
-COARSE_SIDE_PX = 480
+COARSE_SIDE_PX = 240
 RATIO = 0.75
 LK_WINDOW = (21, 21)
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
@@ -54,7 +54,7 @@ class FrameFeatures:
     coarse_scale: float
 
 
-def describe(image: np.ndarray, max_features: int = 1500) -> FrameFeatures:
+def describe(image: np.ndarray, max_features: int = 500) -> FrameFeatures:
     """SIFT keypoints (in full-resolution pixel coordinates) of a shrunk copy of the frame."""
     gray = to_gray8(image)
     scale = min(1.0, COARSE_SIDE_PX / max(gray.shape))
@@ -116,11 +116,13 @@ def track(base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb
     H, tentative, coarse_inliers = coarse_homography(base, moved)
     height, width = base.gray.shape
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    for _ in range(2):
+    for levels in (2, 1):
         warped = cv2.warpPerspective(moved.gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=2, criteria=LK_CRITERIA)
+        forward, status, _ = cv2.calcOpticalFlowPyrLK(
+            base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
+        )
         backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
-            warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=2, criteria=LK_CRITERIA
+            warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
         )
         disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
         good = (status.ravel() == 1) & (back_status.ravel() == 1) & (disagreement < max_fb_px)
@@ -154,9 +156,9 @@ def track_through_map(
     """
     warped = cv2.remap(moved.gray, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=1, criteria=LK_CRITERIA)
+    forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA)
     backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
-        warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=1, criteria=LK_CRITERIA
+        warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA
     )
     residual = (forward - start).reshape(-1, 2)
     disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
