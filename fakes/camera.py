@@ -5,10 +5,34 @@ from __future__ import annotations
 import collections
 import itertools
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
 
 from drivers.camera import Frame
 from fakes.render import Renderer
 from fakes.world import World
+
+RENDER_TIMEOUT_S = 120.0
+
+
+class PendingFrame(Frame):
+    _image: Future[np.ndarray]
+    """A frame whose image is still being rendered, on the camera's worker thread: reading
+    ``image`` waits for it. The world is snapshotted at the grab, so the render shows where
+    the stage was then; meanwhile the caller can already command the next move (a real
+    camera's exposure is over when grab returns, and only the transfer remains)."""
+
+    def __init__(self, image: Future[np.ndarray], timestamp_s: float, metadata: dict[str, Any]) -> None:
+        # Frame is frozen: its fields are set as its own __init__ would.
+        object.__setattr__(self, "_image", image)
+        object.__setattr__(self, "timestamp_s", timestamp_s)
+        object.__setattr__(self, "metadata", metadata)
+
+    @property
+    def image(self) -> np.ndarray:
+        return self._image.result(timeout=RENDER_TIMEOUT_S)
 
 
 class FakeCamera:
@@ -20,7 +44,8 @@ class FakeCamera:
     the stage first was). ``flush_frames`` is the driver's answer: each grab first takes and
     drops that many frames, as ``drivers.opencv_camera.OpenCVCamera`` does. ``repeat_grabs``
     lists grabs (counted from 0) that hand back the previous grab's frame again, as a driver
-    that returns its last buffer when no new frame has arrived."""
+    that returns its last buffer when no new frame has arrived. Frames are ``PendingFrame``:
+    rendered in grab order on one worker thread, overlapping whatever the caller does next."""
 
     def __init__(
         self,
@@ -37,6 +62,7 @@ class FakeCamera:
         self._grabs = 0
         self._last: Frame | None = None
         self._renderer = Renderer(world)
+        self._render_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"render-{camera_id}")
         self._counter = itertools.count()
         self._buffer: collections.deque[Frame] = collections.deque()
         self._buffered_frames = buffered_frames
@@ -70,10 +96,10 @@ class FakeCamera:
 
     def _render(self) -> Frame:
         """A frame of the world as it is now; its metadata says where the stage was."""
-        position = tuple(self.world.stage_position_mm)
-        image = self._renderer.render(self.world)
-        return Frame(
-            image=image,
+        snapshot = self.world.model_copy(deep=True)  # the stage moves on while the frame renders
+        position = tuple(snapshot.stage_position_mm)
+        return PendingFrame(
+            self._render_thread.submit(self._renderer.render, snapshot),
             timestamp_s=time.monotonic(),
             metadata={
                 "camera_id": self.camera_id,
@@ -85,6 +111,7 @@ class FakeCamera:
 
     def close(self) -> None:
         self._closed = True
+        self._render_thread.shutdown(wait=True)  # frames already grabbed still render
 
     def __enter__(self) -> FakeCamera:
         return self

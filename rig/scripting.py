@@ -111,7 +111,7 @@ class Session:
         status = self.rig.stage.status()
         commanded = self._last_target if self._last_target is not None else status.position_mm
         record = frame_record(self._index, self._step, group, role, move, commanded, status.position_mm, frame)
-        self._writer.submit(frame.image, record)
+        self._writer.submit(frame, record)
         self._index += 1
         return record
 

@@ -192,15 +192,17 @@ class FrameWriter:
 
     def __init__(self, session: SessionDirectory, depth: int = 4) -> None:
         self._session = session
-        self._queue: queue.Queue[tuple[np.ndarray, FrameRecord] | None] = queue.Queue(maxsize=depth)
+        self._queue: queue.Queue[tuple[Frame, FrameRecord] | None] = queue.Queue(maxsize=depth)
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="frame-writer", daemon=True)
         self._thread.start()
 
-    def submit(self, image: np.ndarray, record: FrameRecord) -> None:
+    def submit(self, frame: Frame, record: FrameRecord) -> None:
+        """Queue a frame; its ``image`` is first read on the worker thread (a simulated
+        camera may still be rendering it)."""
         if self.error is not None:
             raise self.error
-        self._queue.put((image, record))
+        self._queue.put((frame, record))
 
     def _run(self) -> None:
         while True:
@@ -209,9 +211,9 @@ class FrameWriter:
                 return
             if self.error is not None:
                 continue
-            image, record = item
+            frame, record = item
             try:
-                record.sha256 = write_png_atomic(self._session.root / record.image, image)
+                record.sha256 = write_png_atomic(self._session.root / record.image, frame.image)
                 self._session.append(record)
             except BaseException as error:  # handed to the acquisition loop, which re-raises it
                 self.error = error
@@ -272,7 +274,7 @@ def acquire(
                     read_back = rig.stage.move_to(step.target_mm)
                     frame = rig.camera.grab()
                     record = frame_record(index, index, step.group, step.role, step.move, step.target_mm, read_back, frame)
-                    writer.submit(frame.image, record)
+                    writer.submit(frame, record)
                     log.info(
                         "frame %d group %d %s at %s mm (%.3f s)",
                         index,

@@ -128,6 +128,10 @@ def straight_move_time_s(
     return trapezoid_time_s(length, speed, acceleration)
 
 
+# How often a stage is polled once a move is expected to have ended (see wait_idle).
+FINAL_POLL_INTERVAL_S = 0.005
+
+
 def move_timeout_s(expected_s: float, margin_s: float = 1.0, factor: float = 1.5) -> float:
     """How long to wait for a move expected to take ``expected_s``: never fixed, never forever."""
     return factor * expected_s + margin_s
@@ -172,7 +176,7 @@ class Stage(Protocol):
 
     def position(self) -> np.ndarray: ...
 
-    def wait_idle(self, timeout_s: float) -> None: ...
+    def wait_idle(self, timeout_s: float, expected_s: float = 0.0) -> None: ...
 
     def stop(self) -> None: ...
 
@@ -263,33 +267,50 @@ class StageBase(ABC):
         pre = self.approach.pre_position(start, target, self.limits)
         if pre is not None:
             self._send_target(pre)
-            self._complete_move(pre, move_timeout_s(self._move_time_s(start, pre)), settle=False)
+            pre_s = self._move_time_s(start, pre)
+            self._complete_move(pre, move_timeout_s(pre_s), settle=False, expected_s=pre_s)
             start = pre
         expected_s = self._move_time_s(start, target)
         self._send_target(target)
         if not wait:
             return target
-        return self._complete_move(target, move_timeout_s(expected_s))
+        return self._complete_move(target, move_timeout_s(expected_s), expected_s=expected_s)
 
     def move_by(self, delta_mm: Millimetres, wait: bool = True) -> np.ndarray:
         """Move relative to the current read-back, sent as an absolute target."""
         return self.move_to(self.position() + np.asarray(delta_mm, dtype=float), wait=wait)
 
-    def wait_idle(self, timeout_s: float) -> None:
-        """Poll until at rest; DeviceAlarm on an alarm, ReplyTimeout at the deadline."""
-        deadline = time.monotonic() + timeout_s
-        while not self._at_rest():
-            if time.monotonic() > deadline:
-                raise ReplyTimeout(f"{self.device}: still moving after {timeout_s:.1f} s")
-            if self.poll_interval_s:
-                time.sleep(self.poll_interval_s)
+    def wait_idle(self, timeout_s: float, expected_s: float = 0.0) -> None:
+        """Poll until at rest; DeviceAlarm on an alarm, ReplyTimeout at the deadline.
 
-    def _complete_move(self, target_mm: np.ndarray, timeout_s: float, settle: bool = True) -> np.ndarray:
+        Polls every ``poll_interval_s`` while the move is expected to run (``expected_s``, from
+        now) and at its expected end; from then on, for up to two poll intervals, every
+        ``FINAL_POLL_INTERVAL_S``, so that the end of a move is seen within milliseconds of it
+        rather than within a poll interval (measured on the simulated GRBL stage: 10 ms lost a
+        move at a 20 ms interval, 100 ms at a real controller's 200 ms)."""
+        started = time.monotonic()
+        deadline = started + timeout_s
+        expected_end = started + expected_s
+        fine_until = expected_end + 2 * self.poll_interval_s
+        while not self._at_rest():
+            now = time.monotonic()
+            if now > deadline:
+                raise ReplyTimeout(f"{self.device}: still moving after {timeout_s:.1f} s")
+            if now < expected_end:
+                pause = min(self.poll_interval_s, expected_end - now)
+            elif now < fine_until:
+                pause = min(self.poll_interval_s, FINAL_POLL_INTERVAL_S)
+            else:
+                pause = self.poll_interval_s
+            if pause > 0:
+                time.sleep(pause)
+
+    def _complete_move(self, target_mm: np.ndarray, timeout_s: float, settle: bool = True, expected_s: float = 0.0) -> np.ndarray:
         """What "done" means for every driver: the device at rest within ``timeout_s`` (else
         the stage is stopped and ReplyTimeout raised), the read-back within
         ``tolerance_mm`` of the target (else MotionIncomplete), then ``settle_s``."""
         try:
-            self.wait_idle(timeout_s)
+            self.wait_idle(timeout_s, expected_s)
         except ReplyTimeout:
             self.stop()
             raise MoveTimeout(

@@ -315,8 +315,8 @@ class Cia402Stage(StageBase):
             [units_inside(t, 1.0 / a.counts_per_mm, limits) for t, a, limits in zip(target_mm, self.cia_axes, self.limits, strict=True)],
         )
 
-    def _complete_move(self, target_mm: np.ndarray, timeout_s: float, settle: bool = True) -> np.ndarray:
-        self._last_read_back = super()._complete_move(target_mm, timeout_s, settle)
+    def _complete_move(self, target_mm: np.ndarray, timeout_s: float, settle: bool = True, expected_s: float = 0.0) -> np.ndarray:
+        self._last_read_back = super()._complete_move(target_mm, timeout_s, settle, expected_s)
         return self._last_read_back
 
     def _start_moves(self, counts: list[int]) -> None:
