@@ -9,7 +9,10 @@ enough groups remain and says what it left out.
 
 from __future__ import annotations
 
+import functools
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -49,6 +52,9 @@ MAX_ORTHOGONALITY_ERROR_DEG = 0.5
 # of the last two shifts; that saves the pass or two which only confirmed the fixed point.
 RETRACK_CONVERGED_SIGMAS = 0.1
 MAX_RETRACK_PASSES = 5
+# Groups are tracked on this many threads (OpenCV releases the GIL; each group's tracks
+# depend on nothing but its own frames, so the result does not depend on the scheduling).
+TRACKING_THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 
 
 @dataclass(frozen=True)
@@ -182,13 +188,17 @@ def calibrate_sequence(
     accepted: dict[int, _GroupTracks] = {}
     outliers: dict[str, _Outlier] = {}
     messages: list[str] = []
-    for number, (group, (base, moves, moves_mm)) in enumerate(sorted(groups.items())):
-        progress("tracking features", number, len(groups))
-        tracks = _track_group(base, moves, moves_mm, reports, image_size, max_tracks_per_group)
-        if tracks is None:
-            messages.append(f"group {group} dropped: {reports[base.name].reason or 'none of its moved frames is usable'}")
-        else:
-            accepted[group] = tracks
+    ordered = sorted(groups.items())
+    with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
+        tracked = pool.map(
+            lambda item: _track_group(item[1][0], item[1][1], item[1][2], reports, image_size, max_tracks_per_group), ordered
+        )
+        for number, ((group, (base, _, _)), tracks) in enumerate(zip(ordered, tracked, strict=True)):
+            progress("tracking features", number + 1, len(groups))
+            if tracks is None:
+                messages.append(f"group {group} dropped: {reports[base.name].reason or 'none of its moved frames is usable'}")
+            else:
+                accepted[group] = tracks
     while True:
         for group in list(accepted):
             usable = [i for i, name in enumerate(accepted[group].names) if reports[name].used]
@@ -223,9 +233,10 @@ def calibrate_sequence(
     # and that bias is gone.
     shifts: list[float] = []
     for retrack in range(1, MAX_RETRACK_PASSES + 1):
-        for index, tracks in enumerate(accepted.values()):
-            progress(f"tracking through the refined model (pass {retrack})", index, len(accepted))
-            tracks.retrack(refined, index, image_size)
+        with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
+            retracked = pool.map(functools.partial(_retrack_group, refined, image_size), enumerate(accepted.values()))
+            for index, _ in enumerate(retracked):
+                progress(f"tracking through the refined model (pass {retrack})", index + 1, len(accepted))
         progress(f"refining (pass {retrack})", 0, 1)
         previous = refined
         refined = refine(
@@ -295,6 +306,11 @@ class _GroupTracks:
     def observations(self) -> Observations:
         seen = np.any(np.all(np.isfinite(self.moved_points), axis=2), axis=0)
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
+
+
+def _retrack_group(solution: RefinedSolution, image_size: tuple[int, int], indexed: tuple[int, _GroupTracks]) -> None:
+    index, tracks = indexed
+    tracks.retrack(solution, index, image_size)
 
 
 def _rejection_summary(reports: dict[str, FrameReport]) -> str:

@@ -3,13 +3,15 @@
 Two stages, chosen by measurement on rendered frames (1024 x 1024, 1% read noise, a move
 of (120, -80, 150) mm, transfer error against the true homography):
 
-1. SIFT on copies shrunk to about 640 px, Lowe's ratio test, one-to-one matches and a MAGSAC
-   homography: a coarse map, good to a few tenths of a pixel. (SIFT at full resolution is
-   0.2 px RMS with a 0.25 px offset, because OpenCV doubles the image for its first octave
-   and halves keypoint coordinates without the half-pixel shift; it is also 0.4 s a frame.)
+1. SIFT on copies shrunk to about 240 px (500 features), Lowe's ratio test, one-to-one
+   matches and a MAGSAC homography: a coarse map, good to a pixel or two, which is all the
+   second stage needs. (SIFT at full resolution is 0.2 px RMS with a 0.25 px offset, because
+   OpenCV doubles the image for its first octave and halves keypoint coordinates without the
+   half-pixel shift; it is also 0.4 s a frame. On a 480 px copy with 1500 features it cost
+   five times what the 240 px copy does, for estimates that agreed within 0.05 sigma.)
 2. Shi-Tomasi corners of the base frame tracked by pyramidal Lucas-Kanade into the moved
-   frame warped back through the current homography, twice (the second pass removes the
-   0.015 px bias a coarse warp leaves): 0.03 px RMS, no measurable bias, 0.1 s a frame.
+   frame warped back through the current homography, twice (the second pass, on two pyramid
+   levels, removes the 0.015 px bias a coarse warp leaves): 0.03 px RMS, no measurable bias.
 
 Tracks keep every base corner with at least one good match: LK converged both ways
 (forward-backward disagreement under ``max_fb_px``) and the final homography (MAGSAC,
