@@ -2,22 +2,27 @@
 """Speed: the calibration, the acquisition and the CLI against their targets, side by side.
 
 Issue 15's targets, measured in one run: the calibration against OpenCV's checkerboard
-pipeline, its growth with the number of frames, the dry-run acquisition against the stage's
-physical bound, and the CLI's start-up.
+pipeline (in memory and as whole processes), its growth with the number of frames, its peak
+memory, the dry-run acquisition against the stage's physical bound, and the CLI's start-up.
 
 1. The paper's camera (1024x1024, f = 1000, skew 0.2), the default world, 8 groups (24 frames)
    rendered in memory: ``calib.selfcal.sequence.calibrate_sequence`` against OpenCV's
    checkerboard pipeline (findChessboardCorners + cornerSubPix + calibrateCamera) on 24
-   rendered views of an 11x8-corner board with the same camera and noise; time per frame,
-   ratio. Target: within 10x.
+   rendered views of an 11x8-corner board with the same camera and noise (its time the median
+   of 5 runs); time per frame, ratio. Target: within 10x.
 2. The same calibration of 32 groups (96 frames) against 8 (24). Target: under 4x the time.
 3. ``rig acquire --dry-run``'s work (open the rig, acquire an 8-group plan on the fake rig,
    homed beforehand) against the physical bound: the simulated stage's own time for every move
    it made (trapezoidal profiles, approach overshoots included) plus the settle after each
-   frame. Target: within 1.1x.
-4. ``rig --help`` as a process, median of 5. Target: under 0.3 s.
-Not measured yet (issue 15): whole processes against OpenCV's (target 3x), and peak memory at
-96 x 2048^2 (target 300 MiB).
+   frame; at 1024^2 (the default world) and 2048^2 (the same world seen by a 2048^2 camera,
+   f = 2000). Targets: within 1.1x and 1.3x. The texture pyramid is built once per process
+   and is already built when this is timed; what a fresh process adds is printed.
+4. Whole processes on the files of that 1024^2 acquisition: ``rig calibrate SESSION`` against
+   a Python process that reads the 24 board views from PNG files and runs OpenCV's pipeline.
+   Target: within 3x.
+5. Peak memory (maximum resident set) of ``rig calibrate`` on 96 frames at 2048^2 (32 groups
+   acquired on the 2048^2 fake rig). Target: under 300 MiB.
+6. ``rig --help`` as a process, median of 5. Target: under 0.3 s.
 
 Run: python benchmarks/speed.py
 """
@@ -25,6 +30,7 @@ Run: python benchmarks/speed.py
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import subprocess
 import sys
@@ -41,6 +47,7 @@ from scipy.spatial.transform import Rotation
 from calib.selfcal.sequence import calibrate_sequence
 from fakes.render import Renderer
 from fakes.sequences import random_translation_groups, render_sequence
+from fakes.texture import noise_pyramid
 from fakes.world import CameraModel, Plane, World, default_world
 from rig.config import FakeRigConfig, RigConfig
 from rig.hardware import open_rig
@@ -48,6 +55,27 @@ from rig.plan import plan_selfcal
 from rig.session import acquire, create_session
 
 CAMERA = CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5)
+CAMERA_2048 = CameraModel(width_px=2048, height_px=2048, fu=2000.0, fv=2000.0, skew=0.4, u0=1023.5, v0=1023.5)
+RIG_COMMAND = [sys.executable, "-c", "from rig.cli import app; app()"]
+CHECKERBOARD_PROCESS = """
+import sys
+from pathlib import Path
+import cv2
+import numpy as np
+columns, rows, square_mm = int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+object_points = np.zeros((columns * rows, 3), np.float32)
+object_points[:, :2] = np.mgrid[0:columns, 0:rows].T.reshape(-1, 2) * square_mm
+found_points = []
+for path in sorted(Path(sys.argv[1]).glob("*.png")):
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    found, corners = cv2.findChessboardCorners(image, (columns, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if found:
+        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
+        found_points.append(cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria))
+rms, K, *_ = cv2.calibrateCamera([object_points] * len(found_points), found_points, image.shape[::-1], None, None, flags=cv2.CALIB_FIX_K3)
+print(len(found_points), K[0, 0])
+"""
+PEAK_RSS_PROCESS = "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
 
 
 def selfcal_seconds(groups: int, seed: int = 0) -> float:
@@ -59,8 +87,7 @@ def selfcal_seconds(groups: int, seed: int = 0) -> float:
     return time.perf_counter() - start
 
 
-def checkerboard_seconds(views: int, seed: int = 0) -> float:
-    """OpenCV's pipeline on ``views`` rendered board views (rendering not timed)."""
+def board_views(views: int, seed: int = 0) -> list[np.ndarray]:
     rng = np.random.default_rng(10_000 + seed)
     plane = Plane(name="board", center_mm=(0, 0, 1000), size_mm=((BOARD.columns + 2) * 30.0, (BOARD.rows + 2) * 30.0), texture=BOARD)
     world = World(seed=seed, camera=CAMERA, planes=[plane], photometry=PHOTOMETRY)
@@ -71,6 +98,11 @@ def checkerboard_seconds(views: int, seed: int = 0) -> float:
         rotvec = tuple(np.degrees(Rotation.from_matrix(rotation).as_rotvec()))
         world.planes = [plane.model_copy(update={"center_mm": tuple(centre), "rotation_deg": rotvec})]
         images.append(renderer.render(world))
+    return images
+
+
+def checkerboard_seconds(images: list[np.ndarray]) -> float:
+    """OpenCV's pipeline on rendered board views in memory (rendering not timed)."""
     object_points = np.zeros((PATTERN[0] * PATTERN[1], 3), np.float32)
     object_points[:, :2] = BOARD.inner_corners_mm()
     start = time.perf_counter()
@@ -80,72 +112,161 @@ def checkerboard_seconds(views: int, seed: int = 0) -> float:
         if found:
             criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
             found_points.append(cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria))
+    assert len(found_points) == len(images), "the board was not found in every view"
     cv2.calibrateCamera([object_points] * len(found_points), found_points, (1024, 1024), None, None, flags=cv2.CALIB_FIX_K3)
     return time.perf_counter() - start
 
 
-def acquisition_against_bound(groups: int = 8, seed: int = 0) -> tuple[float, float]:
-    """(wall s of opening the rig and acquiring, physical bound s)."""
-    config = RigConfig(fake=FakeRigConfig(seed=seed))
+def fake_rig(folder: Path, camera: CameraModel | None, seed: int = 0) -> RigConfig:
+    """The built-in fake rig, its world seen by ``camera`` when one is given."""
+    if camera is None:
+        return RigConfig(fake=FakeRigConfig(seed=seed))
+    world = default_world(seed)
+    world.camera = camera
+    path = folder / f"world-{camera.width_px}.json"
+    path.write_text(world.model_dump_json())
+    return RigConfig(fake=FakeRigConfig(seed=seed, world=str(path)))
+
+
+def acquisition(config: RigConfig, folder: Path, groups: int, seed: int = 0) -> tuple[float, float, Path]:
+    """(wall s of opening the rig and acquiring, physical bound s, the session)."""
     plan = plan_selfcal(config.stage.axes, config.plan, groups=groups, seed=seed)
-    with tempfile.TemporaryDirectory() as folder:
-        session = create_session(Path(folder) / "s", config, plan, dry_run=True)
-        start = time.perf_counter()
-        with open_rig(config, dry_run=True) as rig:
-            homing_started = time.perf_counter()
-            rig.stage.home()
-            homing_s = time.perf_counter() - homing_started
-            motion_before = rig.simulator.motion_s
-            status = acquire(session, plan, rig)
-            motion_s = rig.simulator.motion_s - motion_before
-        wall = time.perf_counter() - start - homing_s
-    assert status == "complete"
-    return wall, motion_s + len(plan.steps()) * config.stage.settle_s
+    session = create_session(folder / f"session-{groups}-{time.monotonic_ns()}", config, plan, dry_run=True)
+    with open_rig(config, dry_run=True):
+        pass  # the process's first open builds the texture pyramid: a fresh process's cost, printed apart
+    start = time.perf_counter()
+    with open_rig(config, dry_run=True) as rig:
+        homing_started = time.perf_counter()
+        rig.stage.home()
+        homing_s = time.perf_counter() - homing_started
+        motion_before = rig.simulator.motion_s
+        status = acquire(session, plan, rig)
+        motion_s = rig.simulator.motion_s - motion_before
+    wall = time.perf_counter() - start - homing_s
+    assert status == "complete", session.read().reason
+    return wall, motion_s + len(plan.steps()) * config.stage.settle_s, session.root
+
+
+def texture_build_seconds(seed: int = 0) -> float:
+    """What a fresh process spends on the default world's texture pyramid."""
+    noise_pyramid.cache_clear()
+    plane = default_world(seed).planes[0]
+    start = time.perf_counter()
+    noise_pyramid(plane.texture.model_dump_json(), plane.size_mm)
+    return time.perf_counter() - start
+
+
+def process_seconds(command: list[str]) -> float:
+    start = time.perf_counter()
+    subprocess.run(command, capture_output=True, check=True, timeout=1800)
+    return time.perf_counter() - start
+
+
+def calibrate_process_seconds(session: Path) -> float:
+    seconds = process_seconds([*RIG_COMMAND, "calibrate", str(session)])
+    assert json.loads((session / "calibration.json").read_text()), "rig calibrate wrote no calibration"
+    return seconds
+
+
+def checkerboard_process_seconds(folder: Path, images: list[np.ndarray]) -> float:
+    views = folder / "board-views"
+    views.mkdir()
+    for index, image in enumerate(images):
+        cv2.imwrite(str(views / f"{index:03d}.png"), image)
+    script = folder / "checkerboard.py"
+    script.write_text(CHECKERBOARD_PROCESS)
+    return process_seconds([sys.executable, str(script), str(views), str(PATTERN[0]), str(PATTERN[1]), str(BOARD.square_mm)])
+
+
+def calibrate_peak_mib(session: Path) -> float:
+    """Maximum resident set of ``rig calibrate`` (ru_maxrss, KiB on Linux)."""
+    result = subprocess.run(
+        [sys.executable, "-c", PEAK_RSS_PROCESS, *RIG_COMMAND, "calibrate", str(session)],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=1800,
+    )
+    return int(result.stdout.split()[-1]) / 1024
 
 
 def help_seconds(runs: int = 5) -> float:
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "from rig.cli import app; app()", "--help"], capture_output=True, check=True, timeout=60)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return statistics.median(process_seconds([*RIG_COMMAND, "--help"]) for _ in range(runs))
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     _, docs = _common.start(parser)
-    print(f"versions: {_common.versions()}; one process, one BLAS thread, OpenCV on one thread; seed 0")
+    print(f"versions: {_common.versions()}; one BLAS thread, OpenCV on one thread in this process; seed 0")
     cv2.setNumThreads(1)
     selfcal_24 = selfcal_seconds(8)
-    board_24 = checkerboard_seconds(24)
+    boards = board_views(24)
+    board_24 = statistics.median(checkerboard_seconds(boards) for _ in range(5))  # a tenth of a second: the median of 5
     selfcal_96 = selfcal_seconds(32)
-    acquisition_s, bound_s = acquisition_against_bound()
+    with tempfile.TemporaryDirectory() as temporary:
+        folder = Path(temporary)
+        acquisition_s, bound_s, session_1024 = acquisition(fake_rig(folder, None), folder, 8)
+        config_2048 = fake_rig(folder, CAMERA_2048)
+        acquisition_2048_s, bound_2048_s, _ = acquisition(config_2048, folder, 8)
+        texture_s = texture_build_seconds()
+        calibrate_process_s = calibrate_process_seconds(session_1024)
+        board_process_s = checkerboard_process_seconds(folder, boards)
+        _, _, session_96 = acquisition(config_2048, folder, 32)
+        peak_mib = calibrate_peak_mib(session_96)
     help_s = help_seconds()
+    ratios = {
+        "memory": selfcal_24 / board_24,
+        "growth": selfcal_96 / selfcal_24,
+        "acquisition": acquisition_s / bound_s,
+        "acquisition_2048": acquisition_2048_s / bound_2048_s,
+        "process": calibrate_process_s / board_process_s,
+    }
     rows = [
         ("self-calibration, 24 x 1024^2, per frame (s)", f"{selfcal_24 / 24:.3f}", ""),
-        ("checkerboard pipeline, 24 x 1024^2, per frame (s)", f"{board_24 / 24:.3f}", ""),
-        ("self-calibration / checkerboard, in memory", f"{selfcal_24 / board_24:.1f}x", "10x"),
-        ("self-calibration, 96 frames / 24 frames", f"{selfcal_96 / selfcal_24:.2f}x", "4x"),
+        ("checkerboard pipeline, 24 x 1024^2, per frame (s)", f"{board_24 / 24:.4f}", ""),
+        ("self-calibration / checkerboard, in memory", f"{ratios['memory']:.1f}x", "10x"),
+        ("self-calibration, 96 frames / 24 frames", f"{ratios['growth']:.2f}x", "4x"),
+        (
+            "rig calibrate / checkerboard, whole processes, 24 x 1024^2",
+            f"{ratios['process']:.1f}x ({calibrate_process_s:.1f} s / {board_process_s:.1f} s)",
+            "3x",
+        ),
+        ("rig calibrate peak memory, 96 x 2048^2 (MiB)", f"{peak_mib:.0f}", "300"),
         (
             "dry-run acquisition / physical bound, 8 groups 1024^2",
-            f"{acquisition_s / bound_s:.2f}x ({acquisition_s:.1f} s / {bound_s:.1f} s)",
+            f"{ratios['acquisition']:.2f}x ({acquisition_s:.1f} s / {bound_s:.1f} s)",
             "1.1x",
         ),
+        (
+            "dry-run acquisition / physical bound, 8 groups 2048^2",
+            f"{ratios['acquisition_2048']:.2f}x ({acquisition_2048_s:.1f} s / {bound_2048_s:.1f} s)",
+            "1.3x",
+        ),
+        ("texture pyramid, built once per process (s)", f"{texture_s:.1f}", ""),
         ("rig --help, median of 5 (s)", f"{help_s:.2f}", "0.3"),
     ]
     print()
     for label, value, target in rows:
-        print(f"  {label:<58}{value:>24}   {('target ' + target) if target else ''}")
+        print(f"  {label:<60}{value:>24}   {('target ' + target) if target else ''}")
     docs.table(["measure", "this run", "target"], [list(row) for row in rows])
+    docs.note(
+        f"A fresh `rig acquire --dry-run` process also builds the default world's texture pyramid once ({texture_s:.1f} s"
+        " here), which the acquisition ratios leave out: they time a process that has built it."
+    )
     return docs.report_targets(
         [
+            (f"self-calibration within 10x of OpenCV's checkerboard pipeline in memory ({ratios['memory']:.1f}x)", ratios["memory"] <= 10),
+            (f"96 frames calibrate in under 4x the time of 24 ({ratios['growth']:.2f}x)", ratios["growth"] < 4),
+            (f"rig calibrate within 3x of OpenCV's pipeline as whole processes ({ratios['process']:.1f}x)", ratios["process"] <= 3),
+            (f"rig calibrate under 300 MiB at 96 x 2048^2 ({peak_mib:.0f} MiB)", peak_mib < 300),
             (
-                f"self-calibration within 10x of OpenCV's checkerboard pipeline in memory ({selfcal_24 / board_24:.1f}x)",
-                selfcal_24 / board_24 <= 10,
+                f"dry-run acquisition within 1.1x of the physical bound at 1024^2 ({ratios['acquisition']:.2f}x)",
+                ratios["acquisition"] <= 1.1,
             ),
-            (f"96 frames calibrate in under 4x the time of 24 ({selfcal_96 / selfcal_24:.2f}x)", selfcal_96 / selfcal_24 < 4),
-            (f"dry-run acquisition within 1.1x of the physical bound ({acquisition_s / bound_s:.2f}x)", acquisition_s / bound_s <= 1.1),
+            (
+                f"dry-run acquisition within 1.3x of the physical bound at 2048^2 ({ratios['acquisition_2048']:.2f}x)",
+                ratios["acquisition_2048"] <= 1.3,
+            ),
             (f"rig --help under 0.3 s ({help_s:.2f} s)", help_s < 0.3),
         ]
     )
