@@ -47,11 +47,18 @@ TURN_EXPLAINS = 0.8
 MAX_ORTHOGONALITY_ERROR_DEG = 0.5
 # Retracking stops when no parameter moved by more than this fraction of its 1-sigma, or
 # is expected to move by more in all the passes still to come, or after MAX_RETRACK_PASSES.
-# The bias shrinks geometrically, two- to fourfold a pass (measured: shifts of 2.98, 1.15,
-# 0.34, 0.12, 0.05 sigma), so the passes to come add up to shift * q / (1 - q), q the ratio
-# of the last two shifts; that saves the pass or two which only confirmed the fixed point.
+# The bias shrinks geometrically (measured: shifts of 2.98, 1.15, 0.34, 0.12, 0.05 sigma, of
+# alternating sign: Lucas-Kanade on the warped frame overstates the model's error by about a
+# quarter), so the passes to come add up to shift * q / (1 - q), q the ratio of the last two
+# shifts (RETRACK_CONTRACTION until two are known). The first pass takes RETRACK_FIRST_STEP
+# of each measured correction, which cancels most of the overstatement; every later pass
+# takes all of it, so the fixed point and the residuals the 1-sigma is scaled by are those of
+# plain retracking. Measured on three 8-group renders: 2-3 passes instead of 4, the estimates
+# within 0.1 sigma of the 4-pass ones.
 RETRACK_CONVERGED_SIGMAS = 0.1
 MAX_RETRACK_PASSES = 5
+RETRACK_FIRST_STEP = 0.78
+RETRACK_CONTRACTION = 0.3
 # Groups are tracked on this many threads (OpenCV releases the GIL; each group's tracks
 # depend on nothing but its own frames, so the result does not depend on the scheduling).
 TRACKING_THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
@@ -234,7 +241,8 @@ def calibrate_sequence(
     shifts: list[float] = []
     for retrack in range(1, MAX_RETRACK_PASSES + 1):
         with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
-            retracked = pool.map(functools.partial(_retrack_group, refined, image_size), enumerate(accepted.values()))
+            step = RETRACK_FIRST_STEP if retrack == 1 else 1.0
+            retracked = pool.map(functools.partial(_retrack_group, refined, image_size, step), enumerate(accepted.values()))
             for index, _ in enumerate(retracked):
                 progress(f"tracking through the refined model (pass {retrack})", index + 1, len(accepted))
         progress(f"refining (pass {retrack})", 0, 1)
@@ -246,7 +254,7 @@ def calibrate_sequence(
             homographies=[t.homographies for t in accepted.values()],
         )
         shift = _shift_in_sigmas(previous, refined)
-        if shift < RETRACK_CONVERGED_SIGMAS or _shift_to_come(shifts[-1] if shifts else None, shift) < RETRACK_CONVERGED_SIGMAS:
+        if retrack > 1 and (shift < RETRACK_CONVERGED_SIGMAS or _shift_to_come(shifts[1:], shift) < RETRACK_CONVERGED_SIGMAS):
             break
         shifts.append(shift)
     progress("refining", 1, 1)
@@ -295,12 +303,12 @@ class _GroupTracks:
             [self.moved_features[i] for i in keep],
         )
 
-    def retrack(self, solution: RefinedSolution, group_index: int, image_size: tuple[int, int]) -> None:
+    def retrack(self, solution: RefinedSolution, group_index: int, image_size: tuple[int, int], step: float = 1.0) -> None:
         """Replace the tracks by ones measured through the refined model of each move."""
         for frame, move in enumerate(self.moves_mm):
             map_x, map_y = _model_map(solution, group_index, move, image_size)
             self.moved_points[frame] = tracking.track_through_map(
-                self.base_features, self.moved_features[frame], self.base_points, map_x, map_y
+                self.base_features, self.moved_features[frame], self.base_points, map_x, map_y, step=step
             )
 
     def observations(self) -> Observations:
@@ -308,9 +316,9 @@ class _GroupTracks:
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
 
 
-def _retrack_group(solution: RefinedSolution, image_size: tuple[int, int], indexed: tuple[int, _GroupTracks]) -> None:
+def _retrack_group(solution: RefinedSolution, image_size: tuple[int, int], step: float, indexed: tuple[int, _GroupTracks]) -> None:
     index, tracks = indexed
-    tracks.retrack(solution, index, image_size)
+    tracks.retrack(solution, index, image_size, step)
 
 
 def _rejection_summary(reports: dict[str, FrameReport]) -> str:
@@ -488,13 +496,13 @@ def _shift_in_sigmas(previous: RefinedSolution, current: RefinedSolution) -> flo
     return float(np.max(np.abs(after - before)[estimated] / sigma[estimated])) if estimated.any() else 0.0
 
 
-def _shift_to_come(previous_shift: float | None, shift: float) -> float:
+def _shift_to_come(earlier_full_passes: list[float], shift: float) -> float:
     """What the retracking passes still to come will move the parameters by, in sigmas, if
-    they keep shrinking the shift by the ratio the last two passes showed (inf when they do
-    not shrink it, or after one pass)."""
-    if previous_shift is None or shift >= previous_shift:
+    they keep shrinking the shift by the ratio the last two full passes showed (or by
+    RETRACK_CONTRACTION when this is the first; inf when the shift did not shrink)."""
+    ratio = shift / earlier_full_passes[-1] if earlier_full_passes else RETRACK_CONTRACTION
+    if ratio >= 1.0:
         return float("inf")
-    ratio = shift / previous_shift
     return shift * ratio / (1.0 - ratio)
 
 

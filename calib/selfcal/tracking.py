@@ -147,6 +147,7 @@ def track_through_map(
     map_y: np.ndarray,
     max_fb_px: float = 0.1,
     max_residual_px: float = 1.0,
+    step: float = 1.0,
 ) -> np.ndarray:
     """Re-track base ``corners`` through a dense model of the motion.
 
@@ -170,7 +171,7 @@ def track_through_map(
         & (disagreement < max_fb_px)
         & (np.linalg.norm(residual, axis=1) < max_residual_px)
     )
-    query = forward.reshape(1, -1, 2)
+    query = (start + step * (forward - start)).reshape(1, -1, 2)
     moved_x = cv2.remap(map_x, query[..., 0], query[..., 1], cv2.INTER_LINEAR).ravel()
     moved_y = cv2.remap(map_y, query[..., 0], query[..., 1], cv2.INTER_LINEAR).ravel()
     moved_points = np.column_stack([moved_x, moved_y]).astype(np.float64)
