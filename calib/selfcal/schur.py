@@ -27,13 +27,16 @@ class ReducedSystem:
     ruin the conditioning; ``damping`` adds that multiple of the (unit) diagonal."""
 
     def __init__(self, jacobian: scipy.sparse.spmatrix, point_start: int, damping: float = 0.0) -> None:
-        jacobian = scipy.sparse.csc_matrix(jacobian)
-        column_norms = np.sqrt(np.asarray(jacobian.multiply(jacobian).sum(axis=0))).ravel()
+        # Scaled in one copy of the values (the Jacobian of 96 frames is 30 MB a copy).
+        scaled = scipy.sparse.csr_matrix(jacobian, copy=True)
+        column_norms = np.sqrt(np.bincount(scaled.indices, weights=scaled.data**2, minlength=scaled.shape[1]))
         if np.any(column_norms == 0):
             raise CalibrationError("an unknown of the refinement touches no observation")
         self.column_norms = column_norms
         self.point_start = point_start
-        self.scaled = (jacobian @ scipy.sparse.diags(1.0 / column_norms)).tocsc()
+        scaled.data /= column_norms[scaled.indices]
+        self.scaled = scaled.tocsc()
+        del scaled
         globals_part = self.scaled[:, :point_start]
         points_part = self.scaled[:, point_start:]
         self.global_normal = (globals_part.T @ globals_part).toarray()
@@ -88,10 +91,11 @@ class ReducedSystem:
         """(count, k): the error of the first ``count`` unknowns, to first order, per unit of
         error in each of k inputs the model takes as exact, given how the model's pixels
         depend on them (rows, k): (J^T J)^-1 J^T D, the least-squares fit of J dx = D."""
-        right = self.scaled.T @ model_derivatives  # (unknowns, k), scaled columns
-        right = right.toarray() if scipy.sparse.issparse(right) else np.asarray(right)
-        globals_right, points_right = right[: self.point_start], right[self.point_start :]
-        reduced_right = globals_right - self.cross.T @ (self.inverse_blocks @ points_right)
+        # Kept sparse: (unknowns, k) dense was 160 MB for the error budget of 96 frames.
+        right = scipy.sparse.csr_matrix(self.scaled.T @ scipy.sparse.csr_matrix(model_derivatives))
+        globals_right, points_right = right[: self.point_start].toarray(), right[self.point_start :]
+        eliminated = self.cross.T @ (self.inverse_blocks @ points_right)
+        reduced_right = globals_right - (eliminated.toarray() if scipy.sparse.issparse(eliminated) else eliminated)
         solution = scipy.linalg.cho_solve(self.factor, reduced_right)[:count]
         return solution / self.column_norms[:count, None]
 

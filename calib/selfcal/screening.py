@@ -67,16 +67,18 @@ STALE_SIMILARITY = 0.98
 STALE_MIN_MOVE_MM = 1.0
 
 
-def view_similarity(first: np.ndarray, second: np.ndarray) -> float:
+def thumbnail(image: np.ndarray) -> np.ndarray:
+    """The frame shrunk to THUMBNAIL_SIDE_PX, zero mean and unit variance."""
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    scale = THUMBNAIL_SIDE_PX / max(gray.shape)
+    small = cv2.resize(gray.astype(np.float32), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return (small - small.mean()) / max(float(small.std()), 1e-12)
+
+
+def thumbnail_similarity(first: np.ndarray, second: np.ndarray) -> float:
     """Normalised cross-correlation of two frames' thumbnails at zero shift: 1 for the same
     view (with fresh noise), much lower once the camera moved."""
-    thumbnails = []
-    for image in (first, second):
-        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        scale = THUMBNAIL_SIDE_PX / max(gray.shape)
-        small = cv2.resize(gray.astype(np.float32), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        thumbnails.append((small - small.mean()) / max(float(small.std()), 1e-12))
-    return float(np.mean(thumbnails[0] * thumbnails[1]))
+    return float(np.mean(first * second))
 
 
 def stale_problem(similarity: float, moved_mm: float, previous_name: str) -> str | None:

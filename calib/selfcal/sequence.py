@@ -27,7 +27,7 @@ from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.pipeline import TranslationCalibration
 from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, implied_rotation, refine, transfer_points
-from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, view_similarity
+from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, thumbnail, thumbnail_similarity
 
 MIN_TRACKS = 30
 # s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
@@ -67,7 +67,9 @@ TRACKING_THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sc
 @dataclass(frozen=True)
 class CapturedFrame:
     """One frame of a sequence: the image, the read-back stage position (mm, stage axes),
-    its group, its role in the group, and the name reports use for it."""
+    its group, its role in the group, and the name reports use for it. A subclass may read
+    ``image`` from its file on each access (``rig.calibration``): the calibration reads it
+    whenever it needs the pixels and holds them no longer than one group's tracking."""
 
     image: np.ndarray
     stage_position_mm: np.ndarray
@@ -185,13 +187,10 @@ def calibrate_sequence(
     """
     if not frames:
         raise ValueError("the sequence has no frames")
-    height, width = frames[0].image.shape[:2]
-    image_size = (width, height)
-    for frame in frames:
-        if frame.image.shape[:2] != (height, width):
-            raise ValueError(f"{frame.name} is {frame.image.shape[1]}x{frame.image.shape[0]}, the others {width}x{height}")
     groups = _groups(frames)
     reports = _screen_frames(frames)
+    height, width = frames[0].image.shape[:2]
+    image_size = (width, height)
     accepted: dict[int, _GroupTracks] = {}
     outliers: dict[str, _Outlier] = {}
     messages: list[str] = []
@@ -328,15 +327,25 @@ def _rejection_summary(reports: dict[str, FrameReport]) -> str:
 
 def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
     """A report per frame, with the black, saturated, featureless, blurred and stale ones
-    rejected (stale: the same view as the frame captured before it, although the stage moved)."""
+    rejected (stale: the same view as the frame captured before it, although the stage
+    moved). Reads each frame once, and raises ValueError when frames differ in size."""
     reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
+    size: tuple[int, ...] | None = None
+    previous_thumbnail: np.ndarray | None = None
     for index, frame in enumerate(frames):
-        reports[frame.name].sharpness = sharpness(tracking.to_gray8(frame.image))
-        problem = exposure_problem(frame.image)
-        if problem is None and index > 0:
+        image = frame.image
+        if size is None:
+            size = image.shape[:2]
+        elif image.shape[:2] != size:
+            raise ValueError(f"{frame.name} is {image.shape[1]}x{image.shape[0]}, the others {size[1]}x{size[0]}")
+        reports[frame.name].sharpness = sharpness(tracking.to_gray8(image))
+        problem = exposure_problem(image)
+        current_thumbnail = thumbnail(image)
+        if problem is None and previous_thumbnail is not None:
             previous = frames[index - 1]
             moved = float(np.linalg.norm(np.asarray(frame.stage_position_mm) - np.asarray(previous.stage_position_mm)))
-            problem = stale_problem(view_similarity(previous.image, frame.image), moved, previous.name)
+            problem = stale_problem(thumbnail_similarity(previous_thumbnail, current_thumbnail), moved, previous.name)
+        previous_thumbnail = current_thumbnail
         if problem:
             _reject(reports[frame.name], problem)
     reference = float(np.median([r.sharpness for r in reports.values() if r.used] or [0.0]))
@@ -345,6 +354,11 @@ def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
         if problem:
             _reject(report, problem)
     return reports
+
+
+def _pixels(frame: CapturedFrame) -> np.ndarray:
+    """A frame's pixels, read again each time when the frame reads them from its file."""
+    return frame.image
 
 
 def _track_group(
@@ -360,7 +374,7 @@ def _track_group(
         for move in moves:
             _reject(reports[move.name], f"its group's base frame {base.name} was rejected")
         return None
-    base_features = tracking.describe(base.image)
+    base_features = tracking.describe(functools.partial(_pixels, base))
     corners = tracking.base_corners(base_features, max_corners=max_tracks)
     kept = []
     for index, move in enumerate(moves):
@@ -368,7 +382,7 @@ def _track_group(
         if not report.used:
             continue
         try:
-            move_features = tracking.describe(move.image)
+            move_features = tracking.describe(functools.partial(_pixels, move))
             tracked = tracking.track(base_features, move_features, corners)
         except CalibrationError as error:
             _reject(report, f"not matched to base frame {base.name}: {error}")
@@ -401,6 +415,7 @@ def _track_group(
 
 
 MODEL_MAP_PITCH_PX = 4
+MODEL_MAP_STRIP_ROWS = 128
 
 
 def _model_map(
@@ -415,12 +430,21 @@ def _model_map(
     grid_x, grid_y = np.meshgrid(xs, ys)
     moved = transfer_points(solution, group_index, np.column_stack([grid_x.ravel(), grid_y.ravel()]), move_mm)
     coarse = moved.reshape(len(ys), len(xs), 2).astype(np.float32)
+    coarse_x, coarse_y = np.ascontiguousarray(coarse[..., 0]), np.ascontiguousarray(coarse[..., 1])
     # Pixel x sits at coarse x / pitch, except past the last, clamped sample.
     at_x = np.minimum(np.arange(width, dtype=np.float32) / MODEL_MAP_PITCH_PX, len(xs) - 1)
     at_y = np.minimum(np.arange(height, dtype=np.float32) / MODEL_MAP_PITCH_PX, len(ys) - 1)
-    query_x, query_y = np.meshgrid(at_x, at_y)
-    fine = cv2.remap(coarse, query_x, query_y, cv2.INTER_LINEAR)
-    return np.ascontiguousarray(fine[..., 0]), np.ascontiguousarray(fine[..., 1])
+    map_x = np.empty((height, width), np.float32)
+    map_y = np.empty((height, width), np.float32)
+    # In strips of rows, so that the query grids stay small (two full-size float32 grids and
+    # a two-channel result were 130 MB a tracking thread at 2048^2).
+    for top in range(0, height, MODEL_MAP_STRIP_ROWS):
+        rows = slice(top, min(top + MODEL_MAP_STRIP_ROWS, height))
+        query_x = np.broadcast_to(at_x, (rows.stop - rows.start, width)).copy()
+        query_y = np.broadcast_to(at_y[rows, None], (rows.stop - rows.start, width)).copy()
+        cv2.remap(coarse_x, query_x, query_y, cv2.INTER_LINEAR, dst=map_x[rows])
+        cv2.remap(coarse_y, query_x, query_y, cv2.INTER_LINEAR, dst=map_y[rows])
+    return map_x, map_y
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,8 @@ loose threshold so lens distortion is not mistaken for outliers) agrees.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -45,29 +47,44 @@ def to_gray8(image: np.ndarray) -> np.ndarray:
     return cv2.normalize(image.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
 
 
+PixelSource = Callable[[], np.ndarray]
+
+
 @dataclass(frozen=True)
 class FrameFeatures:
-    """What one frame contributes: its gray image, coarse SIFT features and the scale of
-    the copy they were found on."""
+    """What one frame contributes: a way to read its pixels again, its coarse SIFT features
+    and the scale of the copy they were found on. The pixels are not held: a session's frames
+    are read again when a tracking pass needs them (``rig.calibration``), so the memory a
+    calibration takes does not grow with its number of frames."""
 
-    gray: np.ndarray
+    pixels: PixelSource
     sift_points: np.ndarray
     sift_descriptors: np.ndarray
     coarse_scale: float
 
+    @property
+    def gray(self) -> np.ndarray:
+        return to_gray8(self.pixels())
 
-def describe(image: np.ndarray, max_features: int = 500) -> FrameFeatures:
-    """SIFT keypoints (in full-resolution pixel coordinates) of a shrunk copy of the frame."""
-    gray = to_gray8(image)
+
+def describe(image: np.ndarray | PixelSource, max_features: int = 500) -> FrameFeatures:
+    """SIFT keypoints (in full-resolution pixel coordinates) of a shrunk copy of the frame;
+    ``image`` is the frame's pixels or a callable that reads them."""
+    pixels: PixelSource = image if callable(image) else functools.partial(_same, image)
+    gray = to_gray8(pixels())
     scale = min(1.0, COARSE_SIDE_PX / max(gray.shape))
     small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     keypoints, descriptors = cv2.SIFT.create(nfeatures=max_features).detectAndCompute(small, None)
     if descriptors is None:
-        return FrameFeatures(gray, np.empty((0, 2)), np.empty((0, 128), np.float32), scale)
+        return FrameFeatures(pixels, np.empty((0, 2)), np.empty((0, 128), np.float32), scale)
     points = np.array([k.pt for k in keypoints], dtype=np.float64)
     # Pixel centres: small x_s = (x + 0.5) s - 0.5 for INTER_AREA shrinking.
     points = (points + 0.5) / scale - 0.5
-    return FrameFeatures(gray, points, descriptors, scale)
+    return FrameFeatures(pixels, points, descriptors, scale)
+
+
+def _same(image: np.ndarray) -> np.ndarray:
+    return image
 
 
 def coarse_homography(base: FrameFeatures, moved: FrameFeatures) -> tuple[np.ndarray, int, int]:
@@ -116,15 +133,16 @@ class FrameTracks:
 def track(base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb_px: float = 0.1, outlier_px: float = 3.0) -> FrameTracks:
     """Track the base ``corners`` into the moved frame (see the module's two stages)."""
     H, tentative, coarse_inliers = coarse_homography(base, moved)
-    height, width = base.gray.shape
+    base_gray, moved_gray = base.gray, moved.gray
+    height, width = base_gray.shape
     start = corners.astype(np.float32).reshape(-1, 1, 2)
     for levels in (2, 1):
-        warped = cv2.warpPerspective(moved.gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        warped = cv2.warpPerspective(moved_gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         forward, status, _ = cv2.calcOpticalFlowPyrLK(
-            base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
+            base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
         )
         backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
-            warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
+            warped, base_gray, forward, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
         )
         disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
         good = (status.ravel() == 1) & (back_status.ravel() == 1) & (disagreement < max_fb_px)
@@ -157,11 +175,12 @@ def track_through_map(
     model's small residual, without the bias a residual warp leaves. Returns (N, 2) moved
     pixels, NaN where tracking failed or the residual exceeds ``max_residual_px``.
     """
+    base_gray = base.gray
     warped = cv2.remap(moved.gray, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    forward, status, _ = cv2.calcOpticalFlowPyrLK(base.gray, warped, start, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA)
+    forward, status, _ = cv2.calcOpticalFlowPyrLK(base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA)
     backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
-        warped, base.gray, forward, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA
+        warped, base_gray, forward, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA
     )
     residual = (forward - start).reshape(-1, 2)
     disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
