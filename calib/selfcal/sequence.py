@@ -325,27 +325,39 @@ def _rejection_summary(reports: dict[str, FrameReport]) -> str:
     return f"{len(rejected)} of {len(reports)} frames rejected: " + "; ".join(f"{r.name}: {r.reason}" for r in rejected)
 
 
+@dataclass(frozen=True)
+class _FrameLook:
+    """What screening needs of one frame, read once: its size, sharpness, exposure problem
+    and thumbnail."""
+
+    size: tuple[int, ...]
+    sharpness: float
+    exposure_problem: str | None
+    thumbnail: np.ndarray
+
+
+def _look(frame: CapturedFrame) -> _FrameLook:
+    image = frame.image
+    return _FrameLook(image.shape[:2], sharpness(tracking.to_gray8(image)), exposure_problem(image), thumbnail(image))
+
+
 def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
     """A report per frame, with the black, saturated, featureless, blurred and stale ones
     rejected (stale: the same view as the frame captured before it, although the stage
     moved). Reads each frame once, and raises ValueError when frames differ in size."""
     reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
-    size: tuple[int, ...] | None = None
-    previous_thumbnail: np.ndarray | None = None
-    for index, frame in enumerate(frames):
-        image = frame.image
-        if size is None:
-            size = image.shape[:2]
-        elif image.shape[:2] != size:
-            raise ValueError(f"{frame.name} is {image.shape[1]}x{image.shape[0]}, the others {size[1]}x{size[0]}")
-        reports[frame.name].sharpness = sharpness(tracking.to_gray8(image))
-        problem = exposure_problem(image)
-        current_thumbnail = thumbnail(image)
-        if problem is None and previous_thumbnail is not None:
+    with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="screening") as pool:
+        looks = list(pool.map(_look, frames))
+    size = looks[0].size
+    for index, (frame, look) in enumerate(zip(frames, looks, strict=True)):
+        if look.size != size:
+            raise ValueError(f"{frame.name} is {look.size[1]}x{look.size[0]}, the others {size[1]}x{size[0]}")
+        reports[frame.name].sharpness = look.sharpness
+        problem = look.exposure_problem
+        if problem is None and index > 0:
             previous = frames[index - 1]
             moved = float(np.linalg.norm(np.asarray(frame.stage_position_mm) - np.asarray(previous.stage_position_mm)))
-            problem = stale_problem(thumbnail_similarity(previous_thumbnail, current_thumbnail), moved, previous.name)
-        previous_thumbnail = current_thumbnail
+            problem = stale_problem(thumbnail_similarity(looks[index - 1].thumbnail, look.thumbnail), moved, previous.name)
         if problem:
             _reject(reports[frame.name], problem)
     reference = float(np.median([r.sharpness for r in reports.values() if r.used] or [0.0]))
