@@ -33,7 +33,7 @@ from calib.camera import (
 )
 from calib.geometry.homography import fit_homography
 from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_from_minors
-from calib.selfcal.schur import ReducedSystem, levenberg_marquardt
+from calib.selfcal.schur import BlockStructure, ReducedSystem, levenberg_marquardt
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 _SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
@@ -180,8 +180,12 @@ def _camera_points(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarr
     return rays, depth, rays * depth[:, None] - layout.moves @ R.T
 
 
-def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.ndarray, scipy.sparse.csr_matrix | None]:
-    """Pixels of every observation, and optionally the sparse Jacobian (2 rows each)."""
+JacobianBlocks = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.ndarray, JacobianBlocks | None]:
+    """Pixels of every observation, and optionally the Jacobian as its dense blocks per
+    observation: (n, 2, globals), (n, 2, 3) its group's plane, (n, 2, 2) its point."""
     K, distortion, _, dR, planes, _ = _unpack(x, layout)
     rays, depth, camera_points = _camera_points(x, layout)
     plane = planes[layout.group]
@@ -210,16 +214,15 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.nd
     blocks[0][:, 1, 1] = y_d
     blocks[0][:, 1, 4] = 1.0
     if layout.with_distortion:
-        blocks.append(np.einsum("ij,njk->nik", d_pixel, d_coefficients))
+        blocks.append(d_pixel @ d_coefficients)
     # d(R delta)/d(rotvec_k) = dR_k delta, and the point moves by minus that.
-    d_rotation = -np.einsum("kij,nj->nik", dR, layout.moves)
-    blocks.append(np.einsum("nij,njk->nik", d_point3, d_rotation))
-    global_block = np.concatenate(blocks, axis=2).reshape(2 * count, layout.global_count)
-    plane_block = np.einsum("nij,njk->nik", d_point3, d_scene_plane).reshape(2 * count, 3)
-    point_block = np.einsum("nij,njk->nik", d_point3, d_scene_xy).reshape(2 * count, 2)
-    values = np.concatenate([global_block, plane_block, point_block], axis=1).ravel()
-    jacobian = scipy.sparse.csr_matrix((values, layout.jacobian_columns, layout.jacobian_rowptr), shape=(2 * count, layout.size))
-    return pixels, jacobian
+    d_rotation = -np.tensordot(layout.moves, dR, axes=([1], [2])).transpose(0, 2, 1)
+    blocks.append(d_point3 @ d_rotation)
+    global_block = np.concatenate(blocks, axis=2)
+    # Batched products: numpy's einsum took three times as long on these small blocks.
+    plane_block = d_point3 @ d_scene_plane
+    point_block = d_point3 @ d_scene_xy
+    return pixels, (global_block, plane_block, point_block)
 
 
 def _pixel_derivatives(K: np.ndarray, distortion: np.ndarray, camera_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -233,15 +236,25 @@ def _pixel_derivatives(K: np.ndarray, distortion: np.ndarray, camera_points: np.
     d_normalised[:, 1, 1] = inverse_z
     d_normalised[:, :, 2] = -normalised * inverse_z[:, None]
     d_pixel = np.array([[K[0, 0], K[0, 1]], [0.0, K[1, 1]]])
-    return np.einsum("ij,njk,nkl->nil", d_pixel, d_distorted, d_normalised), d_coefficients
+    return d_pixel @ (d_distorted @ d_normalised), d_coefficients
 
 
 def _residuals(x: np.ndarray, layout: _Layout) -> np.ndarray:
     return (_project(x, layout, False)[0] - layout.pixels).ravel()
 
 
+def _jacobian_blocks(x: np.ndarray, layout: _Layout) -> JacobianBlocks:
+    blocks = _project(x, layout, True)[1]
+    assert blocks is not None
+    return blocks
+
+
 def _jacobian(x: np.ndarray, layout: _Layout) -> scipy.sparse.csr_matrix:
-    return _project(x, layout, True)[1]
+    """The sparse Jacobian (2 rows an observation)."""
+    global_block, plane_block, point_block = _jacobian_blocks(x, layout)
+    rows = 2 * len(layout.point)
+    values = np.concatenate([b.reshape(rows, -1) for b in (global_block, plane_block, point_block)], axis=1).ravel()
+    return scipy.sparse.csr_matrix((values, layout.jacobian_columns, layout.jacobian_rowptr), shape=(rows, layout.size))
 
 
 def _rotation_from_foes(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -397,13 +410,15 @@ def refine(
         x[free] = x_free
         return x
 
-    def jacobian(x_free: np.ndarray) -> scipy.sparse.csr_matrix:
-        full_jacobian = _jacobian(full(x_free), layout)
-        return full_jacobian if fixed_skew is None else full_jacobian[:, free]
+    free_globals = free[: layout.global_count]
+
+    def jacobian_blocks(x_free: np.ndarray) -> JacobianBlocks:
+        global_block, plane_block, point_block = _jacobian_blocks(full(x_free), layout)
+        return (global_block if fixed_skew is None else global_block[:, :, free_globals]), plane_block, point_block
 
     seed_residuals = _residuals(x0, layout)
-    point_start = layout.point_start - int((~free).sum())
-    result = levenberg_marquardt(lambda x_free: _residuals(full(x_free), layout), jacobian, x0[free], point_start)
+    structure = BlockStructure(layout.group, layout.point, len(observations), int(layout.point_offsets[-1]))
+    result = levenberg_marquardt(lambda x_free: _residuals(full(x_free), layout), jacobian_blocks, x0[free], structure)
     K, distortion, R, _, planes, _ = _unpack(full(result.x), layout)
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
     dof = max(len(result.residuals) - len(result.x), 1)

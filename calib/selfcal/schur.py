@@ -100,34 +100,167 @@ class ReducedSystem:
         return solution / self.column_norms[:count, None]
 
 
+class BlockStructure:
+    """Which group's plane and which point each observation (two residual rows) touches;
+    the unknowns are ordered globals, then 3 per group's plane, then 2 per point.
+    Observations come group by group, and each group's points are numbered together."""
+
+    def __init__(self, group: np.ndarray, point: np.ndarray, group_count: int, point_count: int) -> None:
+        self.group, self.point = np.asarray(group), np.asarray(point)
+        self.group_count, self.point_count = group_count, point_count
+        if np.any(np.diff(self.group) < 0):
+            raise ValueError("observations must come group by group")
+        point_group = np.zeros(point_count, int)
+        point_group[self.point] = self.group
+        if np.any(np.diff(point_group) < 0):
+            raise ValueError("each group's points must be numbered together")
+        self.point_group = point_group
+        groups = np.arange(group_count)
+        self.observation_ranges = list(
+            zip(np.searchsorted(self.group, groups), np.searchsorted(self.group, groups, side="right"), strict=True)
+        )
+        self.point_ranges = list(zip(np.searchsorted(point_group, groups), np.searchsorted(point_group, groups, side="right"), strict=True))
+        self._by_point = scipy.sparse.csr_matrix(
+            (np.ones(len(self.point)), (self.point, np.arange(len(self.point)))), shape=(point_count, len(self.point))
+        )
+
+    def by_point(self, values: np.ndarray) -> np.ndarray:
+        """Per-observation values (n, ...) summed over each point's observations."""
+        return np.asarray(self._by_point @ values.reshape(len(values), -1)).reshape((self.point_count, *values.shape[1:]))
+
+    def by_group(self, values: np.ndarray) -> np.ndarray:
+        """Per-observation values (n, ...) summed over each group's observations."""
+        return np.array([values[start:stop].sum(axis=0) for start, stop in self.observation_ranges])
+
+
+class BlockSystem:
+    """The damped normal equations of one Jacobian, built from its dense per-observation
+    blocks (globals (n, 2, Gc), own plane (n, 2, 3), own point (n, 2, 2)) without forming a
+    sparse matrix, with every point eliminated: the same system as ``ReducedSystem``, at a
+    fraction of its time and memory (batched and per-group matrix products, no einsum)."""
+
+    def __init__(self, structure: BlockStructure, blocks: tuple[np.ndarray, np.ndarray, np.ndarray], residuals: np.ndarray) -> None:
+        global_block, plane_block, point_block = blocks
+        self.structure = s = structure
+        self.global_count = gc = global_block.shape[2]
+        norms_global = np.sqrt((global_block**2).sum(axis=(0, 1)))
+        norms_plane = np.sqrt(s.by_group((plane_block**2).sum(axis=1)))  # (G, 3)
+        norms_point = np.sqrt(s.by_point((point_block**2).sum(axis=1)))  # (P, 2)
+        self.column_norms = np.concatenate([norms_global, norms_plane.ravel(), norms_point.ravel()])
+        if np.any(self.column_norms == 0):
+            raise CalibrationError("an unknown of the refinement touches no observation")
+        g = global_block / norms_global
+        p = plane_block / norms_plane[s.group][:, None, :]
+        q = point_block / norms_point[s.point][:, None, :]
+        r = residuals.reshape(-1, 2, 1)
+        self.point_start = gc + 3 * s.group_count
+        # The globals-and-planes block U (planes couple only with the globals), each point's
+        # cross block C (2 x (globals + own plane)) and 2x2 block B, and the gradient.
+        own = np.concatenate([g, p], axis=2)  # (n, 2, Gc + 3)
+        q_t = q.transpose(0, 2, 1)
+        self.upper = np.zeros((self.point_start, self.point_start))
+        for group, (start, stop) in enumerate(s.observation_ranges):
+            rows = own[start:stop].reshape(-1, gc + 3)
+            normal = rows.T @ rows
+            planes = slice(gc + 3 * group, gc + 3 * group + 3)
+            self.upper[:gc, :gc] += normal[:gc, :gc]
+            self.upper[:gc, planes] = normal[:gc, gc:]
+            self.upper[planes, :gc] = normal[gc:, :gc]
+            self.upper[planes, planes] = normal[gc:, gc:]
+        self.cross = s.by_point(q_t @ own)  # (P, 2, Gc + 3)
+        self.point_blocks = s.by_point(q_t @ q)  # (P, 2, 2)
+        self.gradient = np.concatenate(
+            [
+                (g * r).sum(axis=(0, 1)),
+                s.by_group((p * r).sum(axis=1)).ravel(),
+                s.by_point((q * r).sum(axis=1)).ravel(),
+            ]
+        )
+
+    def factor_with(self, damping: float) -> None:
+        s, gc = self.structure, self.global_count
+        blocks = self.point_blocks + damping * np.eye(2)
+        determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
+        if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
+            raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
+        inverse = np.empty_like(blocks)
+        inverse[:, 0, 0] = blocks[:, 1, 1] / determinant
+        inverse[:, 1, 1] = blocks[:, 0, 0] / determinant
+        inverse[:, 0, 1] = inverse[:, 1, 0] = -blocks[:, 0, 1] / determinant
+        self.inverse_blocks = inverse
+        self.eliminating = inverse @ self.cross  # B^-1 C, (P, 2, Gc + 3)
+        reduced = self.upper.copy()
+        for group, (start, stop) in enumerate(s.point_ranges):
+            # The sum over the group's points of C^T B^-1 C, as one product of stacked rows.
+            eliminated = self.cross[start:stop].reshape(-1, gc + 3).T @ self.eliminating[start:stop].reshape(-1, gc + 3)
+            planes = slice(gc + 3 * group, gc + 3 * group + 3)
+            reduced[:gc, :gc] -= eliminated[:gc, :gc]
+            reduced[:gc, planes] -= eliminated[:gc, gc:]
+            reduced[planes, :gc] -= eliminated[gc:, :gc]
+            reduced[planes, planes] -= eliminated[gc:, gc:]
+        reduced[np.diag_indices_from(reduced)] += damping
+        try:
+            self.factor = scipy.linalg.cho_factor(reduced)
+        except np.linalg.LinAlgError as error:
+            raise CalibrationError("the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns") from error
+
+    def solve_scaled(self, right: np.ndarray) -> np.ndarray:
+        """(J_s^T J_s + damping I)^-1 right, in the scaled unknowns."""
+        s, gc = self.structure, self.global_count
+        top, points = right[: self.point_start], right[self.point_start :].reshape(-1, 2, 1)
+        per_point = (self.eliminating * points).sum(axis=1)  # C^T B^-1 b_p, (P, Gc + 3)
+        reduced = top.copy()
+        for group, (start, stop) in enumerate(s.point_ranges):
+            summed = per_point[start:stop].sum(axis=0)
+            reduced[:gc] -= summed[:gc]
+            reduced[gc + 3 * group : gc + 3 * group + 3] -= summed[gc:]
+        solution_top = scipy.linalg.cho_solve(self.factor, reduced)
+        own = np.concatenate(
+            [np.broadcast_to(solution_top[:gc], (s.point_count, gc)), solution_top[gc:].reshape(-1, 3)[s.point_group]], axis=1
+        )
+        coupled = self.cross @ own[:, :, None]  # (P, 2, 1)
+        solution_points = self.inverse_blocks @ (points - coupled)
+        return np.concatenate([solution_top, solution_points.ravel()])
+
+    def covariance(self, variance: float, count: int) -> np.ndarray:
+        """variance (J^T J)^-1 for the first ``count`` unknowns (factor with damping 0 first)."""
+        selector = np.zeros((self.point_start, count))
+        selector[:count, :count] = np.eye(count)
+        inverse_columns = scipy.linalg.cho_solve(self.factor, selector)[:count]
+        scale = 1.0 / self.column_norms[:count]
+        return variance * inverse_columns * np.outer(scale, scale)
+
+
 @dataclass(frozen=True)
 class Solution:
     x: np.ndarray
     residuals: np.ndarray
-    system: ReducedSystem  # at x, damped by the last damping: refactor with 0 for a covariance
+    system: BlockSystem  # at x, damped by the last damping: refactor with 0 for a covariance
     evaluations: int
 
 
 def levenberg_marquardt(
     residuals: Callable[[np.ndarray], np.ndarray],
-    jacobian: Callable[[np.ndarray], scipy.sparse.spmatrix],
+    jacobian_blocks: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
     x0: np.ndarray,
-    point_start: int,
+    structure: BlockStructure,
     tolerance: float = 1e-10,
     max_iterations: int = 100,
 ) -> Solution:
     """Minimise |residuals(x)|^2 by Levenberg-Marquardt with Marquardt's scaling (unit
     column norms) and Nielsen's damping update, every step solved exactly by the Schur
-    complement. Stops when a step changes the cost by less than ``tolerance`` of it or moves
-    the scaled unknowns by less than ``tolerance`` of their size."""
+    complement. ``jacobian_blocks`` gives the Jacobian as ``BlockSystem`` takes it. Stops
+    when a step changes the cost by less than ``tolerance`` of it or moves the scaled
+    unknowns by less than ``tolerance`` of their size."""
     x = np.asarray(x0, float).copy()
     r = residuals(x)
     cost = float(r @ r)
     evaluations = 1
     damping, growth = 1e-6, 2.0
-    system = ReducedSystem(jacobian(x), point_start, damping)
-    gradient = system.scaled.T @ r
+    system = BlockSystem(structure, jacobian_blocks(x), r)
+    system.factor_with(damping)
     for _ in range(max_iterations):
+        gradient = system.gradient
         step_scaled = -system.solve_scaled(gradient)
         step = step_scaled / system.column_norms
         x_new = x + step
@@ -143,8 +276,8 @@ def levenberg_marquardt(
             x, r, cost = x_new, r_new, cost_new
             damping *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
             growth = 2.0
-            system = ReducedSystem(jacobian(x), point_start, damping)
-            gradient = system.scaled.T @ r
+            system = BlockSystem(structure, jacobian_blocks(x), r)
+            system.factor_with(damping)
             if converged:
                 break
         else:

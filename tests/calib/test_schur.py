@@ -1,9 +1,10 @@
 import numpy as np
+import pytest
 from scipy.optimize import least_squares
 
 from calib import camera_matrix
 from calib.selfcal import refine as refine_module
-from calib.selfcal.schur import ReducedSystem, levenberg_marquardt
+from calib.selfcal.schur import BlockStructure, BlockSystem, ReducedSystem, levenberg_marquardt
 from fakes.point_scene import simulate_motion_set
 
 
@@ -15,13 +16,14 @@ def _problem(seed=3, with_distortion=True):
     homographies = refine_module.fit_group_homographies(observations)
     wrong = camera_matrix(1030.0, 985.0, 2.0, 12.0, -9.0)
     x0 = refine_module.initial_parameters(observations, homographies, wrong, with_distortion)
-    return layout, x0
+    structure = BlockStructure(layout.group, layout.point, len(observations), int(layout.point_offsets[-1]))
+    return layout, x0, structure
 
 
 def test_schur_levenberg_marquardt_reaches_the_minimum_scipy_finds():
-    layout, x0 = _problem()
+    layout, x0, structure = _problem()
     ours = levenberg_marquardt(
-        lambda x: refine_module._residuals(x, layout), lambda x: refine_module._jacobian(x, layout), x0, layout.point_start
+        lambda x: refine_module._residuals(x, layout), lambda x: refine_module._jacobian_blocks(x, layout), x0, structure
     )
     reference = least_squares(
         refine_module._residuals, x0, jac=refine_module._jacobian, args=(layout,), method="trf", x_scale="jac",
@@ -31,11 +33,18 @@ def test_schur_levenberg_marquardt_reaches_the_minimum_scipy_finds():
     np.testing.assert_allclose(ours.x[:5], reference.x[:5], rtol=0, atol=1e-6)
 
 
-def test_reduced_system_solves_and_inverts_the_full_normal_equations():
-    layout, x0 = _problem(seed=4, with_distortion=False)
+@pytest.mark.parametrize("kind", ["sparse", "blocks"])
+def test_both_reduced_systems_solve_and_invert_the_full_normal_equations(kind):
+    layout, x0, structure = _problem(seed=4, with_distortion=False)
     jacobian = refine_module._jacobian(x0, layout)
-    system = ReducedSystem(jacobian, layout.point_start, damping=0.01)
-    scaled = system.scaled.toarray()
+    residuals = refine_module._residuals(x0, layout)
+    if kind == "sparse":
+        system = ReducedSystem(jacobian, layout.point_start, damping=0.01)
+    else:
+        system = BlockSystem(structure, refine_module._jacobian_blocks(x0, layout), residuals)
+        system.factor_with(0.01)
+        np.testing.assert_allclose(system.gradient, (jacobian.toarray() / system.column_norms).T @ residuals, rtol=1e-9, atol=1e-12)
+    scaled = jacobian.toarray() / system.column_norms
     normal = scaled.T @ scaled + 0.01 * np.eye(scaled.shape[1])
     right = np.random.default_rng(0).normal(size=scaled.shape[1])
     np.testing.assert_allclose(system.solve_scaled(right), np.linalg.solve(normal, right), rtol=1e-7, atol=1e-10)
