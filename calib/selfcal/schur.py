@@ -20,13 +20,37 @@ import scipy.sparse
 from calib.errors import CalibrationError
 
 
+def _inverse_point_blocks(point_blocks: np.ndarray, damping: float) -> np.ndarray:
+    """(P, 2, 2) inverses of the points' damped 2x2 normal blocks, in closed form."""
+    blocks = point_blocks + damping * np.eye(2)
+    determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
+    if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
+        raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
+    inverse = np.empty_like(blocks)
+    inverse[:, 0, 0] = blocks[:, 1, 1] / determinant
+    inverse[:, 1, 1] = blocks[:, 0, 0] / determinant
+    inverse[:, 0, 1] = inverse[:, 1, 0] = -blocks[:, 0, 1] / determinant
+    return inverse
+
+
+def _covariance(factor: tuple[np.ndarray, bool], column_norms: np.ndarray, size: int, variance: float, count: int) -> np.ndarray:
+    """variance (J^T J)^-1 for the first ``count`` unknowns, from the factor of the reduced
+    (scaled, undamped) system of ``size`` unknowns."""
+    selector = np.zeros((size, count))
+    selector[:count, :count] = np.eye(count)
+    inverse_columns = scipy.linalg.cho_solve(factor, selector)[:count]
+    scale = 1.0 / column_norms[:count]
+    return variance * inverse_columns * np.outer(scale, scale)
+
+
 class ReducedSystem:
-    """J^T J (optionally Levenberg-Marquardt damped) with the points eliminated.
+    """J^T J of a sparse Jacobian with the points eliminated: the covariance and the input
+    sensitivities after a refinement (its steps use ``BlockSystem``).
 
     Columns are scaled to unit norm first so that pixel-scale and plane-scale unknowns do not
-    ruin the conditioning; ``damping`` adds that multiple of the (unit) diagonal."""
+    ruin the conditioning."""
 
-    def __init__(self, jacobian: scipy.sparse.spmatrix, point_start: int, damping: float = 0.0) -> None:
+    def __init__(self, jacobian: scipy.sparse.spmatrix, point_start: int) -> None:
         # Scaled in one copy of the values (the Jacobian of 96 frames is 30 MB a copy).
         scaled = scipy.sparse.csr_matrix(jacobian, copy=True)
         column_norms = np.sqrt(np.bincount(scaled.indices, weights=scaled.data**2, minlength=scaled.shape[1]))
@@ -47,45 +71,22 @@ class ReducedSystem:
         self.point_blocks[:, 0, 0] = np.asarray(point_normal[first, first]).ravel()
         self.point_blocks[:, 0, 1] = self.point_blocks[:, 1, 0] = np.asarray(point_normal[first, first + 1]).ravel()
         self.point_blocks[:, 1, 1] = np.asarray(point_normal[first + 1, first + 1]).ravel()
-        self.factor_with(damping)
-
-    def factor_with(self, damping: float) -> None:
-        """Factor J_s^T J_s + damping I (the solves and covariances then use it)."""
-        blocks = self.point_blocks + damping * np.eye(2)
-        determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
-        if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
-            raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
-        inverse = np.empty_like(blocks)
-        inverse[:, 0, 0] = blocks[:, 1, 1] / determinant
-        inverse[:, 1, 1] = blocks[:, 0, 0] / determinant
-        inverse[:, 0, 1] = inverse[:, 1, 0] = -blocks[:, 0, 1] / determinant
+        inverse = _inverse_point_blocks(self.point_blocks, 0.0)
         size = 2 * len(inverse)
         self.inverse_blocks = scipy.sparse.csr_matrix(
             (inverse.ravel(), np.repeat(np.arange(size).reshape(-1, 2), 2, axis=0).ravel(), np.arange(0, 2 * size + 1, 2)),
             shape=(size, size),
         )
         eliminated = (self.cross.T @ (self.inverse_blocks @ self.cross)).toarray()
-        reduced = self.global_normal + damping * np.eye(self.point_start) - eliminated
+        reduced = self.global_normal - eliminated
         try:
             self.factor = scipy.linalg.cho_factor(reduced)
         except np.linalg.LinAlgError as error:
             raise CalibrationError("the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns") from error
 
-    def solve_scaled(self, right: np.ndarray) -> np.ndarray:
-        """(J_s^T J_s + damping I)^-1 right, in the scaled unknowns; ``right`` (unknowns,) or (unknowns, k)."""
-        globals_right, points_right = right[: self.point_start], right[self.point_start :]
-        reduced_right = globals_right - self.cross.T @ (self.inverse_blocks @ points_right)
-        globals_solution = scipy.linalg.cho_solve(self.factor, reduced_right)
-        points_solution = self.inverse_blocks @ (points_right - self.cross @ globals_solution)
-        return np.concatenate([globals_solution, points_solution])
-
     def covariance(self, variance: float, count: int) -> np.ndarray:
         """variance (J^T J)^-1 for the first ``count`` unknowns."""
-        selector = np.zeros((self.point_start, count))
-        selector[:count, :count] = np.eye(count)
-        inverse_columns = scipy.linalg.cho_solve(self.factor, selector)[:count]
-        scale = 1.0 / self.column_norms[:count]
-        return variance * inverse_columns * np.outer(scale, scale)
+        return _covariance(self.factor, self.column_norms, self.point_start, variance, count)
 
     def influence(self, model_derivatives: np.ndarray | scipy.sparse.spmatrix, count: int) -> np.ndarray:
         """(count, k): the error of the first ``count`` unknowns, to first order, per unit of
@@ -179,14 +180,7 @@ class BlockSystem:
 
     def factor_with(self, damping: float) -> None:
         s, gc = self.structure, self.global_count
-        blocks = self.point_blocks + damping * np.eye(2)
-        determinant = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] ** 2
-        if np.any(determinant <= 1e-12 * np.maximum(blocks[:, 0, 0] * blocks[:, 1, 1], 1e-300)):
-            raise CalibrationError("a point of the refinement is not fixed by its observations (seen once, or along its ray)")
-        inverse = np.empty_like(blocks)
-        inverse[:, 0, 0] = blocks[:, 1, 1] / determinant
-        inverse[:, 1, 1] = blocks[:, 0, 0] / determinant
-        inverse[:, 0, 1] = inverse[:, 1, 0] = -blocks[:, 0, 1] / determinant
+        inverse = _inverse_point_blocks(self.point_blocks, damping)
         self.inverse_blocks = inverse
         self.eliminating = inverse @ self.cross  # B^-1 C, (P, 2, Gc + 3)
         reduced = self.upper.copy()
@@ -224,11 +218,7 @@ class BlockSystem:
 
     def covariance(self, variance: float, count: int) -> np.ndarray:
         """variance (J^T J)^-1 for the first ``count`` unknowns (factor with damping 0 first)."""
-        selector = np.zeros((self.point_start, count))
-        selector[:count, :count] = np.eye(count)
-        inverse_columns = scipy.linalg.cho_solve(self.factor, selector)[:count]
-        scale = 1.0 / self.column_norms[:count]
-        return variance * inverse_columns * np.outer(scale, scale)
+        return _covariance(self.factor, self.column_norms, self.point_start, variance, count)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 from scipy.optimize import least_squares
 
 from calib import camera_matrix
@@ -33,18 +32,14 @@ def test_schur_levenberg_marquardt_reaches_the_minimum_scipy_finds():
     np.testing.assert_allclose(ours.x[:5], reference.x[:5], rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("kind", ["sparse", "blocks"])
-def test_both_reduced_systems_solve_and_invert_the_full_normal_equations(kind):
+def test_the_block_system_solves_the_damped_normal_equations_and_inverts_the_full_ones():
     layout, x0, structure = _problem(seed=4, with_distortion=False)
     jacobian = refine_module._jacobian(x0, layout)
     residuals = refine_module._residuals(x0, layout)
-    if kind == "sparse":
-        system = ReducedSystem(jacobian, layout.point_start, damping=0.01)
-    else:
-        system = BlockSystem(structure, refine_module._jacobian_blocks(x0, layout), residuals)
-        system.factor_with(0.01)
-        np.testing.assert_allclose(system.gradient, (jacobian.toarray() / system.column_norms).T @ residuals, rtol=1e-9, atol=1e-12)
+    system = BlockSystem(structure, refine_module._jacobian_blocks(x0, layout), residuals)
+    system.factor_with(0.01)
     scaled = jacobian.toarray() / system.column_norms
+    np.testing.assert_allclose(system.gradient, scaled.T @ residuals, rtol=1e-9, atol=1e-12)
     normal = scaled.T @ scaled + 0.01 * np.eye(scaled.shape[1])
     right = np.random.default_rng(0).normal(size=scaled.shape[1])
     np.testing.assert_allclose(system.solve_scaled(right), np.linalg.solve(normal, right), rtol=1e-7, atol=1e-10)
@@ -52,3 +47,4 @@ def test_both_reduced_systems_solve_and_invert_the_full_normal_equations(kind):
     dense = jacobian.toarray()
     expected = np.linalg.inv(dense.T @ dense)[:5, :5]
     np.testing.assert_allclose(system.covariance(1.0, 5), expected, rtol=1e-6)
+    np.testing.assert_allclose(ReducedSystem(jacobian, layout.point_start).covariance(1.0, 5), expected, rtol=1e-6)
