@@ -188,9 +188,7 @@ def calibrate_sequence(
     if not frames:
         raise ValueError("the sequence has no frames")
     groups = _groups(frames)
-    reports = _screen_frames(frames)
-    height, width = frames[0].image.shape[:2]
-    image_size = (width, height)
+    reports, image_size = _screen_frames(frames)
     accepted: dict[int, _GroupTracks] = {}
     outliers: dict[str, _Outlier] = {}
     messages: list[str] = []
@@ -253,6 +251,7 @@ def calibrate_sequence(
             homographies=[t.homographies for t in accepted.values()],
         )
         shift = _shift_in_sigmas(previous, refined)
+        # The first pass's shift (a partial step) says nothing of the later passes' ratio.
         if retrack > 1 and (shift < RETRACK_CONVERGED_SIGMAS or _shift_to_come(shifts[1:], shift) < RETRACK_CONVERGED_SIGMAS):
             break
         shifts.append(shift)
@@ -341,10 +340,11 @@ def _look(frame: CapturedFrame) -> _FrameLook:
     return _FrameLook(image.shape[:2], sharpness(tracking.to_gray8(image)), exposure_problem(image), thumbnail(image))
 
 
-def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
+def _screen_frames(frames: Sequence[CapturedFrame]) -> tuple[dict[str, FrameReport], tuple[int, int]]:
     """A report per frame, with the black, saturated, featureless, blurred and stale ones
     rejected (stale: the same view as the frame captured before it, although the stage
-    moved). Reads each frame once, and raises ValueError when frames differ in size."""
+    moved), and the frames' (width, height). Reads each frame once, and raises ValueError
+    when frames differ in size."""
     reports = {f.name: FrameReport(f.name, f.group, f.role) for f in frames}
     with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="screening") as pool:
         looks = list(pool.map(_look, frames))
@@ -365,7 +365,7 @@ def _screen_frames(frames: Sequence[CapturedFrame]) -> dict[str, FrameReport]:
         problem = blur_problem(report.sharpness, reference) if report.used else None
         if problem:
             _reject(report, problem)
-    return reports
+    return reports, (int(size[1]), int(size[0]))
 
 
 def _pixels(frame: CapturedFrame) -> np.ndarray:
