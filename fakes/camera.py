@@ -18,11 +18,12 @@ RENDER_TIMEOUT_S = 120.0
 
 
 class PendingFrame(Frame):
-    _image: Future[np.ndarray]
     """A frame whose image is still being rendered, on the camera's worker thread: reading
     ``image`` waits for it. The world is snapshotted at the grab, so the render shows where
     the stage was then; meanwhile the caller can already command the next move (a real
     camera's exposure is over when grab returns, and only the transfer remains)."""
+
+    _image: Future[np.ndarray]
 
     def __init__(self, image: Future[np.ndarray], timestamp_s: float, metadata: dict[str, Any]) -> None:
         # Frame is frozen: its fields are set as its own __init__ would.
