@@ -10,8 +10,10 @@ of (120, -80, 150) mm, transfer error against the true homography):
    half-pixel shift; it is also 0.4 s a frame. On a 480 px copy with 1500 features it cost
    five times what the 240 px copy does, for estimates that agreed within 0.05 sigma.)
 2. Shi-Tomasi corners of the base frame tracked by pyramidal Lucas-Kanade into the moved
-   frame warped back through the current homography, twice (the second pass, on two pyramid
-   levels, removes the 0.015 px bias a coarse warp leaves): 0.03 px RMS, no measurable bias.
+   frame warped back through the current homography, three times (the later passes, on two
+   pyramid levels, remove the bias a coarse warp leaves; from the 240 px copy's map, two
+   passes left the linear estimate's median errors up to 4x those of three, fv 0.040 against
+   0.010 px over ten seeds of the paper camera): 0.03 px RMS, no measurable bias.
 
 Tracks keep every base corner with at least one good match: LK converged both ways
 (forward-backward disagreement under ``max_fb_px``) and the final homography (MAGSAC,
@@ -136,7 +138,7 @@ def track(base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb
     base_gray, moved_gray = base.gray, moved.gray
     height, width = base_gray.shape
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    for levels in (2, 1):
+    for levels in (2, 1, 1):
         warped = cv2.warpPerspective(moved_gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         forward, status, _ = cv2.calcOpticalFlowPyrLK(
             base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
