@@ -8,7 +8,7 @@ of (120, -80, 150) mm, transfer error against the true homography):
    second stage needs. (SIFT at full resolution is 0.2 px RMS with a 0.25 px offset, because
    OpenCV doubles the image for its first octave and halves keypoint coordinates without the
    half-pixel shift; it is also 0.4 s a frame. On a 480 px copy with 1500 features it cost
-   five times what the 240 px copy does, for estimates that agreed within 0.05 sigma.)
+   five times what the 240 px copy does, for refined estimates that agreed within 0.05 sigma.)
 2. Shi-Tomasi corners of the base frame tracked by pyramidal Lucas-Kanade into the moved
    frame warped back through the current homography, three times (the later passes, on two
    pyramid levels, remove the bias a coarse warp leaves; from the 240 px copy's map, two
@@ -56,8 +56,8 @@ PixelSource = Callable[[], np.ndarray]
 class FrameFeatures:
     """What one frame contributes: a way to read its pixels again, its coarse SIFT features
     and the scale of the copy they were found on. The pixels are not held: a session's frames
-    are read again when a tracking pass needs them (``rig.calibration``), so the memory a
-    calibration takes does not grow with its number of frames."""
+    are read again when a tracking pass needs them (``rig.calibration``), so the decoded
+    frames a calibration holds do not grow with their number."""
 
     pixels: PixelSource
     sift_points: np.ndarray
@@ -174,8 +174,10 @@ def track_through_map(
     ``map_x``, ``map_y`` (H, W) float32 give, for every base pixel, where the model puts it
     in the moved frame (lens distortion included, which no homography can). The moved frame
     resampled through them looks like the base frame, so Lucas-Kanade only measures the
-    model's small residual, without the bias a residual warp leaves. Returns (N, 2) moved
-    pixels, NaN where tracking failed or the residual exceeds ``max_residual_px``.
+    model's small residual, without the bias a residual warp leaves. ``step`` is the share of
+    that residual taken (``calib.selfcal.sequence`` takes less than all of it in its first
+    pass). Returns (N, 2) moved pixels, NaN where tracking failed or the residual exceeds
+    ``max_residual_px``.
     """
     base_gray = base.gray
     warped = cv2.remap(moved.gray, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)

@@ -287,7 +287,8 @@ class StageBase(ABC):
         now) and at its expected end; from then on, for up to two poll intervals, every
         ``FINAL_POLL_INTERVAL_S``, so that the end of a move is seen within milliseconds of it
         rather than within a poll interval (measured on the simulated GRBL stage: 10 ms lost a
-        move at a 20 ms interval, 100 ms at a real controller's 200 ms)."""
+        move at its 20 ms interval; a real controller's 200 ms interval would lose 100 ms on
+        average)."""
         started = time.monotonic()
         deadline = started + timeout_s
         expected_end = started + expected_s
