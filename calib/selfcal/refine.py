@@ -159,7 +159,10 @@ def _unpack(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.
 def _moved_camera_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     """(N, 3) the scene points behind base-frame pixels of ``group``, in the camera frame
     after the stage move ``move_mm``, by the refined model (lens, plane, rotation)."""
-    ideal = ideal_coordinates(base_pixels, solution.K, solution.distortion)
+    return _moved_ideal_points(solution, group, ideal_coordinates(base_pixels, solution.K, solution.distortion), move_mm)
+
+
+def _moved_ideal_points(solution: RefinedSolution, group: int, ideal: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     rays = np.column_stack([ideal, np.ones(len(ideal))])
     return rays / (rays @ solution.planes[group])[:, None] - solution.stage_to_camera @ np.asarray(move_mm, float)
 
@@ -167,7 +170,13 @@ def _moved_camera_points(solution: RefinedSolution, group: int, base_pixels: np.
 def transfer_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     """Where base-frame pixels of ``group`` (index into the refined groups) appear after the
     stage move ``move_mm``, by the refined model: lens, plane and stage-to-camera rotation."""
-    return project(solution.K, _moved_camera_points(solution, group, base_pixels, move_mm), solution.distortion)
+    return transfer_ideal(solution, group, ideal_coordinates(base_pixels, solution.K, solution.distortion), move_mm)
+
+
+def transfer_ideal(solution: RefinedSolution, group: int, ideal: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
+    """``transfer_points`` of base pixels given by their (N, 2) ideal normalised coordinates
+    (the lens already undone, which is most of the cost for many pixels)."""
+    return project(solution.K, _moved_ideal_points(solution, group, ideal, move_mm), solution.distortion)
 
 
 def _camera_points(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -16,7 +16,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from calib.camera import PARAMETER_NAMES
@@ -25,8 +24,9 @@ from calib.geometry.normalization import normalizing_transform
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
+from calib.selfcal.motion_map import MotionModel
 from calib.selfcal.pipeline import TranslationCalibration
-from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, implied_rotation, refine, transfer_points
+from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, implied_rotation, refine
 from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, thumbnail, thumbnail_similarity
 
 MIN_TRACKS = 30
@@ -239,7 +239,8 @@ def calibrate_sequence(
     for retrack in range(1, MAX_RETRACK_PASSES + 1):
         with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
             step = RETRACK_FIRST_STEP if retrack == 1 else 1.0
-            retracked = pool.map(functools.partial(_retrack_group, refined, image_size, step), enumerate(accepted.values()))
+            model = MotionModel(refined, image_size)
+            retracked = pool.map(functools.partial(_retrack_group, model, step), enumerate(accepted.values()))
             for index, _ in enumerate(retracked):
                 progress(f"tracking through the refined model (pass {retrack})", index + 1, len(accepted))
         progress(f"refining (pass {retrack})", 0, 1)
@@ -301,12 +302,16 @@ class _GroupTracks:
             [self.moved_features[i] for i in keep],
         )
 
-    def retrack(self, solution: RefinedSolution, group_index: int, image_size: tuple[int, int], step: float = 1.0) -> None:
+    def retrack(self, model: MotionModel, group_index: int, step: float = 1.0) -> None:
         """Replace the tracks by ones measured through the refined model of each move."""
         for frame, move in enumerate(self.moves_mm):
-            map_x, map_y = _model_map(solution, group_index, move, image_size)
+            warped = model.warp_back(self.moved_features[frame].gray, group_index, move)
             self.moved_points[frame] = tracking.track_through_map(
-                self.base_features, self.moved_features[frame], self.base_points, map_x, map_y, step=step
+                self.base_features,
+                self.base_points,
+                warped,
+                functools.partial(model.transfer, group_index, move_mm=move),
+                step=step,
             )
 
     def observations(self) -> Observations:
@@ -314,9 +319,9 @@ class _GroupTracks:
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
 
 
-def _retrack_group(solution: RefinedSolution, image_size: tuple[int, int], step: float, indexed: tuple[int, _GroupTracks]) -> None:
+def _retrack_group(model: MotionModel, step: float, indexed: tuple[int, _GroupTracks]) -> None:
     index, tracks = indexed
-    tracks.retrack(solution, index, image_size, step)
+    tracks.retrack(model, index, step)
 
 
 def _rejection_summary(reports: dict[str, FrameReport]) -> str:
@@ -424,39 +429,6 @@ def _track_group(
         [t.homography for _, t, _ in kept],
         [f for _, _, f in kept],
     )
-
-
-MODEL_MAP_PITCH_PX = 4
-MODEL_MAP_STRIP_ROWS = 128
-
-
-def _model_map(
-    solution: RefinedSolution, group_index: int, move_mm: np.ndarray, image_size: tuple[int, int]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Dense (H, W) float32 maps base pixel -> moved pixel by the refined model, computed on a
-    4-pixel grid and interpolated bilinearly (the motion field is smooth: the interpolation
-    error is below 1e-3 px)."""
-    width, height = image_size
-    xs = np.minimum(np.arange(0, width + MODEL_MAP_PITCH_PX, MODEL_MAP_PITCH_PX), width - 1).astype(float)
-    ys = np.minimum(np.arange(0, height + MODEL_MAP_PITCH_PX, MODEL_MAP_PITCH_PX), height - 1).astype(float)
-    grid_x, grid_y = np.meshgrid(xs, ys)
-    moved = transfer_points(solution, group_index, np.column_stack([grid_x.ravel(), grid_y.ravel()]), move_mm)
-    coarse = moved.reshape(len(ys), len(xs), 2).astype(np.float32)
-    coarse_x, coarse_y = np.ascontiguousarray(coarse[..., 0]), np.ascontiguousarray(coarse[..., 1])
-    # Pixel x sits at coarse x / pitch, except past the last, clamped sample.
-    at_x = np.minimum(np.arange(width, dtype=np.float32) / MODEL_MAP_PITCH_PX, len(xs) - 1)
-    at_y = np.minimum(np.arange(height, dtype=np.float32) / MODEL_MAP_PITCH_PX, len(ys) - 1)
-    map_x = np.empty((height, width), np.float32)
-    map_y = np.empty((height, width), np.float32)
-    # In strips of rows, so that the query grids stay small (two full-size float32 grids and
-    # a two-channel result were 130 MB a tracking thread at 2048^2).
-    for top in range(0, height, MODEL_MAP_STRIP_ROWS):
-        rows = slice(top, min(top + MODEL_MAP_STRIP_ROWS, height))
-        query_x = np.broadcast_to(at_x, (rows.stop - rows.start, width)).copy()
-        query_y = np.broadcast_to(at_y[rows, None], (rows.stop - rows.start, width)).copy()
-        cv2.remap(coarse_x, query_x, query_y, cv2.INTER_LINEAR, dst=map_x[rows])
-        cv2.remap(coarse_y, query_x, query_y, cv2.INTER_LINEAR, dst=map_y[rows])
-    return map_x, map_y
 
 
 @dataclass(frozen=True)

@@ -3,17 +3,21 @@
 Two stages, chosen by measurement on rendered frames (1024 x 1024, 1% read noise, a move
 of (120, -80, 150) mm, transfer error against the true homography):
 
-1. SIFT on copies shrunk to about 240 px (500 features), Lowe's ratio test, one-to-one
+1. SIFT on copies shrunk to about 160 px (500 features), Lowe's ratio test, one-to-one
    matches and a MAGSAC homography: a coarse map, good to a pixel or two, which is all the
    second stage needs. (SIFT at full resolution is 0.2 px RMS with a 0.25 px offset, because
    OpenCV doubles the image for its first octave and halves keypoint coordinates without the
-   half-pixel shift; it is also 0.4 s a frame. On a 480 px copy with 1500 features it cost
-   five times what the 240 px copy does, for refined estimates that agreed within 0.05 sigma.)
+   half-pixel shift; it is also 0.4 s a frame. The copy's size trades time against margin:
+   over 48 moved frames of the image benchmark's two cameras, the fewest coarse inliers were
+   175 at 240 px, 128 at 160 px and 68 at 120 px, for 27, 16 and 8 ms a frame; the refined
+   estimates were the same at all three, and on a 480 px copy with 1500 features they agreed
+   within 0.05 sigma.)
 2. Shi-Tomasi corners of the base frame tracked by pyramidal Lucas-Kanade into the moved
-   frame warped back through the current homography, three times (the later passes, on two
-   pyramid levels, remove the bias a coarse warp leaves; from the 240 px copy's map, two
-   passes left the linear estimate's median errors up to 4x those of three, fv 0.040 against
-   0.010 px over ten seeds of the paper camera): 0.03 px RMS, no measurable bias.
+   frame warped back through the current homography, three times (the later passes remove
+   the bias a coarse warp leaves; from the coarse map, two passes left the linear
+   estimate's median errors up to 4x those of three, fv 0.038 against 0.009 px over ten seeds
+   of the paper camera; the levels are ``TRACK_PYRAMID_LEVELS``): 0.03 px RMS, no
+   measurable bias.
 
 Tracks keep every base corner with at least one good match: LK converged both ways
 (forward-backward disagreement under ``max_fb_px``) and the final homography (MAGSAC,
@@ -32,10 +36,19 @@ import numpy as np
 from calib.errors import CalibrationError
 from calib.geometry.homography import fit_homography, transfer
 
-COARSE_SIDE_PX = 240
+COARSE_SIDE_PX = 160
 RATIO = 0.75
 LK_WINDOW = (21, 21)
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
+# Pyramid levels (beyond the first) of ``track``'s Lucas-Kanade passes. Measured over ten
+# seeds of the paper camera, the linear estimate's median errors fu fv skew u0 v0 (px):
+# (2, 1, 1) 0.011 0.010 0.015 0.007 0.014; (1, 0, 0) 0.014 0.009 0.011 0.008 0.015 in 57% of
+# the LK time; (1, 0) 0.019 0.038 0.014 0.016 0.033; (1, 0, 0) checking forward against
+# backward only in the last pass, so that stray tracks reach the earlier homographies, 0.019
+# 0.014 0.023 0.036 0.025. The refined estimates did not move in any of them (they come from
+# the retracking). One level in the first pass covers the coarse map's error at the corners
+# of a distorting lens.
+TRACK_PYRAMID_LEVELS = (1, 0, 0)
 
 
 def to_gray8(image: np.ndarray) -> np.ndarray:
@@ -138,7 +151,7 @@ def track(base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb
     base_gray, moved_gray = base.gray, moved.gray
     height, width = base_gray.shape
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    for levels in (2, 1, 1):
+    for levels in TRACK_PYRAMID_LEVELS:
         warped = cv2.warpPerspective(moved_gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         forward, status, _ = cv2.calcOpticalFlowPyrLK(
             base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
@@ -161,26 +174,25 @@ def track(base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb
 
 def track_through_map(
     base: FrameFeatures,
-    moved: FrameFeatures,
     corners: np.ndarray,
-    map_x: np.ndarray,
-    map_y: np.ndarray,
+    warped: np.ndarray,
+    predict: Callable[[np.ndarray], np.ndarray],
     max_fb_px: float = 0.1,
     max_residual_px: float = 1.0,
     step: float = 1.0,
 ) -> np.ndarray:
     """Re-track base ``corners`` through a dense model of the motion.
 
-    ``map_x``, ``map_y`` (H, W) float32 give, for every base pixel, where the model puts it
-    in the moved frame (lens distortion included, which no homography can). The moved frame
-    resampled through them looks like the base frame, so Lucas-Kanade only measures the
-    model's small residual, without the bias a residual warp leaves. ``step`` is the share of
-    that residual taken (``calib.selfcal.sequence`` takes less than all of it in its first
-    pass). Returns (N, 2) moved pixels, NaN where tracking failed or the residual exceeds
+    ``warped`` is the moved frame resampled through the model onto the base frame's pixels
+    (lens distortion included, which no homography can), and ``predict`` maps (N, 2) base
+    pixels to where the model puts them in the moved frame. Where the model is right the
+    warped frame looks like the base frame, so Lucas-Kanade only measures the model's small
+    residual, without the bias a residual warp leaves. ``step`` is the share of that residual
+    taken (``calib.selfcal.sequence`` takes less than all of it in its first pass). Returns
+    (N, 2) moved pixels, NaN where tracking failed or the residual exceeds
     ``max_residual_px``.
     """
     base_gray = base.gray
-    warped = cv2.remap(moved.gray, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     start = corners.astype(np.float32).reshape(-1, 1, 2)
     forward, status, _ = cv2.calcOpticalFlowPyrLK(base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA)
     backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
@@ -194,9 +206,6 @@ def track_through_map(
         & (disagreement < max_fb_px)
         & (np.linalg.norm(residual, axis=1) < max_residual_px)
     )
-    query = (start + step * (forward - start)).reshape(1, -1, 2)
-    moved_x = cv2.remap(map_x, query[..., 0], query[..., 1], cv2.INTER_LINEAR).ravel()
-    moved_y = cv2.remap(map_y, query[..., 0], query[..., 1], cv2.INTER_LINEAR).ravel()
-    moved_points = np.column_stack([moved_x, moved_y]).astype(np.float64)
+    moved_points = predict(corners + step * residual.astype(np.float64))
     moved_points[~good] = np.nan
     return moved_points
