@@ -5,6 +5,8 @@ translations) and ``calib.wand`` (paper 002, a camera pair from a moving wand); 
 they share is ``calib.geometry``, the camera and its lens model ``calib.camera``.
 """
 
+from typing import TYPE_CHECKING, Any
+
 from calib.camera import PARAMETER_NAMES, Intrinsics, camera_matrix
 from calib.errors import CalibrationError, DegenerateMotionError, NotPositiveDefiniteError, SingularConfigurationError
 from calib.methods import SelfcalMethod, WandMethod
@@ -13,8 +15,21 @@ from calib.selfcal.observability import Observability, observability
 from calib.selfcal.pipeline import TranslationCalibration, calibrate_translation_groups
 from calib.selfcal.refine import RefinedSolution
 from calib.selfcal.sequence import CapturedFrame, SequenceCalibration, calibrate_sequence
-from calib.wand.calibration import WandCalibration
-from calib.wand.calibration import calibrate as calibrate_wand
+
+if TYPE_CHECKING:
+    from calib.wand.calibration import WandCalibration
+    from calib.wand.calibration import calibrate as calibrate_wand
+
+
+def __getattr__(name: str) -> Any:
+    # The wand's solver needs scipy.optimize (17 MiB resident, 0.15 s to import), which a
+    # self-calibration never uses: it is imported on first use.
+    if name in ("WandCalibration", "calibrate_wand"):
+        from calib.wand import calibration
+
+        return calibration.WandCalibration if name == "WandCalibration" else calibration.calibrate
+    raise AttributeError(f"module 'calib' has no attribute {name!r}")
+
 
 __all__ = [
     "PARAMETER_NAMES",

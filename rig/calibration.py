@@ -19,9 +19,9 @@ from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
 from calib.selfcal.split import calibrate_halves
 from calib.selfcal.stage_geometry import StageGeometry
 from rig.devices.models import StageGeometryConfig
+from rig.memory import return_freed_memory
 from rig.plan import Plan
 from rig.records import ErrorBudgetRecord, HalfCalibration, SelfcalResult, SessionDirectory, SessionError, SplitCheck
-from rig.report import build_report, save_residuals
 from rig.stage_geometry import recorded_geometry, stage_geometry, stage_uncertainty
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
@@ -32,10 +32,10 @@ RESULT_FILES = {SelfcalMethod.REFINED: "calibration.json", SelfcalMethod.LINEAR:
 
 # The decoded frames kept between reads: every frame of a 24-frame session at 1024^2 (24 MiB)
 # stays decoded and is read from its file once; a larger session is read again where the
-# calibration comes back to a frame, at 42 ms a frame decoded (measured at 96 x 2048^2, with
-# the tracking's and the error budget's own savings: peak memory 896 -> 515 MiB, of which
-# 140 MiB is the imported libraries).
-DECODED_FRAMES_BUDGET_BYTES = 64 * 2**20
+# calibration comes back to a frame (42 ms a frame decoded at 2048^2), and the budget still
+# holds the groups the tracking threads are working on, whose base frame each of their moves
+# reads again.
+DECODED_FRAMES_BUDGET_BYTES = 32 * 2**20
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -158,6 +158,10 @@ def calibrate_session(
     result.save(session.root / RESULT_FILES[method])
     if method is SelfcalMethod.REFINED:
         progress("writing the report", 0, 1)
+        # Imported here: matplotlib is 29 MiB resident, which the calibration need not carry.
+        from rig.report import build_report, save_residuals
+
+        return_freed_memory()  # the report starts from what the calibration left, not its peak
         save_residuals(session.root, sequence.observation_names(), sequence.refined.observed_px, sequence.refined.residual_px)
         build_report(session.root)
         progress("writing the report", 1, 1)

@@ -338,6 +338,7 @@ def calibrate(
     from calib import SelfcalMethod
     from rig.calibration import calibrate_session
     from rig.export import ExportError, check_export_request, export
+    from rig.memory import share_one_allocator_arena
 
     chosen = _method(SelfcalMethod, method)
     _check_output_folder(out)
@@ -351,6 +352,7 @@ def calibrate(
             check_export_request(export_format, keep_skew)
         except ExportError as error:
             fail(explain(error))
+    share_one_allocator_arena()  # before the progress display's thread takes an arena of its own
     try:
         with _stages() as progress:
             result, _ = calibrate_session(session, chosen, progress, split=split, geometry=geometry)

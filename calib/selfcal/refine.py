@@ -11,6 +11,8 @@ linear solution seeds it.
 
 from __future__ import annotations
 
+import copy
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -33,7 +35,7 @@ from calib.camera import (
 )
 from calib.geometry.homography import fit_homography
 from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_from_minors
-from calib.selfcal.schur import BlockStructure, ReducedSystem, levenberg_marquardt
+from calib.selfcal.schur import BlockStructure, BlockSystem, levenberg_marquardt
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 _SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
@@ -131,8 +133,20 @@ class _Layout:
         self.pixels = np.concatenate(pixels)
         self.moves = np.concatenate(moves)
 
-        # Each residual row depends on the global unknowns, its group's plane and its point:
-        # a fixed number of columns per row, so the CSR structure is built once.
+    def observations(self, start: int, stop: int) -> _Layout:
+        """The same layout restricted to observations start..stop (for ``_project``)."""
+        part = copy.copy(self)
+        part.__dict__.pop("jacobian_structure", None)
+        part.group, part.frame, part.point = self.group[start:stop], self.frame[start:stop], self.point[start:stop]
+        part.pixels, part.moves = self.pixels[start:stop], self.moves[start:stop]
+        return part
+
+    @functools.cached_property
+    def jacobian_structure(self) -> tuple[np.ndarray, np.ndarray]:
+        """(column indices, row pointers) of the sparse Jacobian. Each residual row depends on
+        the global unknowns, its group's plane and its point: a fixed number of columns per
+        row. Built only for the sparse Jacobian (the solver's steps use dense blocks): it is
+        34 MB at 96 frames."""
         rows = 2 * len(self.pixels)
         observation = np.arange(rows) // 2
         columns = np.concatenate(
@@ -143,8 +157,7 @@ class _Layout:
             ],
             axis=1,
         )
-        self.jacobian_columns = columns.ravel()
-        self.jacobian_rowptr = np.arange(rows + 1) * columns.shape[1]
+        return columns.ravel(), np.arange(rows + 1) * columns.shape[1]
 
 
 def _unpack(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -252,10 +265,25 @@ def _residuals(x: np.ndarray, layout: _Layout) -> np.ndarray:
     return (_project(x, layout, False)[0] - layout.pixels).ravel()
 
 
+# The Jacobian blocks are computed this many observations at a time: their intermediates
+# for every observation at once were three times the blocks themselves (61 MB at 96 frames).
+JACOBIAN_CHUNK_OBSERVATIONS = 8192
+
+
 def _jacobian_blocks(x: np.ndarray, layout: _Layout) -> JacobianBlocks:
-    blocks = _project(x, layout, True)[1]
-    assert blocks is not None
-    return blocks
+    count = len(layout.point)
+    chunks = [(start, min(start + JACOBIAN_CHUNK_OBSERVATIONS, count)) for start in range(0, count, JACOBIAN_CHUNK_OBSERVATIONS)]
+    whole: list[np.ndarray] = []
+    for start, stop in chunks or [(0, 0)]:
+        blocks = _project(x, layout if len(chunks) <= 1 else layout.observations(start, stop), True)[1]
+        assert blocks is not None
+        if len(chunks) <= 1:
+            return blocks
+        if not whole:
+            whole = [np.empty((count, *block.shape[1:])) for block in blocks]
+        for target, block in zip(whole, blocks, strict=True):
+            target[start:stop] = block
+    return whole[0], whole[1], whole[2]
 
 
 def _jacobian(x: np.ndarray, layout: _Layout) -> scipy.sparse.csr_matrix:
@@ -263,7 +291,7 @@ def _jacobian(x: np.ndarray, layout: _Layout) -> scipy.sparse.csr_matrix:
     global_block, plane_block, point_block = _jacobian_blocks(x, layout)
     rows = 2 * len(layout.point)
     values = np.concatenate([b.reshape(rows, -1) for b in (global_block, plane_block, point_block)], axis=1).ravel()
-    return scipy.sparse.csr_matrix((values, layout.jacobian_columns, layout.jacobian_rowptr), shape=(rows, layout.size))
+    return scipy.sparse.csr_matrix((values, *layout.jacobian_structure), shape=(rows, layout.size))
 
 
 def _rotation_from_foes(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -357,9 +385,14 @@ def _as_observations(groups: Sequence[TranslationGroup]) -> list[Observations]:
     return converted
 
 
-def _covariance(jacobian: scipy.sparse.csr_matrix, variance: float, count: int, point_start: int) -> np.ndarray:
-    """Covariance of the first ``count`` unknowns, variance (J^T J)^-1, marginalised over the points."""
-    return ReducedSystem(jacobian, point_start).covariance(variance, count)
+def _undamped_system(x: np.ndarray, layout: _Layout, group_count: int) -> tuple[BlockSystem, JacobianBlocks]:
+    """The normal equations at ``x`` with the points eliminated, and the Jacobian blocks they
+    were built from."""
+    blocks = _jacobian_blocks(x, layout)
+    structure = BlockStructure(layout.group, layout.point, group_count, int(layout.point_offsets[-1]))
+    system = BlockSystem(structure, blocks, np.zeros(2 * len(layout.point)))
+    system.factor_with(0.0)
+    return system, blocks
 
 
 def frame_rms(residuals: np.ndarray, layout: _Layout, group_count: int) -> list[np.ndarray]:
@@ -500,14 +533,12 @@ def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSol
     frame_start = np.cumsum([0, *frame_count])[:-1]
     column_block = frame_start[layout.group] + layout.frame
     blocks = int(sum(frame_count))
-    rows = np.repeat(np.arange(2 * len(layout.point)), 3)
-    columns = (3 * column_block[:, None, None] + np.arange(3)[None, None, :]).repeat(2, axis=1).ravel()
-    system = ReducedSystem(_jacobian(x, layout), layout.point_start)
+    system, jacobian_blocks = _undamped_system(x, layout, len(observations))
     count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
     per_input = {}
     for name, derivative in (("move", d_move), ("rotation", d_rotation)):
-        matrix = scipy.sparse.csr_matrix((derivative.ravel(), (rows, columns)), shape=(2 * len(layout.point), 3 * blocks))
-        per_input[name] = system.influence(matrix, count).reshape(count, blocks, 3).transpose(1, 0, 2)
+        influence = system.influence(jacobian_blocks, derivative, column_block, blocks, count)
+        per_input[name] = influence.reshape(count, blocks, 3).transpose(1, 0, 2)
     return InputSensitivities(
         move=[per_input["move"][start + 1 : start + frames] for start, frames in zip(frame_start, frame_count, strict=True)],
         rotation=[per_input["rotation"][start : start + frames] for start, frames in zip(frame_start, frame_count, strict=True)],
@@ -578,4 +609,4 @@ def cramer_rao_covariance(
         parts.append(np.asarray(distortion, float))
     parts += [cv2.Rodrigues(np.asarray(stage_to_camera, float))[0].ravel(), np.ravel(planes), np.concatenate(points).ravel()]
     count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
-    return _covariance(_jacobian(np.concatenate(parts), layout), noise_std_px**2, count, layout.point_start)
+    return _undamped_system(np.concatenate(parts), layout, len(observations))[0].covariance(noise_std_px**2, count)

@@ -4,8 +4,9 @@ Each point's two unknowns touch only the few unknowns before ``point_start`` (in
 distortion, rotation, planes) and themselves, so J^T J is a small dense block, a sparse
 cross block and one 2x2 block per point. Eliminating the points by the Schur complement
 leaves a system of the size of the unknowns before them, and every step costs time linear in
-the observations: no dense Jacobian and no iterative inner solver. (scipy's ``least_squares``
-solved the same steps with ``lsmr``, whose iterations grew with the number of groups.)
+the observations: no dense Jacobian, no sparse one and no iterative inner solver. (scipy's
+``least_squares`` solved the same steps with ``lsmr``, whose iterations grew with the number of
+groups.) The covariance and the input sensitivities come from the same system.
 """
 
 from __future__ import annotations
@@ -43,64 +44,6 @@ def _covariance(factor: tuple[np.ndarray, bool], column_norms: np.ndarray, size:
     return variance * inverse_columns * np.outer(scale, scale)
 
 
-class ReducedSystem:
-    """J^T J of a sparse Jacobian with the points eliminated: the covariance and the input
-    sensitivities after a refinement (its steps use ``BlockSystem``).
-
-    Columns are scaled to unit norm first so that pixel-scale and plane-scale unknowns do not
-    ruin the conditioning."""
-
-    def __init__(self, jacobian: scipy.sparse.spmatrix, point_start: int) -> None:
-        # Scaled in one copy of the values (the Jacobian of 96 frames is 30 MB a copy).
-        scaled = scipy.sparse.csr_matrix(jacobian, copy=True)
-        column_norms = np.sqrt(np.bincount(scaled.indices, weights=scaled.data**2, minlength=scaled.shape[1]))
-        if np.any(column_norms == 0):
-            raise CalibrationError("an unknown of the refinement touches no observation")
-        self.column_norms = column_norms
-        self.point_start = point_start
-        scaled.data /= column_norms[scaled.indices]
-        self.scaled = scaled.tocsc()
-        del scaled
-        globals_part = self.scaled[:, :point_start]
-        points_part = self.scaled[:, point_start:]
-        self.global_normal = (globals_part.T @ globals_part).toarray()
-        self.cross = (points_part.T @ globals_part).tocsr()  # (2P, G), sparse: a point sees its own plane
-        point_normal = (points_part.T @ points_part).tocsr()
-        first = np.arange(0, point_normal.shape[0], 2)
-        self.point_blocks = np.empty((len(first), 2, 2))
-        self.point_blocks[:, 0, 0] = np.asarray(point_normal[first, first]).ravel()
-        self.point_blocks[:, 0, 1] = self.point_blocks[:, 1, 0] = np.asarray(point_normal[first, first + 1]).ravel()
-        self.point_blocks[:, 1, 1] = np.asarray(point_normal[first + 1, first + 1]).ravel()
-        inverse = _inverse_point_blocks(self.point_blocks, 0.0)
-        size = 2 * len(inverse)
-        self.inverse_blocks = scipy.sparse.csr_matrix(
-            (inverse.ravel(), np.repeat(np.arange(size).reshape(-1, 2), 2, axis=0).ravel(), np.arange(0, 2 * size + 1, 2)),
-            shape=(size, size),
-        )
-        eliminated = (self.cross.T @ (self.inverse_blocks @ self.cross)).toarray()
-        reduced = self.global_normal - eliminated
-        try:
-            self.factor = scipy.linalg.cho_factor(reduced)
-        except np.linalg.LinAlgError as error:
-            raise CalibrationError("the refinement's Jacobian is rank deficient; the motion set does not fix all unknowns") from error
-
-    def covariance(self, variance: float, count: int) -> np.ndarray:
-        """variance (J^T J)^-1 for the first ``count`` unknowns."""
-        return _covariance(self.factor, self.column_norms, self.point_start, variance, count)
-
-    def influence(self, model_derivatives: np.ndarray | scipy.sparse.spmatrix, count: int) -> np.ndarray:
-        """(count, k): the error of the first ``count`` unknowns, to first order, per unit of
-        error in each of k inputs the model takes as exact, given how the model's pixels
-        depend on them (rows, k): (J^T J)^-1 J^T D, the least-squares fit of J dx = D."""
-        # Kept sparse: (unknowns, k) dense was 160 MB for the error budget of 96 frames.
-        right = scipy.sparse.csr_matrix(self.scaled.T @ scipy.sparse.csr_matrix(model_derivatives))
-        globals_right, points_right = right[: self.point_start].toarray(), right[self.point_start :]
-        eliminated = self.cross.T @ (self.inverse_blocks @ points_right)
-        reduced_right = globals_right - (eliminated.toarray() if scipy.sparse.issparse(eliminated) else eliminated)
-        solution = scipy.linalg.cho_solve(self.factor, reduced_right)[:count]
-        return solution / self.column_norms[:count, None]
-
-
 class BlockStructure:
     """Which group's plane and which point each observation (two residual rows) touches;
     the unknowns are ordered globals, then 3 per group's plane, then 2 per point.
@@ -124,10 +67,19 @@ class BlockStructure:
         self._by_point = scipy.sparse.csr_matrix(
             (np.ones(len(self.point)), (self.point, np.arange(len(self.point)))), shape=(point_count, len(self.point))
         )
+        self._by_point_of_group = [
+            self._by_point[first:last, start:stop]
+            for (start, stop), (first, last) in zip(self.observation_ranges, self.point_ranges, strict=True)
+        ]
 
     def by_point(self, values: np.ndarray) -> np.ndarray:
         """Per-observation values (n, ...) summed over each point's observations."""
         return np.asarray(self._by_point @ values.reshape(len(values), -1)).reshape((self.point_count, *values.shape[1:]))
+
+    def by_point_in_group(self, group: int, values: np.ndarray) -> np.ndarray:
+        """Values (n_group, ...) of one group's observations summed over each of its points."""
+        matrix = self._by_point_of_group[group]
+        return np.asarray(matrix @ values.reshape(len(values), -1)).reshape((matrix.shape[0], *values.shape[1:]))
 
     def by_group(self, values: np.ndarray) -> np.ndarray:
         """Per-observation values (n, ...) summed over each group's observations."""
@@ -144,39 +96,44 @@ class BlockSystem:
         global_block, plane_block, point_block = blocks
         self.structure = s = structure
         self.global_count = gc = global_block.shape[2]
-        norms_global = np.sqrt((global_block**2).sum(axis=(0, 1)))
+        ranges = s.observation_ranges
+        norms_global = np.sqrt(sum(np.square(global_block[start:stop]).sum(axis=(0, 1)) for start, stop in ranges))
         norms_plane = np.sqrt(s.by_group((plane_block**2).sum(axis=1)))  # (G, 3)
         norms_point = np.sqrt(s.by_point((point_block**2).sum(axis=1)))  # (P, 2)
         self.column_norms = np.concatenate([norms_global, norms_plane.ravel(), norms_point.ravel()])
         if np.any(self.column_norms == 0):
             raise CalibrationError("an unknown of the refinement touches no observation")
-        g = global_block / norms_global
-        p = plane_block / norms_plane[s.group][:, None, :]
-        q = point_block / norms_point[s.point][:, None, :]
-        r = residuals.reshape(-1, 2, 1)
         self.point_start = gc + 3 * s.group_count
         # The globals-and-planes block U (planes couple only with the globals), each point's
-        # cross block C (2 x (globals + own plane)) and 2x2 block B, and the gradient.
-        own = np.concatenate([g, p], axis=2)  # (n, 2, Gc + 3)
-        q_t = q.transpose(0, 2, 1)
+        # cross block C (2 x (globals + own plane)) and 2x2 block B, and the gradient, a group
+        # at a time: the scaled blocks of every observation at once were 55 MB at 96 frames.
         self.upper = np.zeros((self.point_start, self.point_start))
-        for group, (start, stop) in enumerate(s.observation_ranges):
-            rows = own[start:stop].reshape(-1, gc + 3)
+        self.cross = np.zeros((s.point_count, 2, gc + 3))
+        self.point_blocks = np.zeros((s.point_count, 2, 2))
+        gradient_global = np.zeros(gc)
+        gradient_planes = np.zeros((s.group_count, 3))
+        gradient_points = np.zeros((s.point_count, 2))
+        for group, (start, stop) in enumerate(ranges):
+            g = global_block[start:stop] / norms_global
+            p = plane_block[start:stop] / norms_plane[group]
+            q = point_block[start:stop] / norms_point[s.point[start:stop]][:, None, :]
+            r = residuals[2 * start : 2 * stop].reshape(-1, 2, 1)
+            own = np.concatenate([g, p], axis=2)  # (n_group, 2, Gc + 3)
+            rows = own.reshape(-1, gc + 3)
             normal = rows.T @ rows
             planes = slice(gc + 3 * group, gc + 3 * group + 3)
             self.upper[:gc, :gc] += normal[:gc, :gc]
             self.upper[:gc, planes] = normal[:gc, gc:]
             self.upper[planes, :gc] = normal[gc:, :gc]
             self.upper[planes, planes] = normal[gc:, gc:]
-        self.cross = s.by_point(q_t @ own)  # (P, 2, Gc + 3)
-        self.point_blocks = s.by_point(q_t @ q)  # (P, 2, 2)
-        self.gradient = np.concatenate(
-            [
-                (g * r).sum(axis=(0, 1)),
-                s.by_group((p * r).sum(axis=1)).ravel(),
-                s.by_point((q * r).sum(axis=1)).ravel(),
-            ]
-        )
+            q_t = q.transpose(0, 2, 1)
+            points = slice(*s.point_ranges[group])
+            self.cross[points] = s.by_point_in_group(group, q_t @ own)
+            self.point_blocks[points] = s.by_point_in_group(group, q_t @ q)
+            gradient_global += (g * r).sum(axis=(0, 1))
+            gradient_planes[group] = (p * r).sum(axis=(0, 1))
+            gradient_points[points] = s.by_point_in_group(group, (q * r).sum(axis=1))
+        self.gradient = np.concatenate([gradient_global, gradient_planes.ravel(), gradient_points.ravel()])
 
     def factor_with(self, damping: float) -> None:
         s, gc = self.structure, self.global_count
@@ -219,6 +176,45 @@ class BlockSystem:
     def covariance(self, variance: float, count: int) -> np.ndarray:
         """variance (J^T J)^-1 for the first ``count`` unknowns (factor with damping 0 first)."""
         return _covariance(self.factor, self.column_norms, self.point_start, variance, count)
+
+    def influence(
+        self,
+        blocks: tuple[np.ndarray, np.ndarray, np.ndarray],
+        derivatives: np.ndarray,
+        column_block: np.ndarray,
+        block_count: int,
+        count: int,
+    ) -> np.ndarray:
+        """(count, block_count * k): the error of the first ``count`` unknowns, to first order,
+        per unit of error in each input the model takes as exact: (J^T J)^-1 J^T D, the
+        least-squares fit of J dx = D. D is given per observation, (n, 2, k) in its block of
+        k input columns ``column_block`` (n,); ``blocks`` are the Jacobian's this system was
+        built from, and it is factored with damping 0 first.
+
+        The points are eliminated observation by observation: the reduced right-hand side
+        is the sum of (own - q B^-1 C)^T D over the observations (own the observation's
+        globals-and-plane rows, q its point's), a group at a time, so neither J^T D (dense,
+        160 MB for the error budget of 96 frames) nor a sparse Jacobian is formed."""
+        global_block, plane_block, point_block = blocks
+        s, gc = self.structure, self.global_count
+        norms_global = self.column_norms[:gc]
+        norms_plane = self.column_norms[gc : self.point_start].reshape(-1, 3)
+        norms_point = self.column_norms[self.point_start :].reshape(-1, 2)
+        k = derivatives.shape[2]
+        right = np.zeros((self.point_start, block_count, k))
+        for group, (start, stop) in enumerate(s.observation_ranges):
+            points = s.point[start:stop]
+            own = np.concatenate([global_block[start:stop] / norms_global, plane_block[start:stop] / norms_plane[group]], axis=2)
+            net = own - (point_block[start:stop] / norms_point[points][:, None, :]) @ self.eliminating[points]
+            contribution = net.transpose(0, 2, 1) @ derivatives[start:stop]  # (n_group, Gc + 3, k)
+            blocks_seen = column_block[start:stop]
+            planes = slice(gc + 3 * group, gc + 3 * group + 3)
+            for block in np.unique(blocks_seen):
+                total = contribution[blocks_seen == block].sum(axis=0)
+                right[:gc, block] += total[:gc]
+                right[planes, block] += total[gc:]
+        solution = scipy.linalg.cho_solve(self.factor, right.reshape(self.point_start, -1))[:count]
+        return solution / self.column_norms[:count, None]
 
 
 @dataclass(frozen=True)

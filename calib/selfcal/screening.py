@@ -17,36 +17,39 @@ def full_scale(image: np.ndarray) -> float:
 
 def sharpness(image: np.ndarray) -> float:
     """Mean squared Laplacian response over the variance of the image: detail per contrast,
-    so that a dim frame is not mistaken for a blurred one."""
-    values = image.astype(np.float32)
-    variance = float(values.var())
+    so that a dim frame is not mistaken for a blurred one. ``image`` is single-channel."""
+    _, std = cv2.meanStdDev(image)
+    variance = float(std[0, 0]) ** 2
     if variance == 0:
         return 0.0
-    return float(np.mean(cv2.Laplacian(values, cv2.CV_32F, ksize=3) ** 2) / variance)
+    # An 8-bit frame's Laplacian fits 16 bits exactly; the statistics accumulate in float64
+    # inside OpenCV, so no full-size float copy is made (three were 48 MiB a thread at 2048^2).
+    depth = cv2.CV_16S if image.dtype == np.uint8 else cv2.CV_32F
+    mean, std = cv2.meanStdDev(cv2.Laplacian(image, depth, ksize=3))
+    return (float(mean[0, 0]) ** 2 + float(std[0, 0]) ** 2) / variance
 
 
 def exposure_problem(image: np.ndarray) -> str | None:
     """Why a frame cannot be used on its own merits (black, saturated, featureless), or None."""
     scale = full_scale(image)
     values = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    if _percentile_99(values) < BLACK_PERCENTILE_LIMIT * scale:
-        return "black (99% of pixels below 5% of full scale): check the lens cap, light and exposure"
-    saturated = float(np.count_nonzero(values >= scale)) / values.size
-    if saturated > SATURATED_FRACTION_LIMIT:
-        return f"saturated ({100 * saturated:.1f}% of pixels at full scale): reduce exposure or gain"
-    if float(values.std()) < FEATURELESS_STD_LIMIT * scale:
-        return "featureless (contrast under 1% of full scale): the camera sees no texture"
-    return None
-
-
-def _percentile_99(values: np.ndarray) -> float:
-    """The 99th percentile, from a histogram for integer images (a sort of a 4-megapixel
-    frame took most of the screening's time)."""
     if values.dtype in (np.uint8, np.uint16):
+        # A histogram for integer images: a sort of a 4-megapixel frame took most of the
+        # screening's time, and comparisons made full-size temporaries.
         levels = 256 if values.dtype == np.uint8 else 65536
         histogram = cv2.calcHist([np.ascontiguousarray(values)], [0], None, [levels], [0, levels]).ravel()
-        return float(np.searchsorted(np.cumsum(histogram), 0.99 * values.size))
-    return float(np.percentile(values, 99))
+        percentile_99 = float(np.searchsorted(np.cumsum(histogram), 0.99 * values.size))
+        saturated = float(histogram[-1]) / values.size
+    else:
+        percentile_99 = float(np.percentile(values, 99))
+        saturated = float(np.count_nonzero(values >= scale)) / values.size
+    if percentile_99 < BLACK_PERCENTILE_LIMIT * scale:
+        return "black (99% of pixels below 5% of full scale): check the lens cap, light and exposure"
+    if saturated > SATURATED_FRACTION_LIMIT:
+        return f"saturated ({100 * saturated:.1f}% of pixels at full scale): reduce exposure or gain"
+    if float(cv2.meanStdDev(values)[1][0, 0]) < FEATURELESS_STD_LIMIT * scale:
+        return "featureless (contrast under 1% of full scale): the camera sees no texture"
+    return None
 
 
 def blur_problem(frame_sharpness: float, reference_sharpness: float) -> str | None:
@@ -71,7 +74,9 @@ def thumbnail(image: np.ndarray) -> np.ndarray:
     """The frame shrunk to THUMBNAIL_SIDE_PX, zero mean and unit variance."""
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     scale = THUMBNAIL_SIDE_PX / max(gray.shape)
-    small = cv2.resize(gray.astype(np.float32), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    # Shrunk in the frame's own type: rounding an 8-bit thumbnail costs nothing measurable
+    # against the similarity threshold, and a float copy of the frame was 16 MiB at 2048^2.
+    small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA).astype(np.float32)
     return (small - small.mean()) / max(float(small.std()), 1e-12)
 
 

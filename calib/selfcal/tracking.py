@@ -27,6 +27,7 @@ loose threshold so lens distortion is not mistaken for outliers) agrees.
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -126,10 +127,40 @@ def coarse_homography(base: FrameFeatures, moved: FrameFeatures) -> tuple[np.nda
     return fit.H, len(best), fit.inlier_count
 
 
+# goodFeaturesToTrack holds about 24 bytes a pixel while it searches (96 MiB at 2048^2, on
+# each tracking thread), so a larger frame is searched in tiles of at most this side, each
+# for its share of the corners.
+CORNER_TILE_PX = 1024
+
+
 def base_corners(base: FrameFeatures, max_corners: int = 800, min_distance_px: float = 12.0) -> np.ndarray:
     """(N, 2) well-spread Shi-Tomasi corners of a base frame: the track anchors."""
-    corners = cv2.goodFeaturesToTrack(base.gray, max_corners, 0.01, min_distance_px, blockSize=7)
-    return np.empty((0, 2)) if corners is None else corners.reshape(-1, 2).astype(np.float64)
+    gray = base.gray
+    height, width = gray.shape
+    row_edges = np.linspace(0, height, -(-height // CORNER_TILE_PX) + 1).round().astype(int)
+    column_edges = np.linspace(0, width, -(-width // CORNER_TILE_PX) + 1).round().astype(int)
+    found = []
+    for top, bottom in itertools.pairwise(row_edges):
+        for left, right in itertools.pairwise(column_edges):
+            share = max(1, round(max_corners * (bottom - top) * (right - left) / (height * width)))
+            corners = cv2.goodFeaturesToTrack(gray[top:bottom, left:right], share, 0.01, min_distance_px, blockSize=7)
+            if corners is not None:
+                found.append(corners.reshape(-1, 2).astype(np.float64) + np.array([left, top]))
+    if not found:
+        return np.empty((0, 2))
+    points = np.concatenate(found)
+    return points if len(found) == 1 else _spaced(points, min_distance_px)
+
+
+def _spaced(points: np.ndarray, min_distance_px: float) -> np.ndarray:
+    """The points in order, without any closer than ``min_distance_px`` to an earlier kept
+    one (the tiles' corners are spaced within each tile, not across its edges)."""
+    close = np.linalg.norm(points[:, None] - points[None], axis=2) < min_distance_px
+    kept = np.ones(len(points), bool)
+    for index in range(len(points)):
+        if kept[index]:
+            kept[index + 1 :] &= ~close[index, index + 1 :]
+    return points[kept]
 
 
 @dataclass(frozen=True)

@@ -118,3 +118,14 @@ def test_a_zero_skew_refit_holds_skew_and_says_what_it_costs():
     free = refine(skewed.groups, seed=skewed.K)
     held = refine(skewed.groups, seed=free, fixed_skew=0.0)
     assert held.rms_px > 1.5 * free.rms_px  # a real skew of 2 px cannot be absorbed
+
+
+def test_the_jacobian_computed_in_chunks_of_observations_is_the_whole_one(monkeypatch):
+    scene = paper_scene(2, 0.5, groups=4)
+    observations = refine_module._as_observations(scene.groups)
+    layout = refine_module._Layout(observations, True)
+    x = refine_module.initial_parameters(observations, refine_module.fit_group_homographies(observations), scene.K, True)
+    whole = refine_module._jacobian_blocks(x, layout)
+    monkeypatch.setattr(refine_module, "JACOBIAN_CHUNK_OBSERVATIONS", 37)
+    for chunked, expected in zip(refine_module._jacobian_blocks(x, layout), whole, strict=True):
+        np.testing.assert_array_equal(chunked, expected)

@@ -3,7 +3,7 @@ from scipy.optimize import least_squares
 
 from calib import camera_matrix
 from calib.selfcal import refine as refine_module
-from calib.selfcal.schur import BlockStructure, BlockSystem, ReducedSystem, levenberg_marquardt
+from calib.selfcal.schur import BlockStructure, BlockSystem, levenberg_marquardt
 from fakes.point_scene import simulate_motion_set
 
 
@@ -47,4 +47,20 @@ def test_the_block_system_solves_the_damped_normal_equations_and_inverts_the_ful
     dense = jacobian.toarray()
     expected = np.linalg.inv(dense.T @ dense)[:5, :5]
     np.testing.assert_allclose(system.covariance(1.0, 5), expected, rtol=1e-6)
-    np.testing.assert_allclose(ReducedSystem(jacobian, layout.point_start).covariance(1.0, 5), expected, rtol=1e-6)
+
+
+def test_the_influence_of_inputs_is_the_least_squares_fit_of_the_jacobian_to_them():
+    layout, x0, structure = _problem(seed=5, with_distortion=True)
+    blocks = refine_module._jacobian_blocks(x0, layout)
+    system = BlockSystem(structure, blocks, np.zeros(2 * len(layout.point)))
+    system.factor_with(0.0)
+    rng = np.random.default_rng(1)
+    derivatives = rng.normal(size=(len(layout.point), 2, 3))
+    column_block = rng.integers(0, 4, size=len(layout.point))
+    dense_inputs = np.zeros((2 * len(layout.point), 12))
+    for observation, block in enumerate(column_block):
+        dense_inputs[2 * observation : 2 * observation + 2, 3 * block : 3 * block + 3] = derivatives[observation]
+    expected = np.linalg.lstsq(refine_module._jacobian(x0, layout).toarray(), dense_inputs, rcond=None)[0][:9]
+    np.testing.assert_allclose(
+        system.influence(blocks, derivatives, column_block, 4, 9), expected, rtol=1e-6, atol=1e-9 * np.abs(expected).max()
+    )

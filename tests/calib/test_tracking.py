@@ -1,0 +1,36 @@
+import cv2
+import numpy as np
+
+from calib.selfcal import tracking
+from fakes.render import Renderer
+from fakes.world import CameraModel, default_world
+
+
+def rendered(width_px, height_px):
+    world = default_world(3)
+    world.camera = CameraModel(
+        width_px=width_px, height_px=height_px, fu=width_px, fv=width_px, u0=(width_px - 1) / 2, v0=(height_px - 1) / 2
+    )
+    return Renderer(world).render(world)
+
+
+def test_a_frame_of_one_tile_gets_opencvs_own_corners():
+    image = rendered(800, 600)
+    expected = cv2.goodFeaturesToTrack(image, 300, 0.01, 12.0, blockSize=7).reshape(-1, 2)
+    np.testing.assert_array_equal(tracking.base_corners(tracking.describe(image), max_corners=300), expected)
+
+
+def test_a_large_frame_is_searched_in_tiles_and_its_corners_stay_spaced_and_spread():
+    image = rendered(2100, 1500)  # 3 x 2 tiles
+    corners = tracking.base_corners(tracking.describe(image), max_corners=600, min_distance_px=12.0)
+    assert 500 <= len(corners) <= 600
+    distances = np.linalg.norm(corners[:, None] - corners[None], axis=2)
+    np.fill_diagonal(distances, np.inf)
+    assert distances.min() >= 12.0
+    per_tile, _, _ = np.histogram2d(corners[:, 0], corners[:, 1], bins=[np.linspace(0, 2100, 4), np.linspace(0, 1500, 3)])
+    assert per_tile.min() >= 80  # each tile holds its share (100), none left to the strongest
+
+
+def test_corners_of_neighbouring_tiles_closer_than_the_spacing_keep_the_first():
+    points = np.array([[1020.0, 50.0], [1030.0, 52.0], [1030.0, 70.0], [1021.0, 60.0]])
+    np.testing.assert_array_equal(tracking._spaced(points, 12.0), points[[0, 2]])
