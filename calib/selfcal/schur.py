@@ -88,9 +88,10 @@ class BlockStructure:
 
 class BlockSystem:
     """The damped normal equations of one Jacobian, built from its dense per-observation
-    blocks (globals (n, 2, Gc), own plane (n, 2, 3), own point (n, 2, 2)) without forming a
-    sparse matrix, with every point eliminated: the same system as ``ReducedSystem``, at a
-    fraction of its time and memory (batched and per-group matrix products, no einsum)."""
+    blocks (globals (n, 2, Gc), own plane (n, 2, 3), own point (n, 2, 2)) a group at a time,
+    without forming a sparse matrix, with every point eliminated (batched and per-group matrix
+    products, no einsum). Columns are scaled to unit norm so that pixel-scale and plane-scale
+    unknowns do not ruin the conditioning."""
 
     def __init__(self, structure: BlockStructure, blocks: tuple[np.ndarray, np.ndarray, np.ndarray], residuals: np.ndarray) -> None:
         global_block, plane_block, point_block = blocks
