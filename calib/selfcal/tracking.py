@@ -40,7 +40,11 @@ from calib.geometry.homography import fit_homography, transfer
 COARSE_SIDE_PX = 160
 RATIO = 0.75
 LK_WINDOW = (21, 21)
-LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
+# At most 20 iterations: a corner that converges needs a few from a start within a pixel, and
+# the ones that ran to 50 were diverging, to be rejected by the forward-backward check anyway
+# (measured: LK 16 -> 11 ms a call at one pyramid level, 800 corners; the refined estimates
+# over ten paper-camera and six realistic-camera seeds the same to the printed digit).
+LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 1e-3)
 # Pyramid levels (beyond the first) of ``track``'s Lucas-Kanade passes. Measured over ten
 # seeds of the paper camera, the linear estimate's median errors fu fv skew u0 v0 (px):
 # (2, 1, 1) 0.011 0.010 0.015 0.007 0.014; (1, 0, 0) 0.014 0.009 0.011 0.008 0.015 in 57% of
