@@ -272,16 +272,17 @@ JACOBIAN_CHUNK_OBSERVATIONS = 8192
 
 def _jacobian_blocks(x: np.ndarray, layout: _Layout) -> JacobianBlocks:
     count = len(layout.point)
-    chunks = [(start, min(start + JACOBIAN_CHUNK_OBSERVATIONS, count)) for start in range(0, count, JACOBIAN_CHUNK_OBSERVATIONS)]
-    whole: list[np.ndarray] = []
-    for start, stop in chunks or [(0, 0)]:
-        blocks = _project(x, layout if len(chunks) <= 1 else layout.observations(start, stop), True)[1]
+    if count <= JACOBIAN_CHUNK_OBSERVATIONS:
+        blocks = _project(x, layout, True)[1]
         assert blocks is not None
-        if len(chunks) <= 1:
-            return blocks
-        if not whole:
-            whole = [np.empty((count, *block.shape[1:])) for block in blocks]
-        for target, block in zip(whole, blocks, strict=True):
+        return blocks
+    whole: list[np.ndarray] = []
+    for start in range(0, count, JACOBIAN_CHUNK_OBSERVATIONS):
+        stop = min(start + JACOBIAN_CHUNK_OBSERVATIONS, count)
+        part = _project(x, layout.observations(start, stop), True)[1]
+        assert part is not None
+        whole = whole or [np.empty((count, *block.shape[1:])) for block in part]
+        for target, block in zip(whole, part, strict=True):
             target[start:stop] = block
     return whole[0], whole[1], whole[2]
 
