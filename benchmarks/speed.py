@@ -8,8 +8,9 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
 1. The paper's camera (1024x1024, f = 1000, skew 0.2), the default world, 8 groups (24 frames)
    rendered in memory: ``calib.selfcal.sequence.calibrate_sequence`` against OpenCV's
    checkerboard pipeline (findChessboardCorners + cornerSubPix + calibrateCamera) on 24
-   rendered views of an 11x8-corner board with the same camera and noise (its time the median
-   of 5 runs); time per frame, ratio. Target: within 10x.
+   rendered views of an 11x8-corner board with the same camera and noise (the
+   self-calibration's time the median of 3 runs, OpenCV's of 5); time per frame, ratio.
+   Target: within 10x.
 2. The same calibration of 32 groups (96 frames) against 8 (24). Target: under 4x the time.
 3. ``rig acquire --dry-run``'s work (open the rig, acquire an 8-group plan on the fake rig,
    homed beforehand) against the physical bound: the simulated stage's own time for every move
@@ -78,13 +79,17 @@ print(len(found_points), K[0, 0])
 PEAK_RSS_PROCESS = "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
 
 
-def selfcal_seconds(groups: int, seed: int = 0) -> float:
+def selfcal_seconds(groups: int, seed: int = 0, runs: int = 1) -> float:
+    """The calibration of ``groups`` rendered groups (rendering not timed), median of ``runs``."""
     world = default_world(seed)
     world.camera, world.photometry = CAMERA, PHOTOMETRY
     frames = render_sequence(world, random_translation_groups(groups, seed=np.random.default_rng(seed)))
-    start = time.perf_counter()
-    calibrate_sequence(frames, with_distortion=True)
-    return time.perf_counter() - start
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        calibrate_sequence(frames, with_distortion=True)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
 
 
 def board_views(views: int, seed: int = 0) -> list[np.ndarray]:
@@ -199,9 +204,11 @@ def main() -> int:
     _, docs = _common.start(parser)
     print(f"versions: {_common.versions()}; one BLAS thread, OpenCV on one thread in this process; seed 0")
     cv2.setNumThreads(1)
-    selfcal_24 = selfcal_seconds(8)
+    # Both sides of the in-memory ratio are medians (of 3 and of 5: OpenCV's takes a tenth of
+    # a second), so that one slow run on a shared machine does not decide the verdict.
+    selfcal_24 = selfcal_seconds(8, runs=3)
     boards = board_views(24)
-    board_24 = statistics.median(checkerboard_seconds(boards) for _ in range(5))  # a tenth of a second: the median of 5
+    board_24 = statistics.median(checkerboard_seconds(boards) for _ in range(5))
     selfcal_96 = selfcal_seconds(32)
     with tempfile.TemporaryDirectory() as temporary:
         folder = Path(temporary)
