@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from calib.camera import ideal_coordinates
-from calib.selfcal.refine import RefinedSolution, transfer_ideal
+from calib.selfcal.refine import RefinedSolution, transfer_ideal, transfer_points
 
 MAP_PITCH_PX = 4
 STRIP_ROWS = 128  # a multiple of MAP_PITCH_PX
@@ -43,8 +43,7 @@ class MotionModel:
 
     def transfer(self, group_index: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
         """(N, 2) where base pixels of the group appear after the move, exactly (no grid)."""
-        ideal = ideal_coordinates(np.asarray(base_pixels, float), self.solution.K, self.solution.distortion)
-        return transfer_ideal(self.solution, group_index, ideal, move_mm)
+        return transfer_points(self.solution, group_index, np.asarray(base_pixels, float), move_mm)
 
     def warp_back(self, moved_gray: np.ndarray, group_index: int, move_mm: np.ndarray) -> np.ndarray:
         """The moved frame resampled onto the base frame's pixels: where the model is right, it
