@@ -115,11 +115,8 @@ class BlockSystem:
         gradient_planes = np.zeros((s.group_count, 3))
         gradient_points = np.zeros((s.point_count, 2))
         for group, (start, stop) in enumerate(ranges):
-            g = global_block[start:stop] / norms_global
-            p = plane_block[start:stop] / norms_plane[group]
-            q = point_block[start:stop] / norms_point[s.point[start:stop]][:, None, :]
+            own, q = self._scaled_group(blocks, group)
             r = residuals[2 * start : 2 * stop].reshape(-1, 2, 1)
-            own = np.concatenate([g, p], axis=2)  # (n_group, 2, Gc + 3)
             rows = own.reshape(-1, gc + 3)
             normal = rows.T @ rows
             planes = slice(gc + 3 * group, gc + 3 * group + 3)
@@ -131,10 +128,22 @@ class BlockSystem:
             points = slice(*s.point_ranges[group])
             self.cross[points] = s.by_point_in_group(group, q_t @ own)
             self.point_blocks[points] = s.by_point_in_group(group, q_t @ q)
-            gradient_global += (g * r).sum(axis=(0, 1))
-            gradient_planes[group] = (p * r).sum(axis=(0, 1))
+            gradient_own = (own * r).sum(axis=(0, 1))
+            gradient_global += gradient_own[:gc]
+            gradient_planes[group] = gradient_own[gc:]
             gradient_points[points] = s.by_point_in_group(group, (q * r).sum(axis=1))
         self.gradient = np.concatenate([gradient_global, gradient_planes.ravel(), gradient_points.ravel()])
+
+    def _scaled_group(self, blocks: tuple[np.ndarray, np.ndarray, np.ndarray], group: int) -> tuple[np.ndarray, np.ndarray]:
+        """One group's observations' globals-and-plane rows (n_group, 2, Gc + 3) and point rows
+        (n_group, 2, 2), their columns scaled to unit norm."""
+        global_block, plane_block, point_block = blocks
+        start, stop = self.structure.observation_ranges[group]
+        gc = self.global_count
+        planes = self.column_norms[gc + 3 * group : gc + 3 * group + 3]
+        own = np.concatenate([global_block[start:stop] / self.column_norms[:gc], plane_block[start:stop] / planes], axis=2)
+        point_norms = self.column_norms[self.point_start :].reshape(-1, 2)
+        return own, point_block[start:stop] / point_norms[self.structure.point[start:stop]][:, None, :]
 
     def factor_with(self, damping: float) -> None:
         s, gc = self.structure, self.global_count
@@ -196,17 +205,12 @@ class BlockSystem:
         is the sum of (own - q B^-1 C)^T D over the observations (own the observation's
         globals-and-plane rows, q its point's), a group at a time, so neither J^T D (dense,
         160 MB for the error budget of 96 frames) nor a sparse Jacobian is formed."""
-        global_block, plane_block, point_block = blocks
         s, gc = self.structure, self.global_count
-        norms_global = self.column_norms[:gc]
-        norms_plane = self.column_norms[gc : self.point_start].reshape(-1, 3)
-        norms_point = self.column_norms[self.point_start :].reshape(-1, 2)
         k = derivatives.shape[2]
         right = np.zeros((self.point_start, block_count, k))
         for group, (start, stop) in enumerate(s.observation_ranges):
-            points = s.point[start:stop]
-            own = np.concatenate([global_block[start:stop] / norms_global, plane_block[start:stop] / norms_plane[group]], axis=2)
-            net = own - (point_block[start:stop] / norms_point[points][:, None, :]) @ self.eliminating[points]
+            own, q = self._scaled_group(blocks, group)
+            net = own - q @ self.eliminating[s.point[start:stop]]
             contribution = net.transpose(0, 2, 1) @ derivatives[start:stop]  # (n_group, Gc + 3, k)
             blocks_seen = column_block[start:stop]
             planes = slice(gc + 3 * group, gc + 3 * group + 3)
