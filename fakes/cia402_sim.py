@@ -64,6 +64,7 @@ class _Axis:
     def on_read(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable) -> int | None:
         with self.simulator.lock:
             self.advance(time.monotonic())
+            self.simulator.notify()
             if self.delay_s:
                 time.sleep(self.delay_s)
             if index == 0x6041:
@@ -86,6 +87,7 @@ class _Axis:
                 time.sleep(self.delay_s)
             now = time.monotonic()
             self.advance(now)
+            self.simulator.notify()
             if index == 0x6040:
                 self.on_controlword(int(value), now)
             elif index == 0x6060:
@@ -207,7 +209,8 @@ class _Axis:
 class Cia402Simulator:
     """Drives with ``node_ids`` on the virtual CAN ``channel``; ``instant`` makes motion take
     no time; ``heartbeat_ms`` starts each node's heartbeat producer; ``listener`` is called
-    every 2 ms with the positions (counts, in node order), e.g. a ``WorldLink``."""
+    every 2 ms and on every object access with the positions (counts, in node order), e.g. a
+    ``WorldLink``."""
 
     def __init__(
         self,
@@ -245,8 +248,15 @@ class Cia402Simulator:
                 now = time.monotonic()
                 for axis in self.axes.values():
                     axis.advance(now)
-                if self.listener is not None:
-                    self.listener(np.array([axis.current(now) for axis in self.axes.values()]))
+                self.notify()
+
+    def notify(self) -> None:
+        """Tell the listener where the axes are now. Called on every object access too, not
+        only by the 2 ms ticker: a driver that read "target reached" must find the world
+        there (the world lagged the read-back by up to a tick, 5.5 um once in CI)."""
+        if self.listener is not None:
+            now = time.monotonic()
+            self.listener(np.array([axis.current(now) for axis in self.axes.values()]))
 
     def inject(self, node_id: int, fault: str, **options: float) -> None:
         """'fault_mid_move' (code, at), 'limit_hit' (at), 'homing_fail', 'slow_replies'
