@@ -33,7 +33,8 @@ from rig.records import (
     require_no_unnamed_images,
 )
 from rig.remedies import failure_reason
-from rig.report import build_report, save_wand_observations
+from rig.report import build_report
+from rig.report.wand import save_wand_observations
 from rig.session import RESUMABLE, Interrupted, session_logger, signals_raise_interrupted
 from rig.storage import leftover_temporaries, write_png_atomic
 

@@ -9,17 +9,8 @@ from pathlib import Path
 from rig.records import SessionDirectory
 from rig.report.page import REPORT_FILE
 from rig.report.selfcal import RESIDUALS_FILE, build_selfcal_report, save_residuals, weak_region
-from rig.report.wand import WAND_OBSERVATIONS_FILE, build_wand_report, save_wand_observations
 
-__all__ = [
-    "REPORT_FILE",
-    "RESIDUALS_FILE",
-    "WAND_OBSERVATIONS_FILE",
-    "build_report",
-    "save_residuals",
-    "save_wand_observations",
-    "weak_region",
-]
+__all__ = ["REPORT_FILE", "RESIDUALS_FILE", "build_report", "save_residuals", "weak_region"]
 
 
 def build_report(root: str | Path) -> Path:
@@ -27,5 +18,9 @@ def build_report(root: str | Path) -> Path:
     session = SessionDirectory(root)
     record = session.read()
     if record.kind == "wand":
+        # Imported here: the wand's calibration module is a tenth of a second that a
+        # self-calibration's report does not need.
+        from rig.report.wand import build_wand_report
+
         return build_wand_report(session)
     return build_selfcal_report(session, record)

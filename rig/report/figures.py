@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Sequence
+from typing import Any
 
 import matplotlib
 
@@ -15,11 +16,17 @@ from matplotlib.figure import Figure
 
 from calib.compare import CONSISTENT_SIGMAS, Comparison
 
+# The figures are laid out by hand, in inches: matplotlib's automatic layouts (bbox_inches
+# "tight", constrained layout) draw or measure every artist once more, which was a third of
+# the report's time.
+IMAGE_PANEL_IN = 4.6
+COLORBAR_IN = 0.18
+
 
 def png(figure: Figure) -> bytes:
     buffer = io.BytesIO()
     try:
-        figure.savefig(buffer, format="png", bbox_inches="tight", dpi=90)
+        figure.savefig(buffer, format="png", dpi=90)
     finally:
         plt.close(figure)
     return buffer.getvalue()
@@ -42,42 +49,79 @@ def scale_title(kind: str, scale: float, typical: float, image_size: tuple[int, 
     return f"{kind}, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)"
 
 
-def draw_residuals(
-    axes: plt.Axes, observed: np.ndarray, residual: np.ndarray, scale: float, image_size: tuple[int, int], width: float
-) -> float:
-    """Residual vectors at their observed pixels, ``scale`` times their length; returns their RMS."""
-    axes.quiver(
-        observed[:, 0],
-        observed[:, 1],
-        scale * residual[:, 0],
-        -scale * residual[:, 1],
-        angles="xy",
-        scale_units="xy",
-        scale=1.0,
-        width=width,
-        color="tab:red",
-    )
-    image_axes(axes, image_size)
+def residual_lines(observed: np.ndarray, residual: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of every residual vector as a segment from its observed pixel, ``scale`` times
+    its length, the segments separated by NaN so that one line draws them all: a quiver makes
+    a polygon object per arrow, which took a second for a 24-frame session's 19,000 (their
+    heads were not legible at that size anyway)."""
+    segments = np.full((len(observed), 3, 2), np.nan)
+    segments[:, 0] = observed
+    segments[:, 1] = observed + scale * residual
+    return segments[..., 0].ravel(), segments[..., 1].ravel()
+
+
+def rms_length(residual: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))) if len(residual) else float("nan")
+
+
+def draw_residuals(
+    axes: plt.Axes, observed: np.ndarray, residual: np.ndarray, scale: float, image_size: tuple[int, int], linewidth_pt: float
+) -> float:
+    """Residual vectors from a dot at their observed pixels, ``scale`` times their length;
+    returns their RMS."""
+    axes.plot(*residual_lines(observed, residual, scale), color="tab:red", linewidth=linewidth_pt)
+    axes.plot(observed[:, 0], observed[:, 1], linestyle="none", marker=".", markersize=1.5 * linewidth_pt, color="tab:red")
+    image_axes(axes, image_size)
+    return rms_length(residual)
 
 
 def residual_vectors(
     names: Sequence[str], frame_of: np.ndarray, observed: np.ndarray, residual: np.ndarray, image_size: tuple[int, int]
 ) -> tuple[bytes, float]:
-    """One panel per frame with its residual vectors, all drawn at one scale (returned)."""
+    """One panel per frame with its residual vectors, all drawn at one scale (returned).
+
+    The panels are tiled in one axes rather than drawn in an axes each: matplotlib spent
+    about 10 ms setting up each of a 24-frame session's axes."""
     scale, typical = residual_scale(residual, image_size)
+    width, height = image_size
     columns = min(6, len(names))
     rows = int(np.ceil(len(names) / columns))
-    figure, grid = plt.subplots(rows, columns, figsize=(2.2 * columns, 2.2 * rows * image_size[1] / image_size[0] + 0.6), squeeze=False)
-    for index, axes in enumerate(grid.ravel()):
-        axes.set_xticks([])
-        axes.set_yticks([])
-        if index >= len(names):
-            axes.axis("off")
-            continue
+    gap, title_room = 0.06 * width, 0.14 * height
+    pitch = np.array([width + gap, height + title_room])
+    mosaic = (columns * pitch[0], rows * pitch[1])
+    figure_width_in, title_in = 2.3 * columns, 0.45
+    axes_height_in = figure_width_in * mosaic[1] / mosaic[0]
+    figure = plt.figure(figsize=(figure_width_in, axes_height_in + title_in))
+    axes = figure.add_axes((0.0, 0.0, 1.0, axes_height_in / (axes_height_in + title_in)))
+    vectors_x, vectors_y, tails, outline = [], [], [], []
+    corners = np.array([[0, 0], [width, 0], [width, height], [0, height], [0, 0], [np.nan, np.nan]], float)
+    for index, name in enumerate(names):
+        row, column = divmod(index, columns)
+        offset = np.array([column * pitch[0] + gap / 2, row * pitch[1] + title_room])
         chosen = frame_of == index
-        rms = draw_residuals(axes, observed[chosen], residual[chosen], scale, image_size, width=0.004)
-        axes.set_title(f"{names[index]}: {rms:.3f} px", fontsize=7)
+        x, y = residual_lines(observed[chosen] + offset, residual[chosen], scale)
+        vectors_x.append(x)
+        vectors_y.append(y)
+        tails.append(observed[chosen] + offset)
+        outline.append(corners + offset)
+        axes.text(
+            offset[0] + width / 2,
+            offset[1] - 0.03 * height,
+            f"{name}: {rms_length(residual[chosen]):.3f} px",
+            ha="center",
+            va="bottom",
+            fontsize=7,
+        )
+    axes.plot(np.concatenate(vectors_x), np.concatenate(vectors_y), color="tab:red", linewidth=0.6, antialiased=False)
+    dots = np.concatenate(tails)
+    axes.plot(dots[:, 0], dots[:, 1], linestyle="none", marker=".", markersize=0.75, color="tab:red")
+    frames = np.concatenate(outline)
+    axes.plot(frames[:, 0], frames[:, 1], color="black", linewidth=0.6)
+    margin = 0.01 * height  # keeps the outline's outer edges inside the axes
+    axes.set_xlim(-margin, mosaic[0] + margin)
+    axes.set_ylim(mosaic[1] + margin, -margin)
+    axes.set_aspect("equal")
+    axes.axis("off")
     figure.suptitle(scale_title("residual vectors", scale, typical, image_size), fontsize=9)
     return png(figure), scale
 
@@ -86,29 +130,46 @@ def residual_histogram(residual: np.ndarray) -> bytes:
     magnitude = np.linalg.norm(residual, axis=1)
     rms = float(np.sqrt(np.mean(magnitude**2)))
     figure, axes = plt.subplots(figsize=(6, 3))
-    axes.hist(magnitude, bins=60, color="tab:blue")
+    figure.subplots_adjust(left=0.13, right=0.97, bottom=0.17, top=0.96)
+    axes.hist(magnitude, bins=60, color="tab:blue", histtype="stepfilled")
     axes.axvline(rms, color="tab:red", label=f"RMS {rms:.4f} px")
     axes.set_xlabel("|residual| (px)")
     axes.set_ylabel("observations")
-    axes.legend()
+    axes.legend(loc="upper right")
     return png(figure)
 
 
+def image_figure(image_size: tuple[int, int]) -> tuple[Figure, plt.Axes, plt.Axes]:
+    """(figure, image axes of the image's aspect, colorbar axes beside it)."""
+    left_in, bottom_in, top_in, right_in = 0.7, 0.45, 0.4, 1.35
+    width_in = IMAGE_PANEL_IN
+    height_in = IMAGE_PANEL_IN * image_size[1] / image_size[0]
+    figure_size = (left_in + width_in + right_in, bottom_in + height_in + top_in)
+    figure = plt.figure(figsize=figure_size)
+
+    def box(left: float, width: float) -> tuple[float, float, float, float]:
+        return (left / figure_size[0], bottom_in / figure_size[1], width / figure_size[0], height_in / figure_size[1])
+
+    axes = figure.add_axes(box(left_in, width_in))
+    colorbar_axes = figure.add_axes(box(left_in + width_in + 0.15, COLORBAR_IN))
+    return figure, axes, colorbar_axes
+
+
 def coverage(observed: np.ndarray, image_size: tuple[int, int]) -> bytes:
-    figure, axes = plt.subplots(figsize=(6, 6 * image_size[1] / image_size[0] + 0.5))
+    figure, axes, colorbar_axes = image_figure(image_size)
     counts = axes.hexbin(
         observed[:, 0], observed[:, 1], gridsize=30, extent=(0, image_size[0] - 1, 0, image_size[1] - 1), mincnt=1, cmap="Greens"
     )
-    figure.colorbar(counts, ax=axes, label="observations")
+    figure.colorbar(counts, cax=colorbar_axes, label="observations")
     image_axes(axes, image_size)
     axes.set_title("where the features were", fontsize=10)
     return png(figure)
 
 
 def uncertainty_map(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, int]) -> bytes:
-    figure, axes = plt.subplots(figsize=(6, 6 * image_size[1] / image_size[0] + 0.5))
+    figure, axes, colorbar_axes = image_figure(image_size)
     image = axes.pcolormesh(grid[..., 0], grid[..., 1], sigma, shading="gouraud", cmap="magma")
-    figure.colorbar(image, ax=axes, label="projection 1-sigma (px)")
+    figure.colorbar(image, cax=colorbar_axes, label="projection 1-sigma (px)")
     lines = axes.contour(grid[..., 0], grid[..., 1], sigma, levels=5, colors="white", linewidths=0.7)
     axes.clabel(lines, fmt="%.3f", fontsize=7)
     image_axes(axes, image_size)
@@ -118,11 +179,13 @@ def uncertainty_map(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, 
 
 def motion_plan(bases_mm: np.ndarray, moves_mm: Sequence[np.ndarray], axes_names: Sequence[str], observability: float | None) -> bytes:
     figure = plt.figure(figsize=(6, 5))
-    axes = figure.add_subplot(projection="3d")
-    for number, (base, moves) in enumerate(zip(bases_mm, moves_mm, strict=True), start=1):
-        axes.scatter(*base, color="black", s=8)
-        for move in moves:
-            axes.quiver(*base, *move, color=f"C{number % 10}", arrow_length_ratio=0.1)
+    axes: Any = figure.add_axes((0.02, 0.03, 0.9, 0.88), projection="3d")  # mplot3d ships no type information
+    axes.scatter(*np.asarray(bases_mm, float).T, color="black", s=8)
+    tails = np.concatenate([np.repeat(np.atleast_2d(base), len(moves), axis=0) for base, moves in zip(bases_mm, moves_mm, strict=True)])
+    colours = [f"C{number % 10}" for number, moves in enumerate(moves_mm, start=1) for _ in moves]
+    # A 3-D quiver draws the shafts, then every arrow's left head line, then every right one.
+    axes.quiver(*tails.T, *np.concatenate(moves_mm).T, colors=colours * 3, arrow_length_ratio=0.1)
+    for number, base in enumerate(bases_mm, start=1):
         axes.text(*base, str(number), fontsize=7)
     labels = [*axes_names, "", ""][:3]
     axes.set_xlabel(f"{labels[0]} (mm)")
@@ -138,7 +201,7 @@ def projection_difference(comparison: Comparison, title: str) -> bytes:
     reaches CONSISTENT_SIGMAS of what their uncertainties allow."""
     grid = comparison.grid
     u, v = grid[..., 0], grid[..., 1]
-    figure, axes = plt.subplots(figsize=(8, 8 * (v.max() + 1) / (u.max() + 1) + 1.2), dpi=100)
+    figure, axes = plt.subplots(figsize=(8, 8 * (v.max() + 1) / (u.max() + 1) + 1.2), dpi=100, layout="constrained")
     image = axes.pcolormesh(u, v, comparison.difference_px, shading="gouraud", cmap="viridis")
     figure.colorbar(image, ax=axes, label="projection difference (px)")
     if np.any(comparison.allowed_px > 0):

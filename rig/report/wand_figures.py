@@ -43,7 +43,7 @@ def reprojection_per_camera(residual: np.ndarray, camera: np.ndarray, observed: 
     for index, side in enumerate(SIDES):
         chosen = camera == index
         vectors, histogram = grid[0, index], grid[1, index]
-        rms = draw_residuals(vectors, observed[chosen], residual[chosen], scale, image_size, width=0.002)
+        rms = draw_residuals(vectors, observed[chosen], residual[chosen], scale, image_size, linewidth_pt=0.7)
         vectors.set_title(f"{side} camera: {int(chosen.sum())} markers, RMS {rms:.3f} px", fontsize=9)
         histogram.hist(magnitude[chosen], bins=40, color="tab:blue")
         histogram.axvline(rms, color="tab:red", label=f"RMS {rms:.4f} px")
