@@ -20,16 +20,25 @@ import numpy as np
 
 from calib.camera import PARAMETER_NAMES
 from calib.errors import CalibrationError, DegenerateMotionError
+from calib.geometry.homography import transfer
 from calib.geometry.normalization import normalizing_transform
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.motion_map import MotionModel
 from calib.selfcal.pipeline import TranslationCalibration
+from calib.selfcal.prediction import MovePredictor, ReferenceGroup
 from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, implied_rotation, refine
 from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, thumbnail, thumbnail_similarity
 
 MIN_TRACKS = 30
+# Groups matched by SIFT before the rest are tracked from predicted coarse maps
+# (``calib.selfcal.prediction``): two, so that their four or more moves span the stage's
+# directions and both cores are busy while they are tracked.
+REFERENCE_GROUPS = 2
+# A frame tracked from a predicted coarse map keeps its tracks when at least this share of
+# the base corners that land inside it were tracked; otherwise it is matched by SIFT.
+PREDICTED_TRACKED_SHARE = 0.7
 # s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
 # of its base at all. Measured on rendered frames: a pure translation gives 1e-5 without
 # distortion but 0.09 with k1 = -0.08 (the homography absorbs the lens), a 0.5 degree turn
@@ -131,7 +140,10 @@ def non_translation(H: np.ndarray, image_size: tuple[int, int]) -> float:
     return float(singular_values[1] / singular_values[0])
 
 
-def _groups(frames: Sequence[CapturedFrame]) -> dict[int, tuple[CapturedFrame, list[CapturedFrame], np.ndarray]]:
+_Group = tuple[CapturedFrame, list[CapturedFrame], np.ndarray]  # base, moved frames, moves (mm)
+
+
+def _groups(frames: Sequence[CapturedFrame]) -> dict[int, _Group]:
     """(base, moves, moves from the base in mm) per group, validated before any tracking."""
     names = [f.name for f in frames]
     if len(set(names)) != len(names):
@@ -194,9 +206,22 @@ def calibrate_sequence(
     messages: list[str] = []
     ordered = sorted(groups.items())
     with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
-        tracked = pool.map(
-            lambda item: _track_group(item[1][0], item[1][1], item[1][2], reports, image_size, max_tracks_per_group), ordered
-        )
+
+        def track_all(items: list[tuple[int, _Group]], predictor: MovePredictor | None) -> list[_GroupTracks | None]:
+            return list(
+                pool.map(
+                    lambda item: _track_group(item[1][0], item[1][1], item[1][2], reports, image_size, max_tracks_per_group, predictor),
+                    items,
+                )
+            )
+
+        # The first groups are matched by SIFT; the rest are tracked from the coarse maps
+        # their stage moves predict, when those groups show a plane under pure translation.
+        # Always the same groups, so the result does not depend on the scheduling.
+        first = track_all(ordered[:REFERENCE_GROUPS], None)
+        references = [t.reference() for t in first if t is not None]
+        predictor = MovePredictor.from_groups(references, image_size) if len(references) == REFERENCE_GROUPS else None
+        tracked = first + track_all(ordered[REFERENCE_GROUPS:], predictor)
         for number, ((group, (base, _, _)), tracks) in enumerate(zip(ordered, tracked, strict=True)):
             progress("tracking features", number + 1, len(groups))
             if tracks is None:
@@ -282,6 +307,7 @@ class _GroupTracks:
     the features the second tracking pass needs."""
 
     base_name: str
+    base_mm: np.ndarray
     base_features: tracking.FrameFeatures
     base_points: np.ndarray
     names: list[str]
@@ -293,6 +319,7 @@ class _GroupTracks:
     def subset(self, keep: list[int]) -> _GroupTracks:
         return _GroupTracks(
             self.base_name,
+            self.base_mm,
             self.base_features,
             self.base_points,
             [self.names[i] for i in keep],
@@ -301,6 +328,9 @@ class _GroupTracks:
             [self.homographies[i] for i in keep],
             [self.moved_features[i] for i in keep],
         )
+
+    def reference(self) -> ReferenceGroup:
+        return ReferenceGroup(self.base_mm, self.moves_mm, self.homographies)
 
     def retrack(self, model: MotionModel, group_index: int, step: float = 1.0) -> None:
         """Replace the tracks by ones measured through the refined model of each move."""
@@ -385,12 +415,14 @@ def _track_group(
     reports: dict[str, FrameReport],
     image_size: tuple[int, int],
     max_tracks: int,
+    predictor: MovePredictor | None = None,
 ) -> _GroupTracks | None:
     """Track the base frame's corners into each usable moved frame, rejecting by name."""
     if not reports[base.name].used:
         for move in moves:
             _reject(reports[move.name], f"its group's base frame {base.name} was rejected")
         return None
+    base_mm = np.asarray(base.stage_position_mm, float)
     base_features = tracking.describe(functools.partial(_pixels, base))
     corners = tracking.base_corners(base_features, max_corners=max_tracks)
     kept = []
@@ -400,7 +432,9 @@ def _track_group(
             continue
         try:
             move_features = tracking.describe(functools.partial(_pixels, move))
-            tracked = tracking.track(base_features, move_features, corners)
+            tracked = _predicted_tracks(predictor, base_features, move_features, corners, base_mm, moves_mm[index], image_size)
+            if tracked is None:
+                tracked = tracking.track(base_features, move_features, corners)
         except CalibrationError as error:
             _reject(report, f"not matched to base frame {base.name}: {error}")
             continue
@@ -421,6 +455,7 @@ def _track_group(
         return None
     return _GroupTracks(
         base.name,
+        base_mm,
         base_features,
         corners,
         [moves[i].name for i, _, _ in kept],
@@ -429,6 +464,31 @@ def _track_group(
         [t.homography for _, t, _ in kept],
         [f for _, _, f in kept],
     )
+
+
+def _predicted_tracks(
+    predictor: MovePredictor | None,
+    base: tracking.FrameFeatures,
+    moved: tracking.FrameFeatures,
+    corners: np.ndarray,
+    base_mm: np.ndarray,
+    move_mm: np.ndarray,
+    image_size: tuple[int, int],
+) -> tracking.FrameTracks | None:
+    """The tracks from the coarse map the stage move predicts, or None (SIFT is then used)
+    when there is no prediction or its tracks keep under PREDICTED_TRACKED_SHARE of the
+    corners that land inside the moved frame: a coarse map off by more than Lucas-Kanade
+    reaches loses most of them."""
+    coarse = predictor.homography(base_mm, move_mm) if predictor is not None else None
+    if coarse is None:
+        return None
+    try:
+        tracked = tracking.track(base, moved, corners, coarse=coarse)
+    except CalibrationError:
+        return None
+    landed = transfer(tracked.homography, corners)
+    inside = np.sum(np.all((landed >= 0) & (landed <= np.array(image_size) - 1), axis=1))
+    return tracked if tracked.tracked >= max(MIN_TRACKS, PREDICTED_TRACKED_SHARE * inside) else None
 
 
 @dataclass(frozen=True)

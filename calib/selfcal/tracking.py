@@ -5,7 +5,8 @@ of (120, -80, 150) mm, transfer error against the true homography):
 
 1. SIFT on copies shrunk to about 160 px (500 features), Lowe's ratio test, one-to-one
    matches and a MAGSAC homography: a coarse map, good to a pixel or two, which is all the
-   second stage needs. (SIFT at full resolution is 0.2 px RMS with a 0.25 px offset, because
+   second stage needs. (After the first groups the map is usually predicted from the stage
+   move instead, ``calib.selfcal.prediction``, and SIFT runs only where that fails.) (SIFT at full resolution is 0.2 px RMS with a 0.25 px offset, because
    OpenCV doubles the image for its first octave and halves keypoint coordinates without the
    half-pixel shift; it is also 0.4 s a frame. The copy's size trades time against margin:
    over 48 moved frames of the image benchmark's two cameras, the fewest coarse inliers were
@@ -72,35 +73,38 @@ PixelSource = Callable[[], np.ndarray]
 
 @dataclass(frozen=True)
 class FrameFeatures:
-    """What one frame contributes: a way to read its pixels again, its coarse SIFT features
-    and the scale of the copy they were found on. The pixels are not held: a session's frames
-    are read again when a tracking pass needs them (``rig.calibration``), so the decoded
-    frames a calibration holds do not grow with their number."""
+    """What one frame contributes: a way to read its pixels again and, when a coarse map is
+    matched rather than predicted (``calib.selfcal.prediction``), its SIFT features, found on
+    first use. The pixels are not held: a session's frames are read again when a tracking
+    pass needs them (``rig.calibration``), so the decoded frames a calibration holds do not
+    grow with their number."""
 
     pixels: PixelSource
-    sift_points: np.ndarray
-    sift_descriptors: np.ndarray
-    coarse_scale: float
+    max_features: int = 500
 
     @property
     def gray(self) -> np.ndarray:
         return to_gray8(self.pixels())
 
+    @functools.cached_property
+    def sift(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(points in full-resolution pixels, descriptors, scale of the copy they came from)."""
+        gray = self.gray
+        scale = min(1.0, COARSE_SIDE_PX / max(gray.shape))
+        small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        keypoints, descriptors = cv2.SIFT.create(nfeatures=self.max_features).detectAndCompute(small, None)
+        if descriptors is None:
+            return np.empty((0, 2)), np.empty((0, 128), np.float32), scale
+        points = np.array([k.pt for k in keypoints], dtype=np.float64)
+        # Pixel centres: small x_s = (x + 0.5) s - 0.5 for INTER_AREA shrinking.
+        return (points + 0.5) / scale - 0.5, descriptors, scale
+
 
 def describe(image: np.ndarray | PixelSource, max_features: int = 500) -> FrameFeatures:
-    """SIFT keypoints (in full-resolution pixel coordinates) of a shrunk copy of the frame;
-    ``image`` is the frame's pixels or a callable that reads them."""
+    """A frame's features (SIFT on a shrunk copy, up to ``max_features``, found when first
+    needed); ``image`` is the frame's pixels or a callable that reads them."""
     pixels: PixelSource = image if callable(image) else functools.partial(_same, image)
-    gray = to_gray8(pixels())
-    scale = min(1.0, COARSE_SIDE_PX / max(gray.shape))
-    small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    keypoints, descriptors = cv2.SIFT.create(nfeatures=max_features).detectAndCompute(small, None)
-    if descriptors is None:
-        return FrameFeatures(pixels, np.empty((0, 2)), np.empty((0, 128), np.float32), scale)
-    points = np.array([k.pt for k in keypoints], dtype=np.float64)
-    # Pixel centres: small x_s = (x + 0.5) s - 0.5 for INTER_AREA shrinking.
-    points = (points + 0.5) / scale - 0.5
-    return FrameFeatures(pixels, points, descriptors, scale)
+    return FrameFeatures(pixels, max_features)
 
 
 def _same(image: np.ndarray) -> np.ndarray:
@@ -112,9 +116,10 @@ def coarse_homography(base: FrameFeatures, moved: FrameFeatures) -> tuple[np.nda
 
     Raises CalibrationError when fewer than 4 matches survive.
     """
-    if len(base.sift_points) < 4 or len(moved.sift_points) < 4:
-        raise CalibrationError(f"too few features ({len(base.sift_points)} and {len(moved.sift_points)})")
-    candidates = cv2.BFMatcher(cv2.NORM_L2).knnMatch(base.sift_descriptors, moved.sift_descriptors, k=2)
+    (base_points, base_descriptors, base_scale), (moved_points, moved_descriptors, moved_scale) = base.sift, moved.sift
+    if len(base_points) < 4 or len(moved_points) < 4:
+        raise CalibrationError(f"too few features ({len(base_points)} and {len(moved_points)})")
+    candidates = cv2.BFMatcher(cv2.NORM_L2).knnMatch(base_descriptors, moved_descriptors, k=2)
     best: dict[int, tuple[float, int]] = {}
     for pair in candidates:
         if len(pair) < 2 or pair[0].distance >= RATIO * pair[1].distance:
@@ -126,8 +131,8 @@ def coarse_homography(base: FrameFeatures, moved: FrameFeatures) -> tuple[np.nda
         raise CalibrationError(f"only {len(best)} features match between the frames")
     moved_index = np.array(list(best))
     base_index = np.array([query for _, query in best.values()])
-    pixel_threshold = 1.5 / min(base.coarse_scale, moved.coarse_scale)
-    fit = fit_homography(base.sift_points[base_index], moved.sift_points[moved_index], robust=True, inlier_threshold_px=pixel_threshold)
+    pixel_threshold = 1.5 / min(base_scale, moved_scale)
+    fit = fit_homography(base_points[base_index], moved_points[moved_index], robust=True, inlier_threshold_px=pixel_threshold)
     return fit.H, len(best), fit.inlier_count
 
 
@@ -170,7 +175,8 @@ def _spaced(points: np.ndarray, min_distance_px: float) -> np.ndarray:
 @dataclass(frozen=True)
 class FrameTracks:
     """Where the base corners are in one moved frame (NaN where not tracked), with the
-    homography fitted to them and the statistics a report needs."""
+    homography fitted to them and the statistics a report needs (the SIFT counts are 0 when
+    the coarse map was predicted)."""
 
     moved_points: np.ndarray
     homography: np.ndarray
@@ -180,13 +186,23 @@ class FrameTracks:
     rms_px: float
 
 
-def track(base: FrameFeatures, moved: FrameFeatures, corners: np.ndarray, max_fb_px: float = 0.1, outlier_px: float = 3.0) -> FrameTracks:
-    """Track the base ``corners`` into the moved frame (see the module's two stages)."""
-    H, tentative, coarse_inliers = coarse_homography(base, moved)
+def track(
+    base: FrameFeatures,
+    moved: FrameFeatures,
+    corners: np.ndarray,
+    max_fb_px: float = 0.1,
+    outlier_px: float = 3.0,
+    coarse: np.ndarray | None = None,
+) -> FrameTracks:
+    """Track the base ``corners`` into the moved frame (see the module's two stages), from
+    the ``coarse`` homography when one is given instead of the SIFT one."""
+    H, tentative, coarse_inliers = (coarse, 0, 0) if coarse is not None else coarse_homography(base, moved)
     base_gray, moved_gray = base.gray, moved.gray
     height, width = base_gray.shape
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    for levels in TRACK_PYRAMID_LEVELS:
+    # A predicted coarse map is as good as the SIFT one after its first pass (measured: within
+    # 0.2 px of the final homography, against 2.5 px), so that pass is not repeated.
+    for levels in TRACK_PYRAMID_LEVELS if coarse is None else TRACK_PYRAMID_LEVELS[1:]:
         warped = cv2.warpPerspective(moved_gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         forward, status, _ = cv2.calcOpticalFlowPyrLK(
             base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA

@@ -1,0 +1,123 @@
+"""Coarse homographies of stage moves predicted from one tracked group, in place of SIFT.
+
+A camera that only translates sees a plane move by the homography (pixels, base to moved)
+H = I - (M t) c^T, where t is the stage move, M = K R takes stage moves to image
+directions and c = K^-T n / d is the plane as the base sees it (normal n, distance d). M and
+c are known only up to reciprocal scales, which the product never sees. One group with three
+independent moves gives both; another group's base, D away from the first in stage
+coordinates, sees the plane at d - n^T R D, so its c is c / (1 - c^T M D). Every later
+group's moves then have a coarse map from the stage positions alone, as good as the SIFT one
+(a pixel or two) without a feature detected: SIFT had been a third of the tracking time.
+
+The prediction ignores lens distortion, as the SIFT homography does, and assumes that the
+groups see the same plane; ``tracking.track`` checks the tracks it gives and
+``calib.selfcal.sequence`` falls back to SIFT for a frame whose tracks fail the check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.geometry.homography import transfer
+
+# The reference groups' own homographies must be reproduced this well (px, at the image's
+# corners and centre) by the fitted M and c, or the scene is not one plane seen under pure
+# translation and nothing is predicted.
+MAX_FIT_ERROR_PX = 2.0
+# A move or base offset is predicted only when it lies in the span of the reference groups'
+# moves (a stage whose first groups moved in a plane says nothing of the third direction):
+# at most this share of its length outside it.
+MAX_OUTSIDE_SPAN = 0.05
+
+
+@dataclass(frozen=True)
+class ReferenceGroup:
+    """A tracked group: base position, moves from it (mm) and base -> moved homographies."""
+
+    base_mm: np.ndarray
+    moves_mm: np.ndarray
+    homographies: list[np.ndarray]
+
+
+@dataclass(frozen=True)
+class MovePredictor:
+    """Homographies of any base position and move, from tracked reference groups."""
+
+    directions: np.ndarray  # M (3, 3): image direction per mm of stage move
+    plane: np.ndarray  # c (3,) of the first reference group's base
+    base_mm: np.ndarray  # that base's position
+    span: np.ndarray  # (3, 3) projector onto the stage directions the references moved in
+
+    @classmethod
+    def from_groups(cls, groups: list[ReferenceGroup], image_size: tuple[int, int]) -> MovePredictor | None:
+        """The predictor fitted to the groups (the first one's plane is the reference), or
+        None when they are not one plane under pure translation.
+
+        Each group gives its plane's direction and M t per move up to a scale of its own
+        (the length of its c); the first group's scale is 1, and M with the other groups'
+        scales solves M t - s_g u = 0 linearly, u the measured M t / s_g."""
+        rows: list[np.ndarray] = []
+        right: list[float] = []
+        planes: list[np.ndarray] = []
+        scales = len(groups) - 1
+        for index, group in enumerate(groups):
+            found = [_homology(H) for H in group.homographies]
+            differences = [d for d in found if d is not None]
+            if len(differences) < len(found):
+                return None
+            # Each difference H - I is -(M t) c^T: they share the row direction c.
+            _, _, basis = np.linalg.svd(np.vstack(differences))
+            plane = basis[0] if index == 0 else basis[0] * np.sign(basis[0] @ planes[0])
+            planes.append(plane)
+            for move, difference in zip(np.asarray(group.moves_mm, float), differences, strict=True):
+                measured = -difference @ plane  # M t, times the group's own scale
+                for axis in range(3):
+                    row = np.zeros(9 + scales)
+                    row[3 * axis : 3 * axis + 3] = move
+                    if index == 0:
+                        right.append(measured[axis])
+                    else:
+                        row[9 + index - 1] = -measured[axis]
+                        right.append(0.0)
+                    rows.append(row)
+        moves = np.vstack([np.asarray(g.moves_mm, float) for g in groups])
+        _, singular, move_basis = np.linalg.svd(moves / np.linalg.norm(moves, axis=1)[:, None])
+        kept = move_basis[singular > MAX_OUTSIDE_SPAN * singular[0]]
+        solution = np.linalg.lstsq(np.array(rows), np.array(right), rcond=None)[0]
+        predictor = cls(solution[:9].reshape(3, 3) @ kept.T @ kept, planes[0], np.asarray(groups[0].base_mm, float), kept.T @ kept)
+        width, height = image_size
+        probes = np.array([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1], [(width - 1) / 2, (height - 1) / 2]])
+        for group in groups:
+            for move, H in zip(np.asarray(group.moves_mm, float), group.homographies, strict=True):
+                predicted = predictor.homography(group.base_mm, move)
+                if predicted is None:
+                    return None
+                error = np.linalg.norm(transfer(predicted, probes) - transfer(H, probes), axis=1)
+                if not np.all(error < MAX_FIT_ERROR_PX):
+                    return None
+        return predictor
+
+    def homography(self, base_mm: np.ndarray, move_mm: np.ndarray) -> np.ndarray | None:
+        """The base -> moved homography of ``move_mm`` from a base at ``base_mm``, or None when
+        the move or the base's offset leaves the directions the reference groups moved in."""
+        offset = np.asarray(base_mm, float) - self.base_mm
+        move = np.asarray(move_mm, float)
+        for vector in (offset, move):
+            if np.linalg.norm(vector - self.span @ vector) > MAX_OUTSIDE_SPAN * max(float(np.linalg.norm(vector)), 1e-9):
+                return None
+        plane = self.plane / (1.0 - self.plane @ self.directions @ offset)
+        return np.eye(3) - np.outer(self.directions @ move, plane)
+
+
+def _homology(H: np.ndarray) -> np.ndarray | None:
+    """H / lambda - I for the scale lambda that gives H the form I + a b^T (its repeated
+    eigenvalue), or None when no two of its eigenvalues are close enough to be that pair."""
+    eigenvalues = np.linalg.eigvals(H)
+    pairs = [(abs(eigenvalues[i] - eigenvalues[j]), i, j) for i in range(3) for j in range(i + 1, 3)]
+    gap, i, j = min(pairs)
+    repeated = (eigenvalues[i] + eigenvalues[j]) / 2
+    if abs(repeated.imag) > 1e-3 * abs(repeated) or gap > 0.05 * abs(repeated):
+        return None
+    return H / repeated.real - np.eye(3)
