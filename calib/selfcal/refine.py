@@ -40,6 +40,11 @@ from calib.selfcal.schur import BlockStructure, BlockSystem, levenberg_marquardt
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 _SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
 _GLOBAL_INTRINSIC = len(PARAMETER_NAMES)
+# The solver stops after a step that moved the unknowns by under this share of their 1-sigma
+# (``schur.levenberg_marquardt``): three evaluations instead of four, the estimates within
+# 0.0012 sigma and the 1-sigma the same (measured over ten paper-camera and six
+# realistic-camera renders).
+CONVERGED_STEP_SIGMAS = 0.1
 
 
 class TranslationGroup(Protocol):
@@ -461,7 +466,13 @@ def refine(
 
     seed_residuals = _residuals(x0, layout)
     structure = BlockStructure(layout.group, layout.point, len(observations), int(layout.point_offsets[-1]))
-    result = levenberg_marquardt(lambda x_free: _residuals(full(x_free), layout), jacobian_blocks, x0[free], structure)
+    result = levenberg_marquardt(
+        lambda x_free: _residuals(full(x_free), layout),
+        jacobian_blocks,
+        x0[free],
+        structure,
+        converged_step_sigmas=CONVERGED_STEP_SIGMAS,
+    )
     K, distortion, R, _, planes, _ = _unpack(full(result.x), layout)
     names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
     dof = max(len(result.residuals) - len(result.x), 1)

@@ -230,6 +230,10 @@ class Solution:
     evaluations: int
 
 
+# Damping (of unit-scaled columns) below which a step is taken as Gauss-Newton's own.
+UNDAMPED = 1e-4
+
+
 def levenberg_marquardt(
     residuals: Callable[[np.ndarray], np.ndarray],
     jacobian_blocks: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
@@ -237,12 +241,19 @@ def levenberg_marquardt(
     structure: BlockStructure,
     tolerance: float = 1e-10,
     max_iterations: int = 100,
+    converged_step_sigmas: float | None = None,
 ) -> Solution:
     """Minimise |residuals(x)|^2 by Levenberg-Marquardt with Marquardt's scaling (unit
     column norms) and Nielsen's damping update, every step solved exactly by the Schur
     complement. ``jacobian_blocks`` gives the Jacobian as ``BlockSystem`` takes it. Stops
     when a step changes the cost by less than ``tolerance`` of it or moves the scaled
-    unknowns by less than ``tolerance`` of their size."""
+    unknowns by less than ``tolerance`` of their size.
+
+    With ``converged_step_sigmas`` it also stops after a nearly undamped step that moved
+    every combination of the unknowns by less than that many of its 1-sigma: its cost
+    decrease, in units of the residual variance, is that length squared, and Gauss-Newton
+    leaves an error of the order of the last step's square (measured on the self-calibration:
+    steps of 0.04 then 0.0002 sigma). The step that would only confirm it is not taken."""
     x = np.asarray(x0, float).copy()
     r = residuals(x)
     cost = float(r @ r)
@@ -264,6 +275,9 @@ def levenberg_marquardt(
         small_step = np.linalg.norm(step_scaled) <= tolerance * (np.linalg.norm(x * system.column_norms) + tolerance)
         if gain > 0:
             converged = cost - cost_new <= tolerance * cost or small_step
+            if converged_step_sigmas is not None and damping <= UNDAMPED:
+                residual_variance = cost_new / max(len(r_new) - len(x), 1)
+                converged |= cost - cost_new <= converged_step_sigmas**2 * residual_variance
             x, r, cost = x_new, r_new, cost_new
             damping *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
             growth = 2.0

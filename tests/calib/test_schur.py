@@ -32,6 +32,22 @@ def test_schur_levenberg_marquardt_reaches_the_minimum_scipy_finds():
     np.testing.assert_allclose(ours.x[:5], reference.x[:5], rtol=0, atol=1e-6)
 
 
+def test_stopping_on_a_step_small_in_sigmas_saves_evaluations_and_not_accuracy():
+    layout, x0, structure = _problem()
+
+    def solve(**options):
+        return levenberg_marquardt(
+            lambda x: refine_module._residuals(x, layout), lambda x: refine_module._jacobian_blocks(x, layout), x0, structure, **options
+        )
+
+    tight, early = solve(), solve(converged_step_sigmas=0.1)
+    assert early.evaluations < tight.evaluations
+    early.system.factor_with(0.0)
+    dof = len(early.residuals) - len(early.x)
+    sigma = np.sqrt(np.diag(early.system.covariance(float(early.residuals @ early.residuals) / dof, 5)))
+    assert np.all(np.abs(early.x[:5] - tight.x[:5]) < 0.01 * sigma)
+
+
 def test_the_block_system_solves_the_damped_normal_equations_and_inverts_the_full_ones():
     layout, x0, structure = _problem(seed=4, with_distortion=False)
     jacobian = refine_module._jacobian(x0, layout)
