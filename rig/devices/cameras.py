@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field
 
-from drivers.opencv_camera import OpenCVCamera
-from fakes.camera import FakeCamera
-from fakes.world import World
 from rig.devices.kinds import CameraKind
 from rig.devices.models import StrictModel
+
+# The drivers and simulators are imported where a device is opened: reading a session's
+# records needs only the configs, and the drivers were a fifth of a second.
+if TYPE_CHECKING:
+    from drivers.opencv_camera import OpenCVCamera
+    from fakes.camera import FakeCamera
+    from fakes.world import World
 
 
 class FakeCameraConfig(StrictModel):
@@ -32,6 +36,8 @@ class OpenCVCameraConfig(StrictModel):
 
 
 def open_fake(config: FakeCameraConfig, world: World | None) -> FakeCamera:
+    from fakes.camera import FakeCamera
+
     if world is None:
         raise ValueError("the fake camera needs the simulated world")
     return FakeCamera(
@@ -40,6 +46,8 @@ def open_fake(config: FakeCameraConfig, world: World | None) -> FakeCamera:
 
 
 def open_opencv(config: OpenCVCameraConfig, world: World | None) -> OpenCVCamera:
+    from drivers.opencv_camera import OpenCVCamera
+
     # A file or an image sequence holds no stale frames: flushing would skip recorded ones.
     live = isinstance(config.source, int) or str(config.source).startswith("/dev/")
     return OpenCVCamera(config.source, config.width_px, config.height_px, config.exposure, flush_frames=config.flush_frames if live else 0)

@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import contextlib
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
 
-from drivers.stage.cia402 import Cia402Axis, Cia402Stage
-from fakes.cia402_sim import Cia402Simulator
-from fakes.world import World
-from fakes.world_link import WorldLink
 from rig.devices.kinds import StageKind
 from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon, existing_file
+
+# The drivers and simulators are imported where a device is opened: reading a session's
+# records needs only the configs, and the drivers were a fifth of a second.
+if TYPE_CHECKING:
+    from drivers.stage.cia402 import Cia402Stage
+    from fakes.cia402_sim import Cia402Simulator
+    from fakes.world import World
 
 
 class Cia402AxisConfig(AxisConfig):
@@ -36,6 +39,8 @@ CIA402_POLL_INTERVAL_S = 0.0
 
 
 def _connect(config: Cia402StageConfig, bus: dict[str, Any]) -> Cia402Stage:
+    from drivers.stage.cia402 import Cia402Axis, Cia402Stage
+
     axes = [
         Cia402Axis(a.name, a.node_id, a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2) for a in config.axes
     ]
@@ -50,6 +55,9 @@ def open_cia402(config: Cia402StageConfig) -> Cia402Stage:
 def simulate_cia402(
     config: Cia402StageConfig, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack
 ) -> tuple[Cia402Stage, Cia402Simulator]:
+    from fakes.cia402_sim import Cia402Simulator
+    from fakes.world_link import WorldLink
+
     channel = f"dry-run-{id(world)}"  # a virtual bus of its own for every simulated rig
     units = np.array([a.units_per_mm for a in config.axes])
     simulator = stack.enter_context(

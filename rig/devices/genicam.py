@@ -5,17 +5,21 @@ loopback interface that shows the simulated world."""
 from __future__ import annotations
 
 import contextlib
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field, model_validator
 
-from drivers.genicam import GenicamCamera
-from fakes.genicam_sim import GenicamSimulator
-from fakes.world import World
 from rig.devices.kinds import CameraKind
 from rig.devices.models import StrictModel
 
 SIMULATED_SERIAL = "SIM0001"
+
+# The drivers and simulators are imported where a device is opened: reading a session's
+# records needs only the configs, and the drivers were a fifth of a second.
+if TYPE_CHECKING:
+    from drivers.genicam import GenicamCamera
+    from fakes.genicam_sim import GenicamSimulator
+    from fakes.world import World
 
 
 class GenicamCameraConfig(StrictModel):
@@ -44,6 +48,8 @@ class GenicamCameraConfig(StrictModel):
 
 
 def open_genicam(config: GenicamCameraConfig, world: World | None, serial: str | None = None) -> GenicamCamera:
+    from drivers.genicam import GenicamCamera
+
     return GenicamCamera(
         serial=serial or config.serial,
         user_id=None if serial else config.user_id,
@@ -61,6 +67,8 @@ def open_genicam(config: GenicamCameraConfig, world: World | None, serial: str |
 
 
 def simulate_genicam(config: GenicamCameraConfig, world: World, stack: contextlib.ExitStack) -> tuple[GenicamCamera, GenicamSimulator]:
+    from fakes.genicam_sim import GenicamSimulator
+
     """The configured camera's settings, on a simulated GigE Vision camera (its serial, or
     SIM0001 for a camera named otherwise) that shows ``world``."""
     serial = config.serial or SIMULATED_SERIAL

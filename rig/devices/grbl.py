@@ -6,17 +6,19 @@ import contextlib
 import os
 import re
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field, model_validator
 
-from drivers.stage.base import AxisLimits
-from drivers.stage.grbl import GrblStage
-from fakes.grbl_sim import GrblSimulator
-from fakes.world import World
-from fakes.world_link import WorldLink
 from rig.devices.kinds import StageKind
 from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon, default_axes
+
+# The drivers and simulators are imported where a device is opened: reading a session's
+# records needs only the configs, and the drivers were a fifth of a second.
+if TYPE_CHECKING:
+    from drivers.stage.grbl import GrblStage
+    from fakes.grbl_sim import GrblSimulator
+    from fakes.world import World
 
 
 class _GrblFields(StageCommon):
@@ -64,6 +66,9 @@ def homed_marker(port: str) -> Path:
 
 
 def _connect(config: _GrblFields, port: str, marker: Path | None = None) -> GrblStage:
+    from drivers.stage.base import AxisLimits
+    from drivers.stage.grbl import GrblStage
+
     limits = [AxisLimits(a.name, a.minimum_mm, a.maximum_mm) for a in config.axes]
     default_poll_s = SIMULATOR_POLL_INTERVAL_S if isinstance(config, FakeGrblStageConfig) else GRBL_POLL_INTERVAL_S
     return GrblStage(
@@ -94,6 +99,9 @@ def connect_served_grbl(config: _GrblFields, port: str) -> GrblStage:
 
 
 def serve_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack) -> GrblSimulator:
+    from fakes.grbl_sim import GrblSimulator
+    from fakes.world_link import WorldLink
+
     # The simulator's machine space covers the soft limits with 10 mm to spare on each axis.
     travel = [max(abs(a.minimum_mm), abs(a.maximum_mm)) + 10.0 for a in config.axes] + [300.0] * (3 - len(config.axes))
     rate = fake.stage_speed_mm_s * 60.0

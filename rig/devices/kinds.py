@@ -5,16 +5,18 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from pydantic import BaseModel
 
-from drivers.camera import Camera
-from drivers.stage import Stage
-from fakes.world import World
 from rig.devices.models import FakeRigConfig
 
 ConfigT = TypeVar("ConfigT", bound=BaseModel)
+
+if TYPE_CHECKING:
+    from drivers.camera import Camera
+    from drivers.stage import Stage
+    from fakes.world import World
 
 
 @dataclass(frozen=True)

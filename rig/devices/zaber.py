@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import contextlib
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import Field
 
-from drivers.stage.zaber import ZaberAxis, ZaberStage
-from fakes.world import World
-from fakes.world_link import WorldLink
-from fakes.zaber_sim import ZaberSimulator
 from rig.devices.kinds import StageKind
 from rig.devices.models import AxisConfig, FakeRigConfig, StageCommon
+
+# The drivers and simulators are imported where a device is opened: reading a session's
+# records needs only the configs, and the drivers were a fifth of a second.
+if TYPE_CHECKING:
+    from drivers.stage.zaber import ZaberStage
+    from fakes.world import World
+    from fakes.zaber_sim import ZaberSimulator
 
 
 class ZaberAxisConfig(AxisConfig):
@@ -32,6 +35,8 @@ ZABER_POLL_INTERVAL_S = 0.01
 
 
 def _connect(config: ZaberStageConfig, port: str) -> ZaberStage:
+    from drivers.stage.zaber import ZaberAxis, ZaberStage
+
     axes = [
         ZaberAxis(a.name, a.device, a.axis, 1.0 / a.units_per_mm, a.minimum_mm, a.maximum_mm, a.speed_mm_s, a.acceleration_mm_s2)
         for a in config.axes
@@ -58,6 +63,9 @@ def simulate_zaber(
 
 
 def serve_zaber(config: ZaberStageConfig, fake: FakeRigConfig, world: World, stack: contextlib.ExitStack) -> ZaberSimulator:
+    from fakes.world_link import WorldLink
+    from fakes.zaber_sim import ZaberSimulator
+
     axes = config.axes
     units = np.array([a.units_per_mm for a in axes])
     simulator = stack.enter_context(
