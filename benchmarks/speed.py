@@ -10,7 +10,10 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
    checkerboard pipeline (findChessboardCorners + cornerSubPix + calibrateCamera) on 24
    rendered views of an 11x8-corner board with the same camera and noise (the
    self-calibration's time the median of 3 runs, OpenCV's of 5); time per frame, ratio.
-   Target: within 10x.
+   Target: within 10x. The camera has no distortion, so the moved frames after the first two
+   groups are tracked from coarse maps predicted by their stage moves; the same camera behind
+   a distorting lens (k1 = -0.06), which the prediction does not fit and SIFT matches
+   throughout, is timed beside it, without a target.
 2. The same calibration of 32 groups (96 frames) against 8 (24). Target: under 4x the time.
 3. ``rig acquire --dry-run``'s work (open the rig, acquire an 8-group plan on the fake rig,
    homed beforehand) against the physical bound: the simulated stage's own time for every move
@@ -56,6 +59,9 @@ from rig.plan import plan_selfcal
 from rig.session import acquire, create_session
 
 CAMERA = CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5)
+# The same camera behind a lens whose distortion the coarse-map prediction does not fit, so
+# every frame is matched by SIFT (calib.selfcal.prediction): what a real lens may cost.
+CAMERA_DISTORTING = CAMERA.model_copy(update={"distortion": (-0.06, 0.015, 0.0004, -0.0003, 0.0)})
 CAMERA_2048 = CameraModel(width_px=2048, height_px=2048, fu=2000.0, fv=2000.0, skew=0.4, u0=1023.5, v0=1023.5)
 RIG_COMMAND = [sys.executable, "-c", "from rig.cli import app; app()"]
 CHECKERBOARD_PROCESS = """
@@ -79,17 +85,19 @@ print(len(found_points), K[0, 0])
 PEAK_RSS_PROCESS = "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
 
 
-def selfcal_seconds(groups: int, seed: int = 0, runs: int = 1) -> float:
-    """The calibration of ``groups`` rendered groups (rendering not timed), median of ``runs``."""
+def selfcal_seconds(groups: int, seed: int = 0, runs: int = 1, camera: CameraModel = CAMERA) -> tuple[float, int]:
+    """(the calibration of ``groups`` rendered groups, median of ``runs`` (rendering not
+    timed), how many moved frames were tracked from a predicted coarse map, not SIFT)."""
     world = default_world(seed)
-    world.camera, world.photometry = CAMERA, PHOTOMETRY
+    world.camera, world.photometry = camera, PHOTOMETRY
     frames = render_sequence(world, random_translation_groups(groups, seed=np.random.default_rng(seed)))
     times = []
     for _ in range(runs):
         start = time.perf_counter()
-        calibrate_sequence(frames, with_distortion=True)
+        result = calibrate_sequence(frames, with_distortion=True)
         times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    predicted = sum(1 for frame in result.frames if frame.role == "move" and frame.used and frame.tentative_matches == 0)
+    return statistics.median(times), predicted
 
 
 def board_views(views: int, seed: int = 0) -> list[np.ndarray]:
@@ -206,10 +214,11 @@ def main() -> int:
     cv2.setNumThreads(1)
     # Both sides of the in-memory ratio are medians (of 3 and of 5: OpenCV's takes a tenth of
     # a second), so that one slow run on a shared machine does not decide the verdict.
-    selfcal_24 = selfcal_seconds(8, runs=3)
+    selfcal_24, predicted_24 = selfcal_seconds(8, runs=3)
+    distorting_24, predicted_distorting = selfcal_seconds(8, runs=3, camera=CAMERA_DISTORTING)
     boards = board_views(24)
     board_24 = statistics.median(checkerboard_seconds(boards) for _ in range(5))
-    selfcal_96 = selfcal_seconds(32)
+    selfcal_96, _ = selfcal_seconds(32)
     with tempfile.TemporaryDirectory() as temporary:
         folder = Path(temporary)
         acquisition_s, bound_s, session_1024 = acquisition(fake_rig(folder, None), folder, 8)
@@ -230,6 +239,9 @@ def main() -> int:
     }
     rows = [
         ("self-calibration, 24 x 1024^2, per frame (s)", f"{selfcal_24 / 24:.3f}", ""),
+        ("  moved frames tracked from a predicted coarse map, of 16", f"{predicted_24}", ""),
+        ("the same behind a lens the prediction does not fit, per frame (s)", f"{distorting_24 / 24:.3f}", ""),
+        ("  moved frames tracked from a predicted coarse map, of 16", f"{predicted_distorting}", ""),
         ("checkerboard pipeline, 24 x 1024^2, per frame (s)", f"{board_24 / 24:.4f}", ""),
         ("self-calibration / checkerboard, in memory", f"{ratios['memory']:.1f}x", "10x"),
         ("self-calibration, 96 frames / 24 frames", f"{ratios['growth']:.2f}x", "4x"),

@@ -206,28 +206,28 @@ def calibrate_sequence(
     messages: list[str] = []
     ordered = sorted(groups.items())
     with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
+        tracked: list[_GroupTracks | None] = []
 
-        def track_all(items: list[tuple[int, _Group]], predictor: MovePredictor | None) -> list[_GroupTracks | None]:
-            return list(
-                pool.map(
-                    lambda item: _track_group(item[1][0], item[1][1], item[1][2], reports, image_size, max_tracks_per_group, predictor),
-                    items,
-                )
-            )
+        def track_all(items: list[tuple[int, _Group]], predictor: MovePredictor | None) -> None:
+            for tracks in pool.map(
+                lambda item: _track_group(item[1][0], item[1][1], item[1][2], reports, image_size, max_tracks_per_group, predictor),
+                items,
+            ):
+                tracked.append(tracks)
+                progress("tracking features", len(tracked), len(groups))
 
         # The first groups are matched by SIFT; the rest are tracked from the coarse maps
         # their stage moves predict, when those groups show a plane under pure translation.
         # Always the same groups, so the result does not depend on the scheduling.
-        first = track_all(ordered[:REFERENCE_GROUPS], None)
-        references = [t.reference() for t in first if t is not None]
+        track_all(ordered[:REFERENCE_GROUPS], None)
+        references = [t.reference() for t in tracked if t is not None]
         predictor = MovePredictor.from_groups(references, image_size) if len(references) == REFERENCE_GROUPS else None
-        tracked = first + track_all(ordered[REFERENCE_GROUPS:], predictor)
-        for number, ((group, (base, _, _)), tracks) in enumerate(zip(ordered, tracked, strict=True)):
-            progress("tracking features", number + 1, len(groups))
-            if tracks is None:
-                messages.append(f"group {group} dropped: {reports[base.name].reason or 'none of its moved frames is usable'}")
-            else:
-                accepted[group] = tracks
+        track_all(ordered[REFERENCE_GROUPS:], predictor)
+    for (group, (base, _, _)), tracks in zip(ordered, tracked, strict=True):
+        if tracks is None:
+            messages.append(f"group {group} dropped: {reports[base.name].reason or 'none of its moved frames is usable'}")
+        else:
+            accepted[group] = tracks
     while True:
         for group in list(accepted):
             usable = [i for i, name in enumerate(accepted[group].names) if reports[name].used]

@@ -46,7 +46,7 @@ def residual_scale(residual: np.ndarray, image_size: tuple[int, int]) -> tuple[f
 
 
 def scale_title(kind: str, scale: float, typical: float, image_size: tuple[int, int]) -> str:
-    return f"{kind}, drawn {scale:.0f}x (an arrow of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)"
+    return f"{kind}, drawn {scale:.0f}x (a vector of {0.04 * image_size[0]:.0f} px is {typical:.3f} px)"
 
 
 def residual_lines(observed: np.ndarray, residual: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
