@@ -38,6 +38,8 @@ MIN_TRACKS = 30
 REFERENCE_GROUPS = 2
 # A frame tracked from a predicted coarse map keeps its tracks when at least this share of
 # the base corners that land inside it were tracked; otherwise it is matched by SIFT.
+# Measured over ten paper-camera renders: 0.95-0.99 of them from a predicted map (120
+# frames), 0.95-0.98 from a SIFT one (40 frames).
 PREDICTED_TRACKED_SHARE = 0.7
 # s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
 # of its base at all. Measured on rendered frames: a pure translation gives 1e-5 without
