@@ -58,12 +58,14 @@ class MovePredictor:
         Each group gives its plane's direction and M t per move up to a scale of its own
         (the length of its c); the first group's scale is 1, and M with the other groups'
         scales solves M t - s_g u = 0 linearly, u the measured M t / s_g."""
+        if not groups:
+            return None
         rows: list[np.ndarray] = []
         right: list[float] = []
         planes: list[np.ndarray] = []
         scales = len(groups) - 1
         for index, group in enumerate(groups):
-            found = [_homology(H) for H in group.homographies]
+            found = [_rank_one_part(H) for H in group.homographies]
             differences = [d for d in found if d is not None]
             if len(differences) < len(found):
                 return None
@@ -85,8 +87,9 @@ class MovePredictor:
         moves = np.vstack([np.asarray(g.moves_mm, float) for g in groups])
         _, singular, move_basis = np.linalg.svd(moves / np.linalg.norm(moves, axis=1)[:, None])
         kept = move_basis[singular > MAX_OUTSIDE_SPAN * singular[0]]
+        span = kept.T @ kept
         solution = np.linalg.lstsq(np.array(rows), np.array(right), rcond=None)[0]
-        predictor = cls(solution[:9].reshape(3, 3) @ kept.T @ kept, planes[0], np.asarray(groups[0].base_mm, float), kept.T @ kept)
+        predictor = cls(solution[:9].reshape(3, 3) @ span, planes[0], np.asarray(groups[0].base_mm, float), span)
         width, height = image_size
         probes = np.array([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1], [(width - 1) / 2, (height - 1) / 2]])
         for group in groups:
@@ -111,9 +114,9 @@ class MovePredictor:
         return np.eye(3) - np.outer(self.directions @ move, plane)
 
 
-def _homology(H: np.ndarray) -> np.ndarray | None:
-    """H / lambda - I for the scale lambda that gives H the form I + a b^T (its repeated
-    eigenvalue), or None when no two of its eigenvalues are close enough to be that pair."""
+def _rank_one_part(H: np.ndarray) -> np.ndarray | None:
+    """a b^T of H written as lambda (I + a b^T), a planar homology, lambda its repeated
+    eigenvalue; None when no two of its eigenvalues are close enough to be that pair."""
     eigenvalues = np.linalg.eigvals(H)
     pairs = [(abs(eigenvalues[i] - eigenvalues[j]), i, j) for i in range(3) for j in range(i + 1, 3)]
     gap, i, j = min(pairs)
