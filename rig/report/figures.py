@@ -21,12 +21,15 @@ from calib.compare import CONSISTENT_SIGMAS, Comparison
 # the report's time.
 IMAGE_PANEL_IN = 4.6
 COLORBAR_IN = 0.18
+# zlib level of the PNGs: 3 rather than Pillow's 6 took a 24-frame report from 0.55 to 0.43 s
+# for 11% larger files (643 -> 713 KiB).
+PNG_COMPRESS_LEVEL = 3
 
 
 def png(figure: Figure) -> bytes:
     buffer = io.BytesIO()
     try:
-        figure.savefig(buffer, format="png", dpi=90)
+        figure.savefig(buffer, format="png", dpi=90, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     finally:
         plt.close(figure)
     return buffer.getvalue()
