@@ -5,10 +5,11 @@ of (120, -80, 150) mm, transfer error against the true homography):
 
 1. SIFT on copies shrunk to about 160 px (500 features), Lowe's ratio test, one-to-one
    matches and a MAGSAC homography: a coarse map, good to a pixel or two, which is all the
-   second stage needs. (After the first groups the map is usually predicted from the stage
-   move instead, ``calib.selfcal.prediction``, and SIFT runs only where that fails.) (SIFT at full resolution is 0.2 px RMS with a 0.25 px offset, because
-   OpenCV doubles the image for its first octave and halves keypoint coordinates without the
-   half-pixel shift; it is also 0.4 s a frame. The copy's size trades time against margin:
+   second stage needs. After the first groups the map is usually predicted from the stage
+   move instead (``calib.selfcal.prediction``), and SIFT runs only where that fails. (SIFT
+   at full resolution is 0.2 px RMS with a 0.25 px offset, because OpenCV doubles the image
+   for its first octave and halves keypoint coordinates without the half-pixel shift; it is
+   also 0.4 s a frame. The copy's size trades time against margin:
    over 48 moved frames of the image benchmark's two cameras, the fewest coarse inliers were
    175 at 240 px, 128 at 160 px and 68 at 120 px, for 27, 16 and 8 ms a frame; the refined
    estimates were the same at all three, and on a 480 px copy with 1500 features they agreed
@@ -18,7 +19,8 @@ of (120, -80, 150) mm, transfer error against the true homography):
    the bias a coarse warp leaves; from the coarse map, two passes left the linear
    estimate's median errors up to 4x those of three, fv 0.038 against 0.009 px over ten seeds
    of the paper camera; the levels are ``TRACK_PYRAMID_LEVELS``): 0.03 px RMS, no
-   measurable bias.
+   measurable bias. From a predicted map, within 0.2 px of the final homography, the first
+   pass is left out.
 
 Tracks keep every base corner with at least one good match: LK converged both ways
 (forward-backward disagreement under ``max_fb_px``) and the final homography (MAGSAC,
