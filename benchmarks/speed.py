@@ -10,10 +10,11 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
    checkerboard pipeline (findChessboardCorners + cornerSubPix + calibrateCamera) on 24
    rendered views of an 11x8-corner board with the same camera and noise (the
    self-calibration's time the median of 3 runs, OpenCV's of 5); time per frame, ratio.
-   Target: within 10x. The camera has no distortion, so the moved frames after the first two
-   groups are tracked from coarse maps predicted by their stage moves; the same camera behind
-   a distorting lens (k1 = -0.06), which the prediction does not fit and SIFT matches
-   throughout, is timed beside it, without a target.
+   Target: within 10x. The moved frames after the first two groups are tracked from coarse
+   maps predicted by their stage moves; the camera has no distortion, so those maps are
+   exact and a tracking pass is left out. The same camera behind a distorting lens
+   (k1 = -0.06), whose predicted maps are pixels off and save only SIFT, is timed beside it,
+   without a target.
 2. The same calibration of 32 groups (96 frames) against 8 (24). Target: under 4x the time.
 3. ``rig acquire --dry-run``'s work (open the rig, acquire an 8-group plan on the fake rig,
    homed beforehand) against the physical bound: the simulated stage's own time for every move
@@ -59,8 +60,9 @@ from rig.plan import plan_selfcal
 from rig.session import acquire, create_session
 
 CAMERA = CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5)
-# The same camera behind a lens whose distortion the coarse-map prediction does not fit, so
-# every frame is matched by SIFT (calib.selfcal.prediction): what a real lens may cost.
+# The same camera behind a distorting lens: the predicted coarse maps of its later frames are
+# pixels off where the lens bends the image, so they are searched from a deeper pyramid
+# level and only SIFT is saved (calib.selfcal.sequence): what a real lens may cost.
 CAMERA_DISTORTING = CAMERA.model_copy(update={"distortion": (-0.06, 0.015, 0.0004, -0.0003, 0.0)})
 CAMERA_2048 = CameraModel(width_px=2048, height_px=2048, fu=2000.0, fv=2000.0, skew=0.4, u0=1023.5, v0=1023.5)
 RIG_COMMAND = [sys.executable, "-c", "from rig.cli import app; app()"]
@@ -240,7 +242,7 @@ def main() -> int:
     rows = [
         ("self-calibration, 24 x 1024^2, per frame (s)", f"{selfcal_24 / 24:.3f}", ""),
         ("  moved frames tracked from a predicted coarse map, of 16", f"{predicted_24}", ""),
-        ("the same behind a lens the prediction does not fit, per frame (s)", f"{distorting_24 / 24:.3f}", ""),
+        ("the same behind a distorting lens (k1 = -0.06), per frame (s)", f"{distorting_24 / 24:.3f}", ""),
         ("  moved frames tracked from a predicted coarse map, of 16", f"{predicted_distorting}", ""),
         ("checkerboard pipeline, 24 x 1024^2, per frame (s)", f"{board_24 / 24:.4f}", ""),
         ("self-calibration / checkerboard, in memory", f"{ratios['memory']:.1f}x", "10x"),

@@ -19,13 +19,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from calib.geometry.homography import transfer
 
-# The reference groups' own homographies must be reproduced this well (px, at the image's
-# corners and centre) by the fitted M and c, or the scene is not one plane seen under pure
-# translation and nothing is predicted.
-MAX_FIT_ERROR_PX = 2.0
+# The reference groups' own homographies must be reproduced this well (px, the largest
+# difference on a 5 x 5 grid over the image) by the fitted M and c, or nothing is predicted:
+# the scene is not one plane seen under pure translation, or the lens bends the image too far
+# from any homography (measured: the paper camera 0.1 px; the image benchmark's realistic
+# camera, k1 = -0.06 at f = 1400 px over 1920 x 1200, 9-18 px, its other groups' frames
+# 5-34 px off).
+MAX_FIT_ERROR_PX = 20.0
+# At most this relative gap between the two eigenvalues of a homography that a homology has
+# equal (a distorting lens's fitted homographies: up to 0.06).
+MAX_EIGENVALUE_GAP = 0.1
 # A move or base offset is predicted only when it lies in the span of the reference groups'
 # moves (a stage whose first groups moved in a plane says nothing of the third direction):
 # at most this share of its length outside it.
@@ -49,6 +56,7 @@ class MovePredictor:
     plane: np.ndarray  # c (3,) of the first reference group's base
     base_mm: np.ndarray  # that base's position
     span: np.ndarray  # (3, 3) projector onto the stage directions the references moved in
+    fit_error_px: float  # how far its maps of the reference frames were from their homographies
 
     @classmethod
     def from_groups(cls, groups: list[ReferenceGroup], image_size: tuple[int, int]) -> MovePredictor | None:
@@ -89,18 +97,33 @@ class MovePredictor:
         kept = move_basis[singular > MAX_OUTSIDE_SPAN * singular[0]]
         span = kept.T @ kept
         solution = np.linalg.lstsq(np.array(rows), np.array(right), rcond=None)[0]
-        predictor = cls(solution[:9].reshape(3, 3) @ span, planes[0], np.asarray(groups[0].base_mm, float), span)
+        base_mm = np.asarray(groups[0].base_mm, float)
         width, height = image_size
-        probes = np.array([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1], [(width - 1) / 2, (height - 1) / 2]])
-        for group in groups:
-            for move, H in zip(np.asarray(group.moves_mm, float), group.homographies, strict=True):
-                predicted = predictor.homography(group.base_mm, move)
-                if predicted is None:
-                    return None
-                error = np.linalg.norm(transfer(predicted, probes) - transfer(H, probes), axis=1)
-                if not np.all(error < MAX_FIT_ERROR_PX):
-                    return None
-        return predictor
+        grid = np.linspace(0.0, 1.0, 5)
+        probes = np.array([[u * (width - 1), v * (height - 1)] for u in grid for v in grid])
+        frames = [
+            (g.base_mm, move, transfer(H, probes))
+            for g in groups
+            for move, H in zip(np.asarray(g.moves_mm, float), g.homographies, strict=True)
+        ]
+
+        def predicted(parameters: np.ndarray) -> MovePredictor:
+            return cls(parameters[:9].reshape(3, 3) @ span, parameters[9:], base_mm, span, 0.0)
+
+        def misfit(parameters: np.ndarray) -> np.ndarray:
+            model = predicted(parameters)
+            return np.concatenate([(transfer(model._homography(base, move), probes) - seen).ravel() for base, move, seen in frames])
+
+        # The linear solution fits the homographies' algebra; the pixels they map are fitted
+        # next, which spreads a lens's bending over the image (the realistic benchmark camera:
+        # 60-170 px off before, 9-18 px after).
+        start = np.concatenate([solution[:9], planes[0]])
+        fitted = least_squares(misfit, start, method="lm", x_scale="jac").x
+        error = float(np.max(np.linalg.norm(misfit(fitted).reshape(-1, 2), axis=1)))
+        if not np.isfinite(error) or error > MAX_FIT_ERROR_PX:
+            return None
+        model = predicted(fitted)
+        return cls(model.directions, model.plane, base_mm, span, error)
 
     def homography(self, base_mm: np.ndarray, move_mm: np.ndarray) -> np.ndarray | None:
         """The base -> moved homography of ``move_mm`` from a base at ``base_mm``, or None when
@@ -110,8 +133,11 @@ class MovePredictor:
         for vector in (offset, move):
             if np.linalg.norm(vector - self.span @ vector) > MAX_OUTSIDE_SPAN * max(float(np.linalg.norm(vector)), 1e-9):
                 return None
-        plane = self.plane / (1.0 - self.plane @ self.directions @ offset)
-        return np.eye(3) - np.outer(self.directions @ move, plane)
+        return self._homography(base_mm, move)
+
+    def _homography(self, base_mm: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
+        plane = self.plane / (1.0 - self.plane @ self.directions @ (np.asarray(base_mm, float) - self.base_mm))
+        return np.eye(3) - np.outer(self.directions @ np.asarray(move_mm, float), plane)
 
 
 def _rank_one_part(H: np.ndarray) -> np.ndarray | None:
@@ -121,6 +147,6 @@ def _rank_one_part(H: np.ndarray) -> np.ndarray | None:
     pairs = [(abs(eigenvalues[i] - eigenvalues[j]), i, j) for i in range(3) for j in range(i + 1, 3)]
     gap, i, j = min(pairs)
     repeated = (eigenvalues[i] + eigenvalues[j]) / 2
-    if abs(repeated.imag) > 1e-3 * abs(repeated) or gap > 0.05 * abs(repeated):
+    if abs(repeated.imag) > 1e-3 * abs(repeated) or gap > MAX_EIGENVALUE_GAP * abs(repeated):
         return None
     return H / repeated.real - np.eye(3)

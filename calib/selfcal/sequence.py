@@ -41,6 +41,14 @@ REFERENCE_GROUPS = 2
 # Measured over ten paper-camera renders: 0.95-0.99 of them from a predicted map (120
 # frames), 0.95-0.98 from a SIFT one (40 frames).
 PREDICTED_TRACKED_SHARE = 0.7
+# A predictor that fits its reference frames this well (px) maps as well as the SIFT map does
+# after its first Lucas-Kanade pass (an undistorted lens: within 0.2 px of the final
+# homography, against SIFT's 2.5 px), so that pass is left out.
+EXACT_PREDICTION_PX = 1.0
+# Otherwise the first pass searches from this pyramid level (a 21 px window there reaches
+# about 80 px at full resolution): a distorting lens leaves predicted maps up to 34 px off at
+# the image's corners (measured on the image benchmark's realistic camera).
+PREDICTED_FIRST_LEVEL = 3
 # s2 / s1 of H / sigma - I (normalised coordinates) above which a frame is not a translation
 # of its base at all. Measured on rendered frames: a pure translation gives 1e-5 without
 # distortion but 0.09 with k1 = -0.08 (the homography absorbs the lens), a 0.5 degree turn
@@ -482,10 +490,12 @@ def _predicted_tracks(
     corners that land inside the moved frame: a coarse map off by more than Lucas-Kanade
     reaches loses most of them."""
     coarse = predictor.homography(base_mm, move_mm) if predictor is not None else None
-    if coarse is None:
+    if predictor is None or coarse is None:
         return None
+    later = tracking.TRACK_PYRAMID_LEVELS[1:]
+    levels = later if predictor.fit_error_px <= EXACT_PREDICTION_PX else (PREDICTED_FIRST_LEVEL, *later)
     try:
-        tracked = tracking.track(base, moved, corners, coarse=coarse)
+        tracked = tracking.track(base, moved, corners, coarse=coarse, levels=levels)
     except CalibrationError:
         return None
     landed = transfer(tracked.homography, corners)

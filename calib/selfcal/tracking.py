@@ -19,8 +19,9 @@ of (120, -80, 150) mm, transfer error against the true homography):
    the bias a coarse warp leaves; from the coarse map, two passes left the linear
    estimate's median errors up to 4x those of three, fv 0.038 against 0.009 px over ten seeds
    of the paper camera; the levels are ``TRACK_PYRAMID_LEVELS``): 0.03 px RMS, no
-   measurable bias. From a predicted map, within 0.2 px of the final homography, the first
-   pass is left out.
+   measurable bias. From a predicted map the first pass is left out when the map is exact
+   (an undistorted lens: within 0.2 px of the final homography) and searches deeper when a
+   lens bends the image away from it (``calib.selfcal.sequence``).
 
 Tracks keep every base corner with at least one good match: LK converged both ways
 (forward-backward disagreement under ``max_fb_px``) and the final homography (MAGSAC,
@@ -195,22 +196,22 @@ def track(
     max_fb_px: float = 0.1,
     outlier_px: float = 3.0,
     coarse: np.ndarray | None = None,
+    levels: tuple[int, ...] = TRACK_PYRAMID_LEVELS,
 ) -> FrameTracks:
     """Track the base ``corners`` into the moved frame (see the module's two stages), from
-    the ``coarse`` homography when one is given instead of the SIFT one."""
+    the ``coarse`` homography when one is given instead of the SIFT one; ``levels`` are the
+    pyramid levels of the Lucas-Kanade passes."""
     H, tentative, coarse_inliers = (coarse, 0, 0) if coarse is not None else coarse_homography(base, moved)
     base_gray, moved_gray = base.gray, moved.gray
     height, width = base_gray.shape
     start = corners.astype(np.float32).reshape(-1, 1, 2)
-    # A predicted coarse map is as good as the SIFT one after its first pass (measured: within
-    # 0.2 px of the final homography, against 2.5 px), so that pass is not repeated.
-    for levels in TRACK_PYRAMID_LEVELS if coarse is None else TRACK_PYRAMID_LEVELS[1:]:
+    for level in levels:
         warped = cv2.warpPerspective(moved_gray, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         forward, status, _ = cv2.calcOpticalFlowPyrLK(
-            base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
+            base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=level, criteria=LK_CRITERIA
         )
         backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
-            warped, base_gray, forward, None, winSize=LK_WINDOW, maxLevel=levels, criteria=LK_CRITERIA
+            warped, base_gray, forward, None, winSize=LK_WINDOW, maxLevel=level, criteria=LK_CRITERIA
         )
         disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
         good = (status.ravel() == 1) & (back_status.ravel() == 1) & (disagreement < max_fb_px)

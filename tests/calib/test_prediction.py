@@ -82,6 +82,31 @@ def test_later_groups_are_tracked_from_predicted_maps_and_calibrate_as_well(undi
     assert np.all(np.abs(error) < 4 * np.array([result.refined.std[n] for n in ("fu", "fv", "skew", "u0", "v0")]) + 0.02)
 
 
+def test_a_distorting_lens_is_predicted_roughly_and_searched_deeper(monkeypatch):
+    world = default_world(6)
+    world.camera = CameraModel(
+        width_px=800, height_px=500, fu=580.0, fv=580.0, u0=401.0, v0=247.0, distortion=(-0.06, 0.015, 0.0004, -0.0003, 0.0)
+    )
+    frames = render_sequence(world, random_translation_groups(5, seed=6))
+    first_levels = []
+    track = sequence.tracking.track
+
+    def recorded(*args, levels=sequence.tracking.TRACK_PYRAMID_LEVELS, **kwargs):
+        first_levels.append(levels[0])
+        return track(*args, levels=levels, **kwargs)
+
+    monkeypatch.setattr(sequence.tracking, "track", recorded)
+    result = calibrate_sequence(frames, with_distortion=True)
+    predicted = {frame.group for frame in result.frames if frame.role == "move" and frame.tentative_matches == 0}
+    assert predicted == {3, 4, 5} and result.frames_rejected == 0
+    # SIFT maps start one level up; the predicted ones, pixels off where the lens bends the
+    # image, from PREDICTED_FIRST_LEVEL.
+    assert sorted(first_levels) == [1] * 4 + [sequence.PREDICTED_FIRST_LEVEL] * 6
+    truth = np.array([580.0, 580.0, 0.0, 401.0, 247.0])
+    sigma = np.array([result.refined.std[n] for n in ("fu", "fv", "skew", "u0", "v0")])
+    assert np.all(np.abs(result.refined.parameters() - truth) < 4 * sigma + 0.05)
+
+
 def test_a_frame_whose_prediction_is_wrong_is_matched_by_sift_instead(undistorted_sequence):
     # Group 5's stage positions all recorded 400 mm off: its moves are right, so the
     # calibration can use it, but the plane distance its base offset predicts is not.
