@@ -61,42 +61,14 @@ class MovePredictor:
     @classmethod
     def from_groups(cls, groups: list[ReferenceGroup], image_size: tuple[int, int]) -> MovePredictor | None:
         """The predictor fitted to the groups (the first one's plane is the reference), or
-        None when they are not one plane under pure translation.
-
-        Each group gives its plane's direction and M t per move up to a scale of its own
-        (the length of its c); the first group's scale is 1, and M with the other groups'
-        scales solves M t - s_g u = 0 linearly, u the measured M t / s_g."""
-        if not groups:
+        None when they are not one plane under pure translation."""
+        linear = _linear_fit(groups)
+        if linear is None:
             return None
-        rows: list[np.ndarray] = []
-        right: list[float] = []
-        planes: list[np.ndarray] = []
-        scales = len(groups) - 1
-        for index, group in enumerate(groups):
-            found = [_rank_one_part(H) for H in group.homographies]
-            differences = [d for d in found if d is not None]
-            if len(differences) < len(found):
-                return None
-            # Each difference H - I is -(M t) c^T: they share the row direction c.
-            _, _, basis = np.linalg.svd(np.vstack(differences))
-            plane = basis[0] if index == 0 else basis[0] * np.sign(basis[0] @ planes[0])
-            planes.append(plane)
-            for move, difference in zip(np.asarray(group.moves_mm, float), differences, strict=True):
-                measured = -difference @ plane  # M t, times the group's own scale
-                for axis in range(3):
-                    row = np.zeros(9 + scales)
-                    row[3 * axis : 3 * axis + 3] = move
-                    if index == 0:
-                        right.append(measured[axis])
-                    else:
-                        row[9 + index - 1] = -measured[axis]
-                        right.append(0.0)
-                    rows.append(row)
         moves = np.vstack([np.asarray(g.moves_mm, float) for g in groups])
         _, singular, move_basis = np.linalg.svd(moves / np.linalg.norm(moves, axis=1)[:, None])
         kept = move_basis[singular > MAX_OUTSIDE_SPAN * singular[0]]
         span = kept.T @ kept
-        solution = np.linalg.lstsq(np.array(rows), np.array(right), rcond=None)[0]
         base_mm = np.asarray(groups[0].base_mm, float)
         width, height = image_size
         grid = np.linspace(0.0, 1.0, 5)
@@ -107,8 +79,8 @@ class MovePredictor:
             for move, H in zip(np.asarray(g.moves_mm, float), g.homographies, strict=True)
         ]
 
-        def predicted(parameters: np.ndarray) -> MovePredictor:
-            return cls(parameters[:9].reshape(3, 3) @ span, parameters[9:], base_mm, span, 0.0)
+        def predicted(parameters: np.ndarray, error_px: float = 0.0) -> MovePredictor:
+            return cls(parameters[:9].reshape(3, 3) @ span, parameters[9:], base_mm, span, error_px)
 
         def misfit(parameters: np.ndarray) -> np.ndarray:
             model = predicted(parameters)
@@ -117,13 +89,14 @@ class MovePredictor:
         # The linear solution fits the homographies' algebra; the pixels they map are fitted
         # next, which spreads a lens's bending over the image (the realistic benchmark camera:
         # 60-170 px off before, 9-18 px after).
-        start = np.concatenate([solution[:9], planes[0]])
+        start = np.concatenate(linear)
+        if not np.all(np.isfinite(misfit(start))):
+            return None  # a probe mapped to infinity: nothing like the frames seen
         fitted = least_squares(misfit, start, method="lm", x_scale="jac").x
         error = float(np.max(np.linalg.norm(misfit(fitted).reshape(-1, 2), axis=1)))
         if not np.isfinite(error) or error > MAX_FIT_ERROR_PX:
             return None
-        model = predicted(fitted)
-        return cls(model.directions, model.plane, base_mm, span, error)
+        return predicted(fitted, error)
 
     def homography(self, base_mm: np.ndarray, move_mm: np.ndarray) -> np.ndarray | None:
         """The base -> moved homography of ``move_mm`` from a base at ``base_mm``, or None when
@@ -138,6 +111,41 @@ class MovePredictor:
     def _homography(self, base_mm: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
         plane = self.plane / (1.0 - self.plane @ self.directions @ (np.asarray(base_mm, float) - self.base_mm))
         return np.eye(3) - np.outer(self.directions @ np.asarray(move_mm, float), plane)
+
+
+def _linear_fit(groups: list[ReferenceGroup]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(M (9,), c (3,)) solved linearly from the groups' homographies, or None when one of
+    them is not near a homology. Each group gives its plane's direction and M t per move up
+    to a scale of its own (the length of its c); the first group's scale is 1, and M with the
+    other groups' scales s_g solves M t - s_g u = 0, u the measured M t / s_g."""
+    if not groups:
+        return None
+    rows: list[np.ndarray] = []
+    right: list[float] = []
+    planes: list[np.ndarray] = []
+    scales = len(groups) - 1
+    for index, group in enumerate(groups):
+        found = [_rank_one_part(H) for H in group.homographies]
+        differences = [d for d in found if d is not None]
+        if len(differences) < len(found):
+            return None
+        # Each difference H - I is -(M t) c^T: they share the row direction c.
+        _, _, basis = np.linalg.svd(np.vstack(differences))
+        plane = basis[0] if index == 0 else basis[0] * np.sign(basis[0] @ planes[0])
+        planes.append(plane)
+        for move, difference in zip(np.asarray(group.moves_mm, float), differences, strict=True):
+            measured = -difference @ plane  # M t, times the group's own scale
+            for axis in range(3):
+                row = np.zeros(9 + scales)
+                row[3 * axis : 3 * axis + 3] = move
+                if index == 0:
+                    right.append(measured[axis])
+                else:
+                    row[9 + index - 1] = -measured[axis]
+                    right.append(0.0)
+                rows.append(row)
+    solution = np.linalg.lstsq(np.array(rows), np.array(right), rcond=None)[0]
+    return solution[:9], planes[0]
 
 
 def _rank_one_part(H: np.ndarray) -> np.ndarray | None:
