@@ -105,7 +105,7 @@ class FrameReport:
     used: bool = True
     reason: str | None = None
     sharpness: float = 0.0
-    tentative_matches: int = 0
+    tentative_matches: int = 0  # SIFT matches to the base; 0 when the coarse map was predicted
     tracked: int = 0
     homography_rms_px: float = float("nan")
     non_translation: float = float("nan")
