@@ -489,8 +489,10 @@ def _predicted_tracks(
     when there is no prediction or its tracks keep under PREDICTED_TRACKED_SHARE of the
     corners that land inside the moved frame: a coarse map off by more than Lucas-Kanade
     reaches loses most of them."""
-    coarse = predictor.homography(base_mm, move_mm) if predictor is not None else None
-    if predictor is None or coarse is None:
+    if predictor is None:
+        return None
+    coarse = predictor.homography(base_mm, move_mm)
+    if coarse is None:
         return None
     later = tracking.TRACK_PYRAMID_LEVELS[1:]
     levels = later if predictor.fit_error_px <= EXACT_PREDICTION_PX else (PREDICTED_FIRST_LEVEL, *later)
