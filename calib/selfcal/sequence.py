@@ -76,6 +76,11 @@ MAX_ORTHOGONALITY_ERROR_DEG = 0.5
 # within 0.1 sigma of the 4-pass ones.
 RETRACK_CONVERGED_SIGMAS = 0.1
 MAX_RETRACK_PASSES = 5
+# Retracking passes that check every track forward and backward; the later ones measure again,
+# forward only, the tracks the last pass kept. The check rejects corners whose texture
+# Lucas-Kanade cannot follow both ways, which does not change between models that differ by
+# hundredths of a pixel.
+RECHECKED_RETRACK_PASSES = 1
 RETRACK_FIRST_STEP = 0.78
 RETRACK_CONTRACTION = 0.3
 # Groups are tracked on this many threads (OpenCV releases the GIL; each group's tracks
@@ -275,7 +280,8 @@ def calibrate_sequence(
         with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
             step = RETRACK_FIRST_STEP if retrack == 1 else 1.0
             model = MotionModel(refined, image_size)
-            retracked = pool.map(functools.partial(_retrack_group, model, step), enumerate(accepted.values()))
+            recheck = retrack <= RECHECKED_RETRACK_PASSES
+            retracked = pool.map(functools.partial(_retrack_group, model, step, recheck), enumerate(accepted.values()))
             for index, _ in enumerate(retracked):
                 progress(f"tracking through the refined model (pass {retrack})", index + 1, len(accepted))
         progress(f"refining (pass {retrack})", 0, 1)
@@ -342,8 +348,10 @@ class _GroupTracks:
     def reference(self) -> ReferenceGroup:
         return ReferenceGroup(self.base_mm, self.moves_mm, self.homographies)
 
-    def retrack(self, model: MotionModel, group_index: int, step: float = 1.0) -> None:
-        """Replace the tracks by ones measured through the refined model of each move."""
+    def retrack(self, model: MotionModel, group_index: int, step: float = 1.0, recheck: bool = True) -> None:
+        """Replace the tracks by ones measured through the refined model of each move; without
+        ``recheck``, only the tracks kept by the last pass are measured again, forward only
+        (``RECHECKED_RETRACK_PASSES``)."""
         for frame, move in enumerate(self.moves_mm):
             warped = model.warp_back(self.moved_features[frame].gray, group_index, move)
             self.moved_points[frame] = tracking.track_through_map(
@@ -352,6 +360,7 @@ class _GroupTracks:
                 warped,
                 functools.partial(model.transfer, group_index, move_mm=move),
                 step=step,
+                checked=None if recheck else np.all(np.isfinite(self.moved_points[frame]), axis=1),
             )
 
     def observations(self) -> Observations:
@@ -359,9 +368,9 @@ class _GroupTracks:
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
 
 
-def _retrack_group(model: MotionModel, step: float, indexed: tuple[int, _GroupTracks]) -> None:
+def _retrack_group(model: MotionModel, step: float, recheck: bool, indexed: tuple[int, _GroupTracks]) -> None:
     index, tracks = indexed
-    tracks.retrack(model, index, step)
+    tracks.retrack(model, index, step, recheck)
 
 
 def _rejection_summary(reports: dict[str, FrameReport]) -> str:

@@ -234,6 +234,7 @@ def track_through_map(
     max_fb_px: float = 0.1,
     max_residual_px: float = 1.0,
     step: float = 1.0,
+    checked: np.ndarray | None = None,
 ) -> np.ndarray:
     """Re-track base ``corners`` through a dense model of the motion.
 
@@ -242,24 +243,28 @@ def track_through_map(
     pixels to where the model puts them in the moved frame. Where the model is right the
     warped frame looks like the base frame, so Lucas-Kanade only measures the model's small
     residual, without the bias a residual warp leaves. ``step`` is the share of that residual
-    taken (``calib.selfcal.sequence`` takes less than all of it in its first pass). Returns
-    (N, 2) moved pixels, NaN where tracking failed or the residual exceeds
-    ``max_residual_px``.
+    taken (``calib.selfcal.sequence`` takes less than all of it in its first pass).
+    ``checked`` (N,) marks corners that passed the forward-backward check through a model
+    that differs from this one by a small share of a pixel: only those are tracked, forward
+    only, since the check measures the texture around a corner rather than the model (see
+    ``calib.selfcal.sequence``). Returns (N, 2) moved pixels, NaN where tracking failed or the
+    residual exceeds ``max_residual_px``.
     """
     base_gray = base.gray
-    start = corners.astype(np.float32).reshape(-1, 1, 2)
+    chosen = np.arange(len(corners)) if checked is None else np.flatnonzero(checked)
+    start = corners[chosen].astype(np.float32).reshape(-1, 1, 2)
+    moved_points = np.full((len(corners), 2), np.nan)
+    if len(chosen) == 0:
+        return moved_points
     forward, status, _ = cv2.calcOpticalFlowPyrLK(base_gray, warped, start, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA)
-    backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
-        warped, base_gray, forward, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA
-    )
-    residual = (forward - start).reshape(-1, 2)
-    disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
-    good = (
-        (status.ravel() == 1)
-        & (back_status.ravel() == 1)
-        & (disagreement < max_fb_px)
-        & (np.linalg.norm(residual, axis=1) < max_residual_px)
-    )
-    moved_points = predict(corners + step * residual.astype(np.float64))
-    moved_points[~good] = np.nan
+    residual = (forward - start).reshape(-1, 2).astype(np.float64)
+    good = (status.ravel() == 1) & (np.linalg.norm(residual, axis=1) < max_residual_px)
+    if checked is None:
+        backward, back_status, _ = cv2.calcOpticalFlowPyrLK(
+            warped, base_gray, forward, None, winSize=LK_WINDOW, maxLevel=0, criteria=LK_CRITERIA
+        )
+        disagreement = np.linalg.norm((backward - start).reshape(-1, 2), axis=1)
+        good &= (back_status.ravel() == 1) & (disagreement < max_fb_px)
+    kept = chosen[good]
+    moved_points[kept] = predict(corners[kept] + step * residual[good])
     return moved_points

@@ -34,3 +34,21 @@ def test_a_large_frame_is_searched_in_tiles_and_its_corners_stay_spaced_and_spre
 def test_corners_of_neighbouring_tiles_closer_than_the_spacing_keep_the_first():
     points = np.array([[1020.0, 50.0], [1030.0, 52.0], [1030.0, 70.0], [1021.0, 60.0]])
     np.testing.assert_array_equal(tracking._spaced(points, 12.0), points[[0, 2]])
+
+
+def test_retracking_checked_corners_measures_them_forward_only_and_drops_the_rest():
+    image = rendered(640, 480)
+    base = tracking.describe(image)
+    corners = tracking.base_corners(base, max_corners=300)
+    shift = np.array([0.3, -0.2])  # what the model missed: the warped frame is the base moved by it
+    warped = cv2.warpAffine(image, np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]]), (640, 480), flags=cv2.INTER_LINEAR)
+    plus_ten = lambda points: points + 10.0  # noqa: E731 (the model's motion: a plain shift)
+    checked_both_ways = tracking.track_through_map(base, corners, warped, plus_ten)
+    kept = np.all(np.isfinite(checked_both_ways), axis=1)
+    assert kept.mean() > 0.9
+    np.testing.assert_allclose(np.median(checked_both_ways[kept] - corners[kept], axis=0), shift + 10.0, atol=0.02)
+    checked = kept.copy()
+    checked[::2] = False
+    forward_only = tracking.track_through_map(base, corners, warped, plus_ten, checked=checked)
+    np.testing.assert_array_equal(forward_only[checked], checked_both_ways[checked])
+    assert np.isnan(forward_only[~checked]).all()
