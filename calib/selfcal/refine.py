@@ -41,9 +41,9 @@ DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
 _SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
 _GLOBAL_INTRINSIC = len(PARAMETER_NAMES)
 # The solver stops after a step that moved the unknowns by under this share of their 1-sigma
-# (``schur.levenberg_marquardt``): three evaluations instead of four, the estimates within
-# 0.0012 sigma and the 1-sigma the same (measured over ten paper-camera and six
-# realistic-camera renders).
+# (``schur.levenberg_marquardt``): three evaluations instead of four, and two Jacobians, the
+# estimates within 0.0012 sigma and the 1-sigma the same (measured over ten paper-camera and
+# six realistic-camera renders).
 CONVERGED_STEP_SIGMAS = 0.1
 
 

@@ -226,7 +226,10 @@ class BlockSystem:
 class Solution:
     x: np.ndarray
     residuals: np.ndarray
-    system: BlockSystem  # at x, damped by the last damping: refactor with 0 for a covariance
+    # The normal equations of the last Jacobian, damped by the last damping (refactor with 0
+    # for a covariance): at x, or where the converged last step started, which moved the
+    # unknowns too little to change the Jacobian (a Jacobian is not built only to confirm).
+    system: BlockSystem
     evaluations: int
 
 
@@ -279,12 +282,12 @@ def levenberg_marquardt(
                 residual_variance = cost_new / max(len(r_new) - len(x), 1)
                 converged |= cost - cost_new <= converged_step_sigmas**2 * residual_variance
             x, r, cost = x_new, r_new, cost_new
+            if converged:
+                break
             damping *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
             growth = 2.0
             system = BlockSystem(structure, jacobian_blocks(x), r)
             system.factor_with(damping)
-            if converged:
-                break
         else:
             if small_step:
                 break

@@ -48,6 +48,28 @@ def test_stopping_on_a_step_small_in_sigmas_saves_evaluations_and_not_accuracy()
     assert np.all(np.abs(early.x[:5] - tight.x[:5]) < 0.01 * sigma)
 
 
+def test_a_converged_solve_builds_no_jacobian_only_to_confirm_and_its_covariance_is_the_solutions():
+    layout, x0, structure = _problem()
+    jacobians = []
+
+    def jacobian_blocks(x):
+        jacobians.append(x.copy())
+        return refine_module._jacobian_blocks(x, layout)
+
+    result = levenberg_marquardt(lambda x: refine_module._residuals(x, layout), jacobian_blocks, x0, structure, converged_step_sigmas=0.1)
+    assert len(jacobians) < result.evaluations
+    assert not np.array_equal(jacobians[-1], result.x)
+    dof = len(result.residuals) - len(result.x)
+    variance = float(result.residuals @ result.residuals) / dof
+    result.system.factor_with(0.0)
+    at_solution = BlockSystem(structure, refine_module._jacobian_blocks(result.x, layout), result.residuals)
+    at_solution.factor_with(0.0)
+    covariance, expected = result.system.covariance(variance, 9), at_solution.covariance(variance, 9)
+    sigma = np.sqrt(np.diag(expected))
+    np.testing.assert_allclose(np.sqrt(np.diag(covariance)), sigma, rtol=1e-3)
+    np.testing.assert_allclose(covariance / np.outer(sigma, sigma), expected / np.outer(sigma, sigma), atol=1e-3)
+
+
 def test_the_block_system_solves_the_damped_normal_equations_and_inverts_the_full_ones():
     layout, x0, structure = _problem(seed=4, with_distortion=False)
     jacobian = refine_module._jacobian(x0, layout)
