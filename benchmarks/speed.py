@@ -24,7 +24,12 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
    and is already built when this is timed; what a fresh process adds is printed.
 4. Whole processes on the files of that 1024^2 acquisition: ``rig calibrate SESSION`` against
    a Python process that reads the 24 board views from PNG files and runs OpenCV's pipeline.
-   Target: within 3x.
+   Medians of 3 runs. Target: within 3x. Printed beside it, a floor for that ratio: a process that only imports
+   numpy and OpenCV and reads the session's PNGs, plus the session's self-calibration in
+   memory (its frames decoded beforehand), against the checkerboard process. ``rig calibrate``
+   does both and more (its own imports, the zero-skew refit, the error budget, the files and
+   the HTML report), so while that floor exceeds 3x the target cannot be met by anything
+   outside the calibration itself.
 5. Peak memory (maximum resident set) of ``rig calibrate`` on 96 frames at 2048^2 (32 groups
    acquired on the 2048^2 fake rig). Target: under 300 MiB.
 6. ``rig --help`` as a process, median of 5. Target: under 0.3 s.
@@ -49,14 +54,16 @@ import numpy as np
 from image_selfcal import BOARD, PATTERN, PHOTOMETRY, board_pose
 from scipy.spatial.transform import Rotation
 
-from calib.selfcal.sequence import calibrate_sequence
+from calib.selfcal.sequence import CapturedFrame, calibrate_sequence
 from fakes.render import Renderer
 from fakes.sequences import random_translation_groups, render_sequence
 from fakes.texture import noise_pyramid
 from fakes.world import CameraModel, Plane, World, default_world
+from rig.calibration import load_frames
 from rig.config import FakeRigConfig, RigConfig
 from rig.hardware import open_rig
 from rig.plan import plan_selfcal
+from rig.records import SessionDirectory
 from rig.session import acquire, create_session
 
 CAMERA = CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5)
@@ -83,6 +90,16 @@ for path in sorted(Path(sys.argv[1]).glob("*.png")):
         found_points.append(cv2.cornerSubPix(image, corners, (11, 11), (-1, -1), criteria))
 rms, K, *_ = cv2.calibrateCamera([object_points] * len(found_points), found_points, image.shape[::-1], None, None, flags=cv2.CALIB_FIX_K3)
 print(len(found_points), K[0, 0])
+"""
+# The part of that process any Python calibration from PNG files shares: the interpreter,
+# numpy and OpenCV imported, the frames decoded.
+READ_ONLY_PROCESS = """
+import sys
+from pathlib import Path
+import cv2
+import numpy as np
+images = [cv2.imread(str(path), cv2.IMREAD_UNCHANGED) for path in sorted(Path(sys.argv[1]).rglob("*.png"))]
+print(len(images), int(np.mean([image.mean() for image in images])))
 """
 PEAK_RSS_PROCESS = "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
 
@@ -177,8 +194,13 @@ def process_seconds(command: list[str]) -> float:
     return time.perf_counter() - start
 
 
+# Whole processes are timed as the median of this many runs: on a shared machine one run of
+# the 0.4 s checkerboard process was seen to take 0.6 s.
+PROCESS_RUNS = 3
+
+
 def calibrate_process_seconds(session: Path) -> float:
-    seconds = process_seconds([*RIG_COMMAND, "calibrate", str(session)])
+    seconds = statistics.median(process_seconds([*RIG_COMMAND, "calibrate", str(session)]) for _ in range(PROCESS_RUNS))
     assert json.loads((session / "calibration.json").read_text()), "rig calibrate wrote no calibration"
     return seconds
 
@@ -190,7 +212,25 @@ def checkerboard_process_seconds(folder: Path, images: list[np.ndarray]) -> floa
         cv2.imwrite(str(views / f"{index:03d}.png"), image)
     script = folder / "checkerboard.py"
     script.write_text(CHECKERBOARD_PROCESS)
-    return process_seconds([sys.executable, str(script), str(views), str(PATTERN[0]), str(PATTERN[1]), str(BOARD.square_mm)])
+    command = [sys.executable, str(script), str(views), str(PATTERN[0]), str(PATTERN[1]), str(BOARD.square_mm)]
+    return statistics.median(process_seconds(command) for _ in range(PROCESS_RUNS))
+
+
+def read_only_process_seconds(folder: Path, images: Path) -> float:
+    script = folder / "read-only.py"
+    script.write_text(READ_ONLY_PROCESS)
+    return statistics.median(process_seconds([sys.executable, str(script), str(images)]) for _ in range(PROCESS_RUNS))
+
+
+def session_in_memory_seconds(session: Path) -> float:
+    """The self-calibration of a session's frames decoded beforehand: what ``rig calibrate``
+    computes, without its process, imports, decoding, refit, budget, files and report."""
+    frames = [
+        CapturedFrame(np.array(f.image), f.stage_position_mm, f.group, f.role, f.name) for f in load_frames(SessionDirectory(session))
+    ]
+    start = time.perf_counter()
+    calibrate_sequence(frames, with_distortion=True)
+    return time.perf_counter() - start
 
 
 def calibrate_peak_mib(session: Path) -> float:
@@ -229,6 +269,8 @@ def main() -> int:
         texture_s = texture_build_seconds()
         calibrate_process_s = calibrate_process_seconds(session_1024)
         board_process_s = checkerboard_process_seconds(folder, boards)
+        read_only_s = read_only_process_seconds(folder, session_1024 / "images")
+        session_memory_s = session_in_memory_seconds(session_1024)
         _, _, session_96 = acquisition(config_2048, folder, 32)
         peak_mib = calibrate_peak_mib(session_96)
     help_s = help_seconds()
@@ -252,6 +294,13 @@ def main() -> int:
             f"{ratios['process']:.1f}x ({calibrate_process_s:.1f} s / {board_process_s:.1f} s)",
             "3x",
         ),
+        ("  a process that imports numpy and OpenCV and reads the session's PNGs (s)", f"{read_only_s:.2f}", ""),
+        ("  the session's self-calibration in memory, its frames decoded beforehand (s)", f"{session_memory_s:.2f}", ""),
+        (
+            "  those two / checkerboard process: a floor for the ratio above",
+            f"{(read_only_s + session_memory_s) / board_process_s:.1f}x",
+            "",
+        ),
         ("rig calibrate peak memory, 96 x 2048^2 (MiB)", f"{peak_mib:.0f}", "300"),
         (
             "dry-run acquisition / physical bound, 8 groups 1024^2",
@@ -267,8 +316,9 @@ def main() -> int:
         ("rig --help, median of 5 (s)", f"{help_s:.2f}", "0.3"),
     ]
     print()
+    width = max(len(label) for label, _, _ in rows)
     for label, value, target in rows:
-        print(f"  {label:<60}{value:>24}   {('target ' + target) if target else ''}")
+        print(f"  {label:<{width}}{value:>24}   {('target ' + target) if target else ''}")
     docs.table(["measure", "this run", "target"], [list(row) for row in rows])
     docs.note(
         f"A fresh `rig acquire --dry-run` process also builds the default world's texture pyramid once ({texture_s:.1f} s"
