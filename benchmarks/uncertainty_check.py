@@ -17,6 +17,13 @@ next session is); exit code 1 when missed. The same scene with fresh sensor nois
 for information: its spread is the noise alone, while the reported 1-sigma also covers the
 scene-fixed tracking error. With 50 repeats a ratio itself is known to about +-10%.
 
+For information, each fresh scene's errors are recomputed from its true tracking errors (the
+observed moved pixels less where the world puts the base pixels' scene points), to first
+order, (J^T J)^-1 J^T e: as tracked (target: they account for the errors, correlation 0.99 or
+more), and with the same errors exchanged at random between the tracks of a moved frame within
+128 px and 512 px cells and within the whole frame. The white-noise 1-sigma assumes the errors'
+arrangement over the image does not matter; these rows show where it does.
+
 Run: python benchmarks/uncertainty_check.py [--point-repeats 200] [--rendered-repeats 50] [--same-scene-repeats 20] [--workers 2]
 """
 
@@ -29,13 +36,15 @@ import time
 
 import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 import numpy as np
+import scipy.sparse.linalg
 
 from calib import camera_matrix
+from calib.selfcal import refine as refine_module
 from calib.selfcal.refine import Observations, refine
-from calib.selfcal.sequence import calibrate_sequence
+from calib.selfcal.sequence import CapturedFrame, SequenceCalibration, calibrate_sequence
 from fakes.point_scene import simulate_motion_set
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import Photometry, default_world
+from fakes.world import Photometry, World, default_world
 
 NAMES = ("fu", "fv", "skew", "u0", "v0", "k1", "k2", "p1", "p2")
 REALISTIC_K = camera_matrix(1400.0, 1400.0, 0.0, 968.2, 591.7)
@@ -65,20 +74,78 @@ def point_repeat(seed: int) -> tuple[np.ndarray, np.ndarray]:
     return estimate, np.array([solution.std[n] for n in NAMES])
 
 
-def rendered_repeat(seed: int, fresh_scene: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """One rendered calibration: the same texture and plan with fresh sensor noise, or with
-    ``fresh_scene`` a new texture, plan and noise (what a user's next session is)."""
+def _rendered(seed: int, fresh_scene: bool) -> tuple[World, list[CapturedFrame], SequenceCalibration]:
     world = default_world(seed if fresh_scene else 0)
     world.photometry = Photometry(bit_depth=8, read_noise=0.01, shot_noise=True, full_well_e=20000.0)
     world.seed = 500 + seed
     frames = render_sequence(world, random_translation_groups(8, seed=seed if fresh_scene else GEOMETRY_SEED))
-    result = calibrate_sequence(frames, with_distortion=True)
+    return world, frames, calibrate_sequence(frames, with_distortion=True)
+
+
+def rendered_repeat(seed: int, fresh_scene: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """One rendered calibration: the same texture and plan with fresh sensor noise, or with
+    ``fresh_scene`` a new texture, plan and noise (what a user's next session is)."""
+    _, _, result = _rendered(seed, fresh_scene)
     estimate = np.concatenate([result.refined.parameters(), result.refined.distortion])
     return estimate, np.array([result.refined.std[n] for n in NAMES])
 
 
-def rendered_scene_repeat(seed: int) -> tuple[np.ndarray, np.ndarray]:
-    return rendered_repeat(seed, fresh_scene=True)
+# How the fresh scenes' tracking errors are rearranged before their influence is computed:
+# kept where they are, then exchanged at random between the tracks of one moved frame within
+# square cells of these sides (px; None: the whole frame).
+ARRANGEMENTS: tuple[tuple[str, int | None], ...] = (
+    ("as tracked", 0),
+    ("exchanged within 128 px cells", 128),
+    ("exchanged within 512 px cells", 512),
+    ("exchanged within each frame", None),
+)
+
+
+def true_moved_pixels(world: World, base_px: np.ndarray, base_mm: np.ndarray, moved_mm: np.ndarray) -> np.ndarray:
+    """Where the scene point behind each base pixel truly is in the moved frame (the demo's
+    world: one plane, no lens distortion)."""
+    K = world.camera.K
+    rays_base = np.column_stack([base_px, np.ones(len(base_px))]) @ np.linalg.inv(K).T
+    rotation, centre = world.camera_pose(base_mm)
+    directions = rays_base @ rotation  # camera rays in world axes
+    plane = world.planes[0]
+    normal, origin = plane.axes[2], np.asarray(plane.center_mm, float)
+    points = centre + ((origin - centre) @ normal / (directions @ normal))[:, None] * directions
+    moved_rotation, moved_centre = world.camera_pose(moved_mm)
+    camera = (points - moved_centre) @ moved_rotation.T
+    return (camera[:, :2] / camera[:, 2:]) @ K[:2, :2].T + K[:2, 2]
+
+
+def rendered_scene_repeat(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A fresh scene's estimate and 1-sigma, and the parameter errors its true tracking errors
+    cause to first order, (J^T J)^-1 J^T e, arranged as tracked and rearranged (ARRANGEMENTS):
+    where a residual's structure, not its size, decides how far the estimates move."""
+    world, frames, result = _rendered(seed, fresh_scene=True)
+    refined = result.refined
+    layout = refine_module._Layout(result.observations, True)
+    stage_mm = {frame.name: frame.stage_position_mm for frame in frames}
+    errors = np.zeros((len(layout.point), 2))  # observed - true; a base pixel defines its point
+    for group, names in enumerate(result.frame_names):
+        base_points = result.observations[group].base_points
+        for index, name in enumerate(names[1:], start=1):
+            chosen = (layout.group == group) & (layout.frame == index)
+            truth = true_moved_pixels(world, base_points, stage_mm[names[0]], stage_mm[name])
+            errors[chosen] = layout.pixels[chosen] - truth[layout.point[chosen] - layout.point_offsets[group]]
+    jacobian = refine_module._jacobian(refined.unknowns, layout).tocsc()
+    solve = scipy.sparse.linalg.factorized((jacobian.T @ jacobian).tocsc())
+    rng = np.random.default_rng(seed)
+    influences = []
+    for _, cell_px in ARRANGEMENTS:
+        arranged = errors.copy()
+        if cell_px != 0:
+            side = cell_px or 1 << 30
+            cells = (layout.group * 8 + layout.frame) * 1_000_000 + (layout.pixels[:, 0] // side) * 1000 + layout.pixels[:, 1] // side
+            for cell in np.unique(cells[layout.frame > 0]):
+                members = np.flatnonzero(cells == cell)
+                arranged[members] = errors[rng.permutation(members)]
+        influences.append(solve(jacobian.T @ arranged.ravel())[: len(NAMES)])
+    estimate = np.concatenate([refined.parameters(), refined.distortion])
+    return estimate, np.array([refined.std[n] for n in NAMES]), np.array(influences)
 
 
 DEMO_TRUTH = np.array([1000.0, 1000.0, 0.2, 511.5, 511.5, 0.0, 0.0, 0.0, 0.0])
@@ -154,9 +221,32 @@ def main() -> int:
                 " new scene, the next table)"
             )
         if arguments.rendered_repeats:
-            scenes = pool.map(rendered_scene_repeat, range(arguments.rendered_repeats))
+            decomposed = pool.map(rendered_scene_repeat, range(arguments.rendered_repeats))
+            scenes = [(estimate, sigma) for estimate, sigma, _ in decomposed]
             scene_ratio = error_ratios(scenes, DEMO_TRUTH)
             table("rendered sessions, a fresh texture and plan each (errors against the truth)", *scene_ratio)
+            sigmas = np.array([sigma for _, sigma, _ in decomposed])
+            influences = np.array([influence for _, _, influence in decomposed])  # (scenes, arrangements, parameters)
+            actual = np.array([estimate for estimate, _ in scenes]) - DEMO_TRUTH
+            explained = min(np.corrcoef(actual[:, k], influences[:, 0, k])[0, 1] for k in range(len(NAMES)))
+            print("\n  RMS of (the error the true tracking errors cause, to first order) / reported 1-sigma (information):")
+            print(f"  {'':>30}" + "".join(f"{n:>8}" for n in NAMES))
+            decomposition_rows = []
+            for index, (label, _) in enumerate(ARRANGEMENTS):
+                ratio_of = np.sqrt(np.mean((influences[:, index] / sigmas) ** 2, axis=0))
+                print(f"  {label:>30}" + "".join(f"{r:>8.2f}" for r in ratio_of))
+                decomposition_rows.append(
+                    [
+                        f"the same scenes: the errors their true tracking errors cause, {label} (information)",
+                        *(f"{r:.2f}" for r in ratio_of),
+                    ]
+                )
+            print(
+                f"  (as tracked, they account for the errors: correlation at least {explained:.3f} over the parameters. The"
+                " other rows exchange the same errors at random between nearby tracks of a moved frame: where they near 1"
+                " and 'as tracked' does not, it is the errors' arrangement over the image, not their size, that the"
+                " white-noise 1-sigma misjudges)"
+            )
             ratio_rows.append(
                 [
                     f"rendered, a fresh texture, plan and noise each, errors against the truth ({arguments.rendered_repeats})",
@@ -167,6 +257,10 @@ def main() -> int:
                 (f"rendered, fresh scenes: {n} ratio {r:.2f} in [{LOW}, {HIGH}]", LOW <= r <= HIGH)
                 for n, r in zip(NAMES, scene_ratio[2], strict=True)
             ]
+            targets.append(
+                (f"the true tracking errors account for the fresh scenes' errors (correlation {explained:.3f} >= 0.99)", explained >= 0.99)
+            )
+            ratio_rows += decomposition_rows
     print(f"\n{time.perf_counter() - started:.0f} s on {arguments.workers} workers")
     docs.table(["repeats: spread (or RMS error) / RMS reported 1-sigma", *NAMES], ratio_rows)
     return docs.report_targets(targets)
