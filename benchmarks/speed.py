@@ -24,12 +24,12 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
    and is already built when this is timed; what a fresh process adds is printed.
 4. Whole processes on the files of that 1024^2 acquisition: ``rig calibrate SESSION`` against
    a Python process that reads the 24 board views from PNG files and runs OpenCV's pipeline.
-   Medians of 3 runs. Target: within 3x. Printed beside it, a floor for that ratio: a process that only imports
-   numpy and OpenCV and reads the session's PNGs, plus the session's self-calibration in
-   memory (its frames decoded beforehand), against the checkerboard process. ``rig calibrate``
-   does both and more (its own imports, the zero-skew refit, the error budget, the files and
-   the HTML report), so while that floor exceeds 3x the target cannot be met by anything
-   outside the calibration itself.
+   Medians of 3 runs. Target: within 3x. Printed beside it, a floor for that ratio: a
+   process that only imports numpy and OpenCV and reads the session's PNGs, plus the
+   session's self-calibration in memory (its frames decoded beforehand), against the
+   checkerboard process. ``rig calibrate`` does both and more (its own imports, the zero-skew
+   refit, the error budget, the files and the HTML report), so while that floor is near or
+   above 3x the target cannot be met by anything outside the calibration itself.
 5. Peak memory (maximum resident set) of ``rig calibrate`` on 96 frames at 2048^2 (32 groups
    acquired on the 2048^2 fake rig). Target: under 300 MiB.
 6. ``rig --help`` as a process, median of 5. Target: under 0.3 s.

@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse.linalg
 
 from calib import camera_matrix
+from calib.camera import ideal_coordinates, project
 from calib.selfcal import refine as refine_module
 from calib.selfcal.refine import Observations, refine
 from calib.selfcal.sequence import CapturedFrame, SequenceCalibration, calibrate_sequence
@@ -103,17 +104,17 @@ ARRANGEMENTS: tuple[tuple[str, int | None], ...] = (
 
 def true_moved_pixels(world: World, base_px: np.ndarray, base_mm: np.ndarray, moved_mm: np.ndarray) -> np.ndarray:
     """Where the scene point behind each base pixel truly is in the moved frame (the demo's
-    world: one plane, no lens distortion)."""
-    K = world.camera.K
-    rays_base = np.column_stack([base_px, np.ones(len(base_px))]) @ np.linalg.inv(K).T
+    world: one plane)."""
+    camera_model = world.camera
+    lens = camera_model.distortion if camera_model.has_distortion else None
+    rays_base = np.column_stack([ideal_coordinates(base_px, camera_model.K, lens), np.ones(len(base_px))])
     rotation, centre = world.camera_pose(base_mm)
     directions = rays_base @ rotation  # camera rays in world axes
     plane = world.planes[0]
     normal, origin = plane.axes[2], np.asarray(plane.center_mm, float)
     points = centre + ((origin - centre) @ normal / (directions @ normal))[:, None] * directions
     moved_rotation, moved_centre = world.camera_pose(moved_mm)
-    camera = (points - moved_centre) @ moved_rotation.T
-    return (camera[:, :2] / camera[:, 2:]) @ K[:2, :2].T + K[:2, 2]
+    return project(camera_model.K, (points - moved_centre) @ moved_rotation.T, lens)
 
 
 def rendered_scene_repeat(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -138,8 +139,8 @@ def rendered_scene_repeat(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     for _, cell_px in ARRANGEMENTS:
         arranged = errors.copy()
         if cell_px != 0:
-            side = cell_px or 1 << 30
-            cells = (layout.group * 8 + layout.frame) * 1_000_000 + (layout.pixels[:, 0] // side) * 1000 + layout.pixels[:, 1] // side
+            where = np.floor(layout.pixels / (cell_px or np.inf))  # a cell's column and row (0 for the whole frame)
+            _, cells = np.unique(np.column_stack([layout.group, layout.frame, where]), axis=0, return_inverse=True)
             for cell in np.unique(cells[layout.frame > 0]):
                 members = np.flatnonzero(cells == cell)
                 arranged[members] = errors[rng.permutation(members)]
