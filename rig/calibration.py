@@ -133,10 +133,12 @@ def calibrate_session(
     progress: ProgressCallback = no_progress,
     split: bool = False,
     geometry: StageGeometryConfig | None = None,
+    report: bool = True,
 ) -> tuple[SelfcalResult, SequenceCalibration]:
-    """Calibrate a complete session; write ``calibration.json`` into it; return the result.
-    ``geometry`` is the stage's ``[stage.geometry]`` (the one the session recorded, else the
-    default, when omitted)."""
+    """Calibrate a complete session; write ``calibration.json`` into it, and for the refined
+    method the HTML report unless ``report`` is False (``write_report`` then writes it);
+    return the result. ``geometry`` is the stage's ``[stage.geometry]`` (the one the session
+    recorded, else the default, when omitted)."""
     method = parse_method(SelfcalMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("selfcal")
@@ -156,16 +158,23 @@ def calibrate_session(
         result = result.model_copy(update={"split": split_check(sequence)})
         progress("calibrating two halves of the groups", 1, 1)
     result.save(session.root / RESULT_FILES[method])
-    if method is SelfcalMethod.REFINED:
-        progress("writing the report", 0, 1)
-        # Imported here: matplotlib is 29 MiB resident, which the calibration need not carry.
-        from rig.report import build_report, save_residuals
-
-        return_freed_memory()  # the report starts from what the calibration left, not its peak
-        save_residuals(session.root, sequence.observation_names(), sequence.refined.observed_px, sequence.refined.residual_px)
-        build_report(session.root)
-        progress("writing the report", 1, 1)
+    if report and method is SelfcalMethod.REFINED:
+        write_report(session.root, sequence, progress)
     return result, sequence
+
+
+def write_report(root: str | Path, sequence: SequenceCalibration, progress: ProgressCallback = no_progress) -> Path:
+    """The HTML report of a session refined into ``sequence`` (its residuals saved beside it);
+    returns the page."""
+    progress("writing the report", 0, 1)
+    # Imported here: matplotlib is 29 MiB resident, which the calibration need not carry.
+    from rig.report import build_report, save_residuals
+
+    return_freed_memory()  # the report starts from what the calibration left, not its peak
+    save_residuals(Path(root), sequence.observation_names(), sequence.refined.observed_px, sequence.refined.residual_px)
+    page = build_report(root)
+    progress("writing the report", 1, 1)
+    return page
 
 
 def budget_record(sequence: SequenceCalibration, geometry: StageGeometryConfig) -> ErrorBudgetRecord:

@@ -336,7 +336,7 @@ def calibrate(
     (calibration_linear.json for --method linear). The stage's [stage.geometry] gives the
     true displacements and the systematic part of the 1-sigma."""
     from calib import SelfcalMethod
-    from rig.calibration import calibrate_session
+    from rig.calibration import calibrate_session, write_report
     from rig.export import ExportError, check_export_request, export
     from rig.memory import share_one_allocator_arena
 
@@ -355,7 +355,9 @@ def calibrate(
     share_one_allocator_arena()  # before the progress display's thread takes an arena of its own
     try:
         with _stages() as progress:
-            result, _ = calibrate_session(session, chosen, progress, split=split, geometry=geometry)
+            # The report comes after the numbers are printed: matplotlib and its figures are over
+            # a quarter of the command's time, and what a user waits for is the calibration.
+            result, sequence = calibrate_session(session, chosen, progress, split=split, geometry=geometry, report=False)
         note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
     except user_errors() as error:
         fail(explain(error))
@@ -363,8 +365,20 @@ def calibrate(
         errors.print(f"{out}: {note}", markup=False, highlight=False, soft_wrap=True)
     if as_json:
         typer.echo(result.model_dump_json(indent=2))
-        return
-    console.print(_intrinsics_table(f"Calibration of {session} ({chosen.value})", result))
+    else:
+        _print_calibration(session, chosen.value, result)
+    if chosen is SelfcalMethod.REFINED:
+        try:
+            with _stages() as progress:
+                page = write_report(session, sequence, progress)
+        except user_errors() as error:
+            fail(f"{explain(error)} (the calibration itself is in {session / 'calibration.json'})")
+        if not as_json:
+            console.print(f"report: {page}", markup=False)
+
+
+def _print_calibration(session: Path, method: str, result: SelfcalResult) -> None:
+    console.print(_intrinsics_table(f"Calibration of {session} ({method})", result))
     for message in result.messages:
         console.print(message, markup=False)
     if result.rms_reprojection_px is not None:
@@ -379,8 +393,6 @@ def calibrate(
     if result.split is not None:
         console.print(_split_table(result.split))
         console.print(result.split.verdict, markup=False)
-    if chosen is SelfcalMethod.REFINED:
-        console.print(f"report: {session / 'report.html'}", markup=False)
 
 
 def _budget_table(budget: ErrorBudgetRecord) -> Table:

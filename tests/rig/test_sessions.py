@@ -73,6 +73,18 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     assert (out / "calibration.json").read_text() == refined  # the linear result lands beside the refined one
     result = runner.invoke(app, ["calibrate", str(out), "--export", "ros"])
     assert result.exit_code == 1 and "give --out FILE too" in result.output
+    # The numbers are printed before the report is written: a report that cannot be written
+    # fails the command in one line without hiding the calibration it followed.
+    for figure in (out / "report").iterdir():
+        figure.unlink()
+    (out / "report").rmdir()
+    (out / "report").write_text("not a folder")
+    (out / "calibration.json").unlink()
+    result = runner.invoke(app, ["calibrate", str(out)])
+    assert result.exit_code == 1
+    assert "Calibration of" in result.stdout and "RMS reprojection" in result.stdout and "report:" not in result.stdout
+    assert f"the calibration itself is in {out / 'calibration.json'}" in result.stderr and "Traceback" not in result.output
+    assert json.loads((out / "calibration.json").read_text())["K"] == report["K"]
 
 
 def test_ctrl_c_mid_session_then_resume_gives_every_frame_once(tmp_path, small_rig_config):
