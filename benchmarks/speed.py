@@ -29,7 +29,8 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
    session's self-calibration in memory (its frames decoded beforehand), against the
    checkerboard process. ``rig calibrate`` does both and more (its own imports, the zero-skew
    refit, the error budget, the files and the HTML report), so while that floor is near or
-   above 3x the target cannot be met by anything outside the calibration itself.
+   above 3x the target cannot be met by anything outside the calibration itself. Also
+   printed: when ``rig calibrate`` has printed the calibration (it writes the report after).
 5. Peak memory (maximum resident set) of ``rig calibrate`` on 96 frames at 2048^2 (32 groups
    acquired on the 2048^2 fake rig). Target: under 300 MiB.
 6. ``rig --help`` as a process, median of 5. Target: under 0.3 s.
@@ -199,10 +200,25 @@ def process_seconds(command: list[str]) -> float:
 PROCESS_RUNS = 3
 
 
-def calibrate_process_seconds(session: Path) -> float:
-    seconds = statistics.median(process_seconds([*RIG_COMMAND, "calibrate", str(session)]) for _ in range(PROCESS_RUNS))
+def calibrate_process_seconds(session: Path) -> tuple[float, float]:
+    """(until ``rig calibrate`` printed the calibration, until it exited), medians."""
+    printed, exited = [], []
+    for _ in range(PROCESS_RUNS):
+        start = time.perf_counter()
+        printed_at = None
+        with subprocess.Popen(
+            [*RIG_COMMAND, "calibrate", str(session)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+        ) as process:
+            assert process.stdout is not None
+            for line in process.stdout:  # the table's title is its first line
+                if printed_at is None and "Calibration of" in line:
+                    printed_at = time.perf_counter() - start
+            assert process.wait(timeout=1800) == 0, "rig calibrate failed"
+        exited.append(time.perf_counter() - start)
+        assert printed_at is not None, "rig calibrate printed no calibration table"
+        printed.append(printed_at)
     assert json.loads((session / "calibration.json").read_text()), "rig calibrate wrote no calibration"
-    return seconds
+    return statistics.median(printed), statistics.median(exited)
 
 
 def checkerboard_process_seconds(folder: Path, images: list[np.ndarray]) -> float:
@@ -267,7 +283,7 @@ def main() -> int:
         config_2048 = fake_rig(folder, CAMERA_2048)
         acquisition_2048_s, bound_2048_s, _ = acquisition(config_2048, folder, 8)
         texture_s = texture_build_seconds()
-        calibrate_process_s = calibrate_process_seconds(session_1024)
+        printed_s, calibrate_process_s = calibrate_process_seconds(session_1024)
         board_process_s = checkerboard_process_seconds(folder, boards)
         read_only_s = read_only_process_seconds(folder, session_1024 / "images")
         session_memory_s = session_in_memory_seconds(session_1024)
@@ -294,6 +310,7 @@ def main() -> int:
             f"{ratios['process']:.1f}x ({calibrate_process_s:.1f} s / {board_process_s:.1f} s)",
             "3x",
         ),
+        ("  rig calibrate until it has printed the calibration (the report follows) (s)", f"{printed_s:.2f}", ""),
         ("  a process that imports numpy and OpenCV and reads the session's PNGs (s)", f"{read_only_s:.2f}", ""),
         ("  the session's self-calibration in memory, its frames decoded beforehand (s)", f"{session_memory_s:.2f}", ""),
         (
