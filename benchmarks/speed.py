@@ -9,7 +9,7 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
    rendered in memory: ``calib.selfcal.sequence.calibrate_sequence`` against OpenCV's
    checkerboard pipeline (findChessboardCorners + cornerSubPix + calibrateCamera) on 24
    rendered views of an 11x8-corner board with the same camera and noise (the
-   self-calibration's time the median of 3 runs, OpenCV's of 5); time per frame, ratio.
+   medians of 5 runs of each, taken in turn); time per frame, ratio.
    Target: within 10x. The moved frames after the first two groups are tracked from coarse
    maps predicted by their stage moves; the camera has no distortion, so those maps are
    exact and a tracking pass is left out. The same camera behind a distorting lens
@@ -105,19 +105,19 @@ print(len(images), int(np.mean([image.mean() for image in images])))
 PEAK_RSS_PROCESS = "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
 
 
-def selfcal_seconds(groups: int, seed: int = 0, runs: int = 1, camera: CameraModel = CAMERA) -> tuple[float, int]:
-    """(the calibration of ``groups`` rendered groups, median of ``runs`` (rendering not
-    timed), how many moved frames were tracked from a predicted coarse map, not SIFT)."""
+def rendered_frames(groups: int, seed: int = 0, camera: CameraModel = CAMERA) -> list[CapturedFrame]:
     world = default_world(seed)
     world.camera, world.photometry = camera, PHOTOMETRY
-    frames = render_sequence(world, random_translation_groups(groups, seed=np.random.default_rng(seed)))
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        result = calibrate_sequence(frames, with_distortion=True)
-        times.append(time.perf_counter() - start)
-    predicted = sum(1 for frame in result.frames if frame.role == "move" and frame.used and frame.tentative_matches == 0)
-    return statistics.median(times), predicted
+    return render_sequence(world, random_translation_groups(groups, seed=np.random.default_rng(seed)))
+
+
+def selfcal_seconds(frames: list[CapturedFrame]) -> tuple[float, int]:
+    """(the calibration of rendered frames, how many moved frames were tracked from a
+    predicted coarse map, not SIFT)."""
+    start = time.perf_counter()
+    result = calibrate_sequence(frames, with_distortion=True)
+    seconds = time.perf_counter() - start
+    return seconds, sum(1 for frame in result.frames if frame.role == "move" and frame.used and frame.tentative_matches == 0)
 
 
 def board_views(views: int, seed: int = 0) -> list[np.ndarray]:
@@ -265,18 +265,25 @@ def help_seconds(runs: int = 5) -> float:
     return statistics.median(process_seconds([*RIG_COMMAND, "--help"]) for _ in range(runs))
 
 
+IN_MEMORY_RUNS = 5
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     _, docs = _common.start(parser)
     print(f"versions: {_common.versions()}; one BLAS thread, OpenCV on one thread in this process; seed 0")
     cv2.setNumThreads(1)
-    # Both sides of the in-memory ratio are medians (of 3 and of 5: OpenCV's takes a tenth of
-    # a second), so that one slow run on a shared machine does not decide the verdict.
-    selfcal_24, predicted_24 = selfcal_seconds(8, runs=3)
-    distorting_24, predicted_distorting = selfcal_seconds(8, runs=3, camera=CAMERA_DISTORTING)
-    boards = board_views(24)
-    board_24 = statistics.median(checkerboard_seconds(boards) for _ in range(5))
-    selfcal_96, _ = selfcal_seconds(32)
+    # Both sides of the in-memory ratio are medians of runs taken in turn, one of each at a
+    # time, so that a spell of load on a shared machine (one made OpenCV's pipeline 1.5x
+    # slower for a whole block of its runs) falls on both sides alike.
+    frames_24, frames_distorting, boards = rendered_frames(8), rendered_frames(8, camera=CAMERA_DISTORTING), board_views(24)
+    paired = [(selfcal_seconds(frames_24), checkerboard_seconds(boards)) for _ in range(IN_MEMORY_RUNS)]
+    selfcal_24 = statistics.median(seconds for (seconds, _), _ in paired)
+    board_24 = statistics.median(board for _, board in paired)
+    predicted_24 = paired[0][0][1]
+    distorting = [selfcal_seconds(frames_distorting) for _ in range(3)]
+    distorting_24, predicted_distorting = statistics.median(seconds for seconds, _ in distorting), distorting[0][1]
+    selfcal_96, _ = selfcal_seconds(rendered_frames(32))
     with tempfile.TemporaryDirectory() as temporary:
         folder = Path(temporary)
         acquisition_s, bound_s, session_1024 = acquisition(fake_rig(folder, None), folder, 8)
