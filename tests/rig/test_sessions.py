@@ -4,6 +4,7 @@ faults, and the files a session leaves."""
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -75,9 +76,7 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     assert result.exit_code == 1 and "give --out FILE too" in result.output
     # The numbers are printed before the report is written: a report that cannot be written
     # fails the command in one line without hiding the calibration it followed.
-    for figure in (out / "report").iterdir():
-        figure.unlink()
-    (out / "report").rmdir()
+    shutil.rmtree(out / "report")
     (out / "report").write_text("not a folder")
     (out / "calibration.json").unlink()
     result = runner.invoke(app, ["calibrate", str(out)])
