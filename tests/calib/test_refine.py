@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from scipy.optimize._numdiff import approx_derivative
+from scipy.spatial.transform import Rotation
 
 from calib import calibrate_translation_groups, camera_matrix
 from calib.selfcal import refine as refine_module
@@ -36,7 +37,9 @@ def test_noise_free_points_give_the_exact_camera_from_a_wrong_seed():
     solution = refine(scene.groups, seed=wrong)
     np.testing.assert_allclose(solution.parameters(), PAPER_TRUTH, atol=1e-6)
     assert solution.rms_px < 1e-8
-    angle = np.arccos(np.clip((np.trace(solution.stage_to_camera.T @ scene.stage_to_camera) - 1) / 2, -1, 1))
+    # The angle between the rotations from their relative rotation vector: arccos of the trace
+    # cannot tell an angle below sqrt(2 eps) = 2.1e-8 from zero.
+    angle = Rotation.from_matrix(solution.stage_to_camera.T @ scene.stage_to_camera).magnitude()
     assert angle < 1e-9
 
 

@@ -11,6 +11,9 @@ from drivers.camera import CameraError
 from fakes.world import CameraModel, default_world
 from tests.genicam_support import second_loopback_address
 
+# Every test here drives Aravis's fake GigE Vision camera.
+pytestmark = pytest.mark.genicam
+
 
 @pytest.fixture
 def world():

@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 from rig.records import SessionDirectory
-from tests.genicam_support import require_aravis
+
+# Every test here drives Aravis's fake GigE Vision camera.
+pytestmark = pytest.mark.genicam
 
 
 def run_rig(*arguments: str, cwd, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -24,14 +26,12 @@ def run_rig(*arguments: str, cwd, timeout: float = 300) -> subprocess.CompletedP
 
 @pytest.fixture
 def genicam_config(tmp_path, small_rig_config):
-    require_aravis()
     config = tmp_path / "rig-genicam.toml"
     config.write_text(small_rig_config.read_text() + '\n[camera]\ndriver = "genicam"\nserial = "CAM7"\nexposure_us = 10000\n')
     return config
 
 
 def test_camera_list_shows_a_gige_camera_on_the_network(tmp_path, small_rig_config):
-    require_aravis()
     from fakes.genicam_sim import GenicamSimulator
     from fakes.world import World
 
@@ -69,7 +69,6 @@ def test_a_setting_the_camera_does_not_offer_fails_the_dry_run_in_one_line(tmp_p
 
 
 def test_rig_demo_with_the_genicam_camera_calibrates_within_the_fake_camera_s_tolerance(tmp_path):
-    require_aravis()
     result = run_rig("demo", "--camera", "genicam", "--groups", "5", "--json", "--out", "demo", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)

@@ -3,16 +3,19 @@ which camera stopped answering and how to go on, with every frame taken before i
 
 from __future__ import annotations
 
+import pytest
+
 from rig.config import load_config
 from rig.hardware import open_rig
 from rig.plan import plan_selfcal
 from rig.records import SessionDirectory
 from rig.session import acquire, create_session
-from tests.genicam_support import require_aravis
+
+# Every test here drives Aravis's fake GigE Vision camera.
+pytestmark = pytest.mark.genicam
 
 
 def test_a_camera_unplugged_mid_session_fails_it_and_keeps_the_frames(tmp_path, small_rig_config):
-    require_aravis()
     from fakes.genicam_sim import GenicamSimulator
     from fakes.world import World
 

@@ -14,6 +14,9 @@ from fakes.world import CameraModel, default_world
 from rig.records import SessionDirectory
 from tests.genicam_support import second_loopback_address
 
+# Every test here drives Aravis's fake GigE Vision camera.
+pytestmark = pytest.mark.genicam
+
 CONFIG = """
 [wand]
 bar_length_mm = 750.6

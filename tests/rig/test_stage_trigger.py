@@ -13,7 +13,6 @@ from rig.hardware import open_rig
 from rig.plan import plan_selfcal
 from rig.records import SessionDirectory
 from rig.session import acquire, create_session
-from tests.genicam_support import require_aravis
 
 
 def test_grbl_switches_a_coolant_output_once_the_motion_before_it_is_done():
@@ -31,8 +30,8 @@ def test_grbl_switches_a_coolant_output_once_the_motion_before_it_is_done():
     assert all(np.allclose(position, (-50.0, -60.0, -70.0)) for _, _, position in changes)  # at rest where the move ended
 
 
+@pytest.mark.genicam
 def test_a_dry_run_takes_every_frame_on_the_stage_s_pulse(tmp_path, small_rig_config):
-    require_aravis()
     config_path = tmp_path / "rig.toml"
     config_path.write_text(
         small_rig_config.read_text().replace("[plan]", '[stage]\ntrigger_output = "M8"\n\n[plan]')
