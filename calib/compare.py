@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.camera import PARAMETER_NAMES, camera_matrix, ideal_coordinates, intrinsic_parameters, project
+from calib.errors import IncomparableModelsError
 from calib.selfcal.refine import RefinedSolution
 
 CONSISTENT_SIGMAS = 3.0
@@ -153,7 +154,7 @@ def compare(a: CameraModel, b: CameraModel, columns: int = 24) -> Comparison:
     """Projection difference of ``a`` and ``b`` over ``a``'s image, beside what their
     uncertainties allow (independent models: the sigmas add in quadrature)."""
     if tuple(a.image_size) != tuple(b.image_size):
-        raise ValueError(f"the models are for different image sizes ({a.image_size} and {b.image_size}); compare one camera's")
+        raise IncomparableModelsError(f"the models are for different image sizes ({a.image_size} and {b.image_size}); compare one camera's")
     grid = image_grid(a.image_size, columns)
     allowed = np.hypot(projection_uncertainty(a, grid), projection_uncertainty(b, grid))
     return Comparison(grid, projection_difference(a, b, grid), allowed)

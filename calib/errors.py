@@ -30,3 +30,12 @@ class NotPositiveDefiniteError(CalibrationError):
 class SingularConfigurationError(CalibrationError):
     """The rig makes the equal-focal solution from F undefined (Sturm's singular case: the
     optical axes meet at a point equidistant from both cameras, or are parallel)."""
+
+
+class IncomparableModelsError(CalibrationError, ValueError):
+    """Two camera models that cannot be compared (different image sizes: not one camera's)."""
+
+
+class SequenceError(CalibrationError, ValueError):
+    """A captured sequence that is not one the self-calibration can use as it stands (no frames,
+    a group without its base frame, frames of different sizes), with what is wrong."""

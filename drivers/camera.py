@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+
+from drivers.errors import DeviceError
 
 
 @dataclass(frozen=True)
@@ -37,5 +40,13 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
 
-class CameraError(Exception):
+@runtime_checkable
+class LineTriggered(Protocol):
+    """A camera that waits on a trigger line: ``grab_fired(fire)`` arms it, calls ``fire`` (which
+    pulses the line) and returns the frame that pulse exposed."""
+
+    def grab_fired(self, fire: Callable[[], None]) -> Frame: ...
+
+
+class CameraError(DeviceError):
     """A camera could not be opened or delivered no frame."""

@@ -286,6 +286,10 @@ class GenicamCamera:
             if stream.get_info_type(i).name == "guint64"
         }
 
+    def grab_fired(self, fire: Callable[[], None]) -> Frame:
+        """The frame a pulse on the trigger line exposes: armed, ``fire()`` pulses the line."""
+        return grab_together([self], fire=fire)[0]
+
     def grab(self) -> Frame:
         return grab_together([self])[0]
 

@@ -258,11 +258,11 @@ class Cia402Simulator:
             now = time.monotonic()
             self.listener(np.array([axis.current(now) for axis in self.axes.values()]))
 
-    def inject(self, node_id: int, fault: str, **options: float) -> None:
+    def inject(self, fault: str, node_id: int | None = None, **options: float) -> None:
         """'fault_mid_move' (code, at), 'limit_hit' (at), 'homing_fail', 'slow_replies'
         (delay_s), 'no_reply' (SDO server silent, heartbeat still on), 'heartbeat_loss'
-        (the node falls off the bus)."""
-        axis = self.axes[node_id]
+        (the node falls off the bus), struck at drive ``node_id`` (the first when omitted)."""
+        axis = self.axes[next(iter(self.axes)) if node_id is None else node_id]
         if fault in ("fault_mid_move", "limit_hit", "homing_fail"):
             axis.faults[fault] = options
         elif fault == "slow_replies":
@@ -274,6 +274,10 @@ class Cia402Simulator:
             self.network.unsubscribe(axis.node.sdo.rx_cobid, axis.node.sdo.on_request)
         else:
             raise ValueError(f"unknown CiA 402 fault {fault!r}")
+
+    def at_rest(self) -> bool:
+        now = time.monotonic()
+        return all(axis.move is None or axis.move.finished(now) for axis in self.axes.values())
 
     def close(self) -> None:
         self._ticker_stop.set()

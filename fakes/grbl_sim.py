@@ -105,6 +105,9 @@ class GrblSimulator(PtyDevice):
         else:
             raise ValueError(f"unknown GRBL fault {fault!r}")
 
+    def at_rest(self) -> bool:
+        return self.segment is None or self.segment.finished(self._now())
+
     # -- byte handling --------------------------------------------------------------
 
     def receive(self, data: bytes) -> None:

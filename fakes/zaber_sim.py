@@ -75,6 +75,10 @@ class ZaberSimulator(PtyDevice):
         else:
             raise ValueError(f"unknown Zaber fault {fault!r}")
 
+    def at_rest(self) -> bool:
+        now = time.monotonic()
+        return all(axis.move is None or axis.move.finished(now) for axis in self.axes.values())
+
     def receive(self, data: bytes) -> None:
         for byte in data:
             if byte == ord("\n"):

@@ -1,72 +1,84 @@
-"""The `rig` command line.
+"""The `rig` command line: it parses arguments, calls the application layer (``rig.app``) and
+prints what comes back. Nothing heavy is imported at module level (numpy, scipy, pydantic, the
+drivers): each command imports what it needs, so that `rig --help` and a mistyped command answer
+at once.
 
-Nothing heavy is imported at module level (numpy, scipy, pydantic, the drivers): each command
-imports what it needs, so that `rig --help` and a mistyped command answer at once."""
+A user's mistake becomes one line on stderr and a non-zero exit in one place, ``_Commands.invoke``
+(``rig.app.errors`` decides what a user's mistake is); any other error is a bug and keeps its
+traceback."""
 
 from __future__ import annotations
 
 import contextlib
 import enum
-import errno
 import json
-import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn, TypeVar
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import typer
 from rich.console import Console
+from typer.core import TyperGroup
 
 if TYPE_CHECKING:
-    from rich.progress import Progress
-    from rich.table import Table
-
-    from calib.methods import MethodT
     from calib.progress import ProgressCallback
+    from rig.app.acquisition import FrameProgress
     from rig.config import RigConfig
-    from rig.geometry_check import GeometryCheck
     from rig.hardware import Rig
-    from rig.plan import Plan, PlanStep
-    from rig.records import ErrorBudgetRecord, FrameRecord, SelfcalResult, SessionDirectory, SplitCheck
+    from rig.records import SelfcalResult
 
-T = TypeVar("T")
+console = Console()
+errors = Console(stderr=True)
+
+
+def say_error(message: str) -> None:
+    errors.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
+
+
+class _Commands(TyperGroup):
+    """The top-level group: every command runs inside its ``invoke``, so this is where a user's
+    mistake, from any command, becomes one line and an exit code."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except Exception as error:  # typer's own Exit, Abort and usage errors are none of these
+            from rig.app.errors import exit_code, explain, is_user_error
+
+            if not is_user_error(error):
+                raise
+            say_error(explain(error))
+            raise typer.Exit(code=exit_code(error)) from None
+
+
+def _group(help: str) -> typer.Typer:
+    return typer.Typer(help=help, no_args_is_help=True, rich_markup_mode=None)
+
 
 app = typer.Typer(
+    cls=_Commands,
     help="activecal: drive a camera-calibration rig and calibrate from it.",
     no_args_is_help=True,
     add_completion=False,
     rich_markup_mode=None,
 )
-plan_app = typer.Typer(help="Make motion plans.", no_args_is_help=True, rich_markup_mode=None)
-stage_app = typer.Typer(help="Manual stage control.", no_args_is_help=True, rich_markup_mode=None)
-camera_app = typer.Typer(help="Manual camera control.", no_args_is_help=True, rich_markup_mode=None)
-config_app = typer.Typer(help="Check configuration files.", no_args_is_help=True, rich_markup_mode=None)
-session_app = typer.Typer(help="Session housekeeping.", no_args_is_help=True, rich_markup_mode=None)
-sim_app = typer.Typer(help="A simulated machine that stays on between commands.", no_args_is_help=True, rich_markup_mode=None)
-wand_app = typer.Typer(help="Two-camera calibration from a moving three-marker wand.", no_args_is_help=True, rich_markup_mode=None)
-app.add_typer(plan_app, name="plan")
-app.add_typer(stage_app, name="stage")
-app.add_typer(camera_app, name="camera")
-app.add_typer(sim_app, name="sim")
-app.add_typer(config_app, name="config")
-app.add_typer(wand_app, name="wand")
-app.add_typer(session_app, name="session")
-console = Console()
-errors = Console(stderr=True)
-
-
-def user_errors() -> tuple[type[Exception], ...]:
-    """The errors that are a user's to fix: one line and a non-zero exit, no traceback.
-    Imported when an exception is being handled, by which time the command has loaded them."""
-    from calib import CalibrationError
-    from drivers.camera import CameraError
-    from drivers.stage import StageError
-    from rig.config import ConfigError
-    from rig.plan import PlanError
-    from rig.records import SessionError
-
-    return (ConfigError, PlanError, SessionError, StageError, CalibrationError, CameraError, ValueError, OSError)
-
+plan_app = _group("Make motion plans.")
+stage_app = _group("Manual stage control.")
+camera_app = _group("Manual camera control.")
+config_app = _group("Check configuration files.")
+session_app = _group("Session housekeeping.")
+sim_app = _group("A simulated machine that stays on between commands.")
+wand_app = _group("Two-camera calibration from a moving three-marker wand.")
+for group, name in (
+    (plan_app, "plan"),
+    (stage_app, "stage"),
+    (camera_app, "camera"),
+    (sim_app, "sim"),
+    (config_app, "config"),
+    (wand_app, "wand"),
+    (session_app, "session"),
+):
+    app.add_typer(group, name=name)
 
 CONFIG_OPTION = typer.Option(None, "--config", help="rig.toml; the built-in fake rig when omitted.")
 STAGE_DRY_RUN = typer.Option(
@@ -75,17 +87,10 @@ STAGE_DRY_RUN = typer.Option(
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
-    """One line on stderr and a non-zero exit: what a user's mistake gets instead of a traceback."""
-    errors.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
-    raise typer.Exit(code=code)
+    """Stop the command with one line and exit ``code`` (printed by ``_Commands.invoke``)."""
+    from rig.app.errors import Failure
 
-
-def explain(error: BaseException) -> str:
-    """An error in words a user can act on (a full disk says so, not only its errno)."""
-    if isinstance(error, OSError) and error.errno == errno.ENOSPC:
-        where = f" writing {error.filename}" if error.filename else ""
-        return f"the disk is full{where}; free some space, then run the command again (an acquisition resumes with --resume)"
-    return str(error)
+    raise Failure(message, exit_code=code)
 
 
 def _config(path: Path | None) -> RigConfig:
@@ -107,13 +112,17 @@ def _check_output_folder(out: Path | None) -> None:
         fail(f"--out {out}: the folder {out.parent} does not exist; create it or choose another path")
 
 
-def _method(enum: type[MethodT], value: str) -> MethodT:
+def _method(kind: Any, value: str) -> Any:
     from calib.methods import parse_method
 
     try:
-        return parse_method(enum, value)
+        return parse_method(kind, value)
     except ValueError as error:
         fail(f"--{error}")
+
+
+def _print(text: str) -> None:
+    console.print(text, markup=False, soft_wrap=True)
 
 
 def _print_version(asked: bool) -> None:
@@ -129,32 +138,6 @@ def main(
     version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True, help="Print the version and exit."),
 ) -> None:
     """activecal: drive a camera-calibration rig and calibrate from it."""
-
-
-# -- plans ---------------------------------------------------------------------------
-
-
-@plan_app.command("selfcal")
-def plan_selfcal_command(
-    out: Path = typer.Option(..., "--out", help="Where to write the plan (JSON)."),
-    groups: int | None = typer.Option(None, "--groups", help="Groups of orthogonal moves (default from the config: 8)."),
-    seed: int = typer.Option(0, min=0, help="Seed of the planner's search."),
-    config: Path | None = CONFIG_OPTION,
-) -> None:
-    """Choose groups of orthogonal translations that make all five intrinsics observable."""
-    from rig.plan import plan_selfcal
-
-    _check_output_folder(out)
-    rig_config = _config(config)
-    try:
-        plan = plan_selfcal(rig_config.stage.axes, rig_config.plan, groups=groups, seed=seed)
-        plan.save(out)
-    except user_errors() as error:
-        fail(explain(error))
-    console.print(f"plan with {len(plan.groups)} groups ({len(plan.steps())} frames), observability {plan.observability:.3f}: {out}")
-
-
-# -- acquisition ---------------------------------------------------------------------
 
 
 @contextlib.contextmanager
@@ -173,76 +156,42 @@ def _stages() -> Iterator[ProgressCallback]:
         yield report
 
 
-def _progress() -> Progress:
-    # Progress is for the person watching, on stderr, so stdout stays data (--json).
+@contextlib.contextmanager
+def _frames(what: str) -> Iterator[FrameProgress]:
+    """A bar on stderr counting frames (so stdout stays data, for --json)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[group]}"),
-        TimeRemainingColumn(),
-        console=errors,
-        transient=False,
-    )
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[group]}"))
+    with Progress(*columns, TimeRemainingColumn(), console=errors, transient=False) as bar:
+        task = bar.add_task(what, total=None, group="")
+
+        def report(done: int, total: int, label: str) -> None:
+            bar.update(task, completed=done, total=total, group=label)
+
+        yield report
 
 
-def run_acquisition(
-    config: RigConfig, plan: Plan | None, out: Path, dry_run: bool, resume: bool, resume_hint: str | None = None, use_served: bool = True
-) -> str:
-    from rig.hardware import open_rig
-    from rig.records import SessionDirectory, SessionError
-    from rig.session import Interrupted, acquire, create_session, open_for_resume, signals_raise_interrupted
-
-    if not resume and plan is None:
-        raise ValueError("a new acquisition needs a plan")
-    if resume:
-        session = SessionDirectory(out)
-    elif resume_hint is None:
-        session = create_session(out, config, plan, dry_run)
-    else:
-        session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
-    if resume:
-        # A clear "is not a session" before anything else; and a session goes on as it began:
-        # a dry run on the simulators, a real one on the hardware.
-        recorded = session.read()
-        if dry_run and not recorded.dry_run:
-            raise SessionError(f"{out} was acquired with the configured hardware; resume it without --dry-run")
-        dry_run = recorded.dry_run
-    with session.owned():
-        try:
-            # From here on a signal leaves the session with a reason, even during start-up
-            # (connecting, homing) before the acquisition loop takes over.
-            with signals_raise_interrupted():
-                records: list[FrameRecord] = []
-                if resume:
-                    session, plan, records = open_for_resume(out, config)
-                assert plan is not None
-                total = len(plan.steps())
-                with _progress() as progress, open_rig(config, dry_run=dry_run, use_served=use_served) as rig:
-                    task = progress.add_task("frames", total=total, completed=len(records), group="")
-                    groups = len(plan.groups)
-
-                    def on_frame(done: int, total: int, step: PlanStep) -> None:
-                        progress.update(task, completed=done, group=f"group {step.group} of {groups}")
-
-                    return acquire(session, plan, rig, records, on_frame)
-        except Interrupted as signal_name:
-            session.update(status="interrupted", reason=f"{signal_name} received during start-up; resume with --resume")
-            return "interrupted"
+# -- plans ---------------------------------------------------------------------------
 
 
-def _report_status(status: str, out: Path) -> None:
-    from rig.records import SessionDirectory
+@plan_app.command("selfcal")
+def plan_selfcal_command(
+    out: Path = typer.Option(..., "--out", help="Where to write the plan (JSON)."),
+    groups: int | None = typer.Option(None, "--groups", help="Groups of orthogonal moves (default from the config: 8)."),
+    seed: int = typer.Option(0, min=0, help="Seed of the planner's search."),
+    config: Path | None = CONFIG_OPTION,
+) -> None:
+    """Choose groups of orthogonal translations that make all five intrinsics observable."""
+    from rig.plan import plan_selfcal
 
-    session = SessionDirectory(out)
-    data, kept = session.read(), session.frame_count()
-    if status == "interrupted":
-        fail(f"interrupted; {kept} frames kept in {out}; continue with --resume", code=130)
-    if status == "failed":
-        fail(f"acquisition failed: {data.reason}; {kept} frames are kept in {out}")
-    console.print(f"session complete: {kept} frames in {out}")
+    _check_output_folder(out)
+    rig_config = _config(config)
+    plan = plan_selfcal(rig_config.stage.axes, rig_config.plan, groups=groups, seed=seed)
+    plan.save(out)
+    console.print(f"plan with {len(plan.groups)} groups ({len(plan.steps())} frames), observability {plan.observability:.3f}: {out}")
+
+
+# -- acquisition ---------------------------------------------------------------------
 
 
 @app.command()
@@ -254,20 +203,12 @@ def acquire(
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted session from its last frame."),
 ) -> None:
     """Run a plan: move, settle, grab and store every frame of it."""
-    from rig.plan import load_plan
+    from rig.app.acquisition import acquire_plan_file, session_outcome
 
     rig_config = _config(config)
-    try:
-        if resume:
-            loaded = None
-        elif plan is None:
-            fail("give the plan to acquire (made by 'rig plan selfcal'), or --resume an existing session")
-        else:
-            loaded = load_plan(plan, rig_config.stage.axes)
-        status = run_acquisition(rig_config, loaded, out, dry_run, resume)
-    except user_errors() as error:
-        fail(explain(error))
-    _report_status(status, out)
+    with _frames("frames") as progress:
+        status = acquire_plan_file(rig_config, plan, out, dry_run, resume, progress)
+    console.print(session_outcome(status, out))
 
 
 @app.command("run")
@@ -278,41 +219,18 @@ def run_command(
     dry_run: bool = typer.Option(False, "--dry-run", help="Replace the configured hardware by its simulators."),
 ) -> None:
     """Run a scripted session: your own moves, waits and grabs."""
-    from rig.scripting import load_script, run_script
+    from rig.app.acquisition import run_script_file, session_outcome
 
     rig_config = _config(config)
-    try:
-        with _stages() as progress:
-            status = run_script(load_script(script), out, rig_config, dry_run, progress)
-    except user_errors() as error:
-        fail(explain(error))
-    if status == "interrupted":
-        fail(f"interrupted; the frames grabbed so far are kept in {out}", code=130)
-    _report_status(status, out)
+    with _stages() as progress:
+        status = run_script_file(script, out, rig_config, dry_run, progress)
+    console.print(session_outcome(status, out))
 
 
 # -- calibration ---------------------------------------------------------------------
 
 
-def _intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] | None = None) -> Table:
-    from rich.table import Table
-
-    from calib import PARAMETER_NAMES
-
-    table = Table(title=title)
-    budget = result.budget
-    columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma" + (" (total)" if budget else "")]
-    for column in columns + (["error"] if truth else []):
-        table.add_column(column, justify="right")
-    estimate, linear = result.parameters(), result.linear.model_dump()
-    sigma = budget.total if budget else result.std
-    for name in PARAMETER_NAMES:
-        row = [name] + ([f"{truth[name]:.3f}"] if truth else []) + [f"{linear[name]:.3f}", f"{estimate[name]:.3f}"]
-        row.append(f"{sigma[name]:.4f}" if sigma else "-")
-        if truth:
-            row.append(f"{estimate[name] - truth[name]:+.4f}")
-        table.add_row(*row)
-    return table
+EXPORT_FORMATS = "opencv, ros (camera_info), kalibr (camchain), colmap (cameras.txt), mrcal, json"
 
 
 @app.command()
@@ -320,9 +238,7 @@ def calibrate(
     session: Path = typer.Argument(..., help="A complete session directory."),
     method: str = typer.Option("refined", help="linear (paper 000) or refined (bundle adjustment)."),
     out: Path | None = typer.Option(None, "--out", help="Also write the camera to this file, as --export says."),
-    export_format: str = typer.Option(
-        "opencv", "--export", help="Format of --out: opencv, ros (camera_info), kalibr (camchain), colmap (cameras.txt), mrcal, json."
-    ),
+    export_format: str = typer.Option("opencv", "--export", help=f"Format of --out: {EXPORT_FORMATS}."),
     keep_skew: bool = typer.Option(
         False, "--keep-skew", help="opencv only: keep K[0,1] (OpenCV's own functions ignore it; the default is the zero-skew refit)."
     ),
@@ -336,31 +252,13 @@ def calibrate(
     (calibration_linear.json for --method linear). The stage's [stage.geometry] gives the
     true displacements and the systematic part of the 1-sigma."""
     from calib import SelfcalMethod
-    from rig.calibration import calibrate_session, write_report
-    from rig.export import ExportError, check_export_request, export
-    from rig.memory import share_one_allocator_arena
+    from rig.app import calibrate as application
 
     chosen = _method(SelfcalMethod, method)
     _check_output_folder(out)
-    geometry = _config(config).stage.geometry if config is not None else None
-    if out is None and (keep_skew or export_format != "opencv"):
-        fail("--export and --keep-skew say how to write --out; give --out FILE too")
-    if out is not None:
-        if chosen is SelfcalMethod.LINEAR:
-            fail("exports are made from the refined calibration; drop --method linear to write --out")
-        try:
-            check_export_request(export_format, keep_skew)
-        except ExportError as error:
-            fail(explain(error))
-    share_one_allocator_arena()  # before the progress display's thread takes an arena of its own
-    try:
-        with _stages() as progress:
-            # The report comes after the numbers are printed: matplotlib and its figures are over
-            # a quarter of the command's time, and what a user waits for is the calibration.
-            result, sequence = calibrate_session(session, chosen, progress, split=split, geometry=geometry, report=False)
-        note = export(result, export_format, out, keep_skew=keep_skew) if out is not None else None
-    except user_errors() as error:
-        fail(explain(error))
+    request = application.export_request(chosen, out, export_format, keep_skew)
+    with _stages() as progress:
+        result, sequence, note = application.calibrate(session, chosen, request, split, config, progress)
     if note is not None:
         errors.print(f"{out}: {note}", markup=False, highlight=False, soft_wrap=True)
     if as_json:
@@ -368,17 +266,36 @@ def calibrate(
     else:
         _print_calibration(session, chosen.value, result)
     if chosen is SelfcalMethod.REFINED:
-        try:
-            with _stages() as progress:
-                page = write_report(session, sequence, progress)
-        except user_errors() as error:
-            fail(f"{explain(error)} (the calibration itself is in {session / 'calibration.json'})")
+        # The report comes after the numbers are printed: matplotlib and its figures are over a
+        # quarter of the command's time, and what a user waits for is the calibration.
+        with _stages() as progress:
+            page = application.write_report(session, sequence, progress)
         if not as_json:
             console.print(f"report: {page}", markup=False)
 
 
+@app.command("export")
+def export_command(
+    session: Path = typer.Argument(..., help="A calibrated session (rig calibrate or rig wand calibrate has run on it)."),
+    export_format: str = typer.Option(..., "--format", help=f"{EXPORT_FORMATS}; a wand pair: opencv, ros, kalibr, json."),
+    out: Path = typer.Option(..., "--out", help="The file to write (ros for a pair: <out>_left and <out>_right)."),
+    keep_skew: bool = typer.Option(False, "--keep-skew", help="opencv only: keep K[0,1] instead of the zero-skew refit."),
+) -> None:
+    """Write a session's existing calibration for another tool, without recalibrating."""
+    from rig.app.calibrate import export_existing
+
+    _check_output_folder(out)
+    note, written = export_existing(session, export_format, out, keep_skew)
+    errors.print(f"{out}: {note}", markup=False, highlight=False, soft_wrap=True)
+    for file in written:
+        _print(f"wrote {file}")
+
+
 def _print_calibration(session: Path, method: str, result: SelfcalResult) -> None:
-    console.print(_intrinsics_table(f"Calibration of {session} ({method})", result))
+    from rig.calibration import budget_note
+    from rig.printing import budget_table, intrinsics_table, split_table
+
+    console.print(intrinsics_table(f"Calibration of {session} ({method})", result))
     for message in result.messages:
         console.print(message, markup=False)
     if result.rms_reprojection_px is not None:
@@ -386,44 +303,11 @@ def _print_calibration(session: Path, method: str, result: SelfcalResult) -> Non
             f"RMS reprojection {result.rms_reprojection_px:.3f} px; {result.frames_used} frames used, {result.frames_rejected} rejected"
         )
     if result.budget is not None:
-        from rig.calibration import budget_note
-
-        console.print(_budget_table(result.budget))
+        console.print(budget_table(result.budget))
         console.print(budget_note(result.budget), markup=False)
     if result.split is not None:
-        console.print(_split_table(result.split))
+        console.print(split_table(result.split))
         console.print(result.split.verdict, markup=False)
-
-
-def _budget_table(budget: ErrorBudgetRecord) -> Table:
-    from rich import box
-    from rich.table import Table
-
-    from calib import PARAMETER_NAMES
-
-    table = Table(title="Error budget (1-sigma, px)", box=box.SIMPLE_HEAD)  # no side rules: it fits 80 columns
-    for column in ("parameter", "statistical", *budget.terms, "total"):
-        table.add_column(column, justify="right", min_width=max(len(word) for word in column.split()))
-    for name in PARAMETER_NAMES:
-        terms = [f"{values[name]:.4f}" for values in budget.terms.values()]
-        table.add_row(name, f"{budget.statistical[name]:.4f}", *terms, f"{budget.total[name]:.4f}")
-    return table
-
-
-def _split_table(split: SplitCheck) -> Table:
-    import numpy as np
-    from rich.table import Table
-
-    from calib import PARAMETER_NAMES
-
-    table = Table(title=f"Split check: groups {split.a.groups} against {split.b.groups}")
-    for column in ("parameter", "half A", "half B", "A - B", "1-sigma of A - B", "sigmas"):
-        table.add_column(column, justify="right")
-    for name in PARAMETER_NAMES:
-        a, b = getattr(split.a, name), getattr(split.b, name)
-        sigma = float(np.hypot(split.a.std[name], split.b.std[name]))
-        table.add_row(name, f"{a:.3f}", f"{b:.3f}", f"{a - b:+.4f}", f"{sigma:.4f}", f"{abs(a - b) / sigma:.1f}" if sigma else "-")
-    return table
 
 
 # -- the demo ------------------------------------------------------------------------
@@ -432,14 +316,6 @@ def _split_table(split: SplitCheck) -> Table:
 class DemoCamera(str, enum.Enum):
     fake = "fake"
     genicam = "genicam"
-
-
-def _print_pair_skew(session: SessionDirectory) -> None:
-    from rig.wand import pair_skew_summary
-
-    summary = pair_skew_summary(session.wand_frames())
-    if summary is not None:
-        console.print(summary, markup=False)
 
 
 @app.command()
@@ -455,84 +331,49 @@ def demo(
     ),
 ) -> None:
     """Plan, acquire on the built-in fake rig, calibrate, and compare with the truth."""
-    from rig.calibration import calibrate_session
-    from rig.config import FakeRigConfig, RigConfig
-    from rig.plan import plan_selfcal
+    from rig.app.demo import acquire_demo, calibrate_demo, demo_config, demo_plan
+    from rig.calibration import budget_note
+    from rig.printing import intrinsics_table
 
-    config = RigConfig(fake=FakeRigConfig(seed=seed))
-    if camera_driver is DemoCamera.genicam:
-        config = RigConfig.model_validate({"fake": {"seed": seed}, "camera": {"driver": "genicam", "serial": "DEMO0001"}})
-    out = out or Path(tempfile.mkdtemp(prefix="rig-demo-"))
-    try:
-        plan = plan_selfcal(config.stage.axes, config.plan, groups=groups, seed=seed)
-        # The demo is self-contained: its own simulator, never one 'rig sim start' serves.
-        status = run_acquisition(
-            config, plan, out, dry_run=True, resume=False, resume_hint=" (rig demo makes a new one when --out is omitted)", use_served=False
-        )
-        if status != "complete":
-            _report_status(status, out)
-        with _stages() as progress:
-            result, _ = calibrate_session(out, progress=progress)
-    except user_errors() as error:
-        fail(explain(error))
-    from rig.hardware import simulated_world
-
-    camera = simulated_world(config).camera
-    truth = {"fu": camera.fu, "fv": camera.fv, "skew": camera.skew, "u0": camera.u0, "v0": camera.v0}
+    config = demo_config(seed, camera_driver.value)
+    plan = demo_plan(config, groups, seed)
+    with _frames("frames") as frames:
+        out = acquire_demo(config, plan, out, frames)
+    with _stages() as progress:
+        result, truth, K = calibrate_demo(config, out, progress)
     if as_json:
-        typer.echo(
-            json.dumps({**result.model_dump(mode="json"), "truth": {"K": camera.K.tolist(), **truth}, "session": str(out)}, indent=2)
-        )
+        typer.echo(json.dumps({**result.model_dump(mode="json"), "truth": {"K": K, **truth}, "session": str(out)}, indent=2))
         return
-    console.print(_intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", result, truth))
+    console.print(intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", result, truth))
     console.print(f"RMS reprojection {result.rms_reprojection_px or 0.0:.3f} px; {result.frames_used} frames used; session kept in {out}")
     if result.budget is not None:
-        from rig.calibration import budget_note
-
-        console.print(
+        _print(
             "The total 1-sigma covers the stage's stated uncertainty ([stage.geometry], docs/stage-geometry.md), not only the"
-            " noise; " + budget_note(result.budget),
-            markup=False,
+            " noise; " + budget_note(result.budget)
         )
 
 
 # -- manual control ------------------------------------------------------------------
 
 
-def _with_stage(config: Path | None, action: Callable[[Rig], T], dry_run: bool = False) -> T:
-    """Run ``action`` on the opened rig; Ctrl-C or SIGTERM stops the stage (a feed hold) and
-    exits 130 saying whether the stop worked."""
-    from rig.hardware import open_rig
-    from rig.session import Interrupted, signals_raise_interrupted
+def _with_stage(config: Path | None, action: Any, dry_run: bool = False) -> Any:
+    from rig.app.stage import with_stage
 
-    rig_config = _config(config)
-    try:
-        with open_rig(rig_config, dry_run=dry_run) as rig:
-            try:
-                with signals_raise_interrupted():
-                    return action(rig)
-            except Interrupted as signal_name:
-                try:
-                    rig.stage.stop()
-                    said = "the stage was stopped"
-                except Exception as error:  # what the user needs is whether it still moves
-                    said = f"stopping it failed ({error}): the stage may still be moving"
-                fail(f"interrupted by {signal_name}; {said}", code=130)
-    except user_errors() as error:
-        fail(explain(error))
+    return with_stage(_config(config), action, dry_run)
+
+
+def _position(position: Any) -> list[float]:
+    import numpy as np
+
+    return np.round(position, 4).tolist()
 
 
 @stage_app.command("home")
 def stage_home(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Home the stage."""
-    import numpy as np
+    from rig.app.stage import home
 
-    def home(rig: Rig) -> np.ndarray:
-        rig.stage.home()
-        return rig.stage.position()
-
-    position = _with_stage(config, home, dry_run=dry_run)
-    console.print(f"homed at {np.round(position, 4).tolist()} mm")
+    console.print(f"homed at {_position(_with_stage(config, home, dry_run=dry_run))} mm")
 
 
 # Every GRBL target is negative: "-100" must read as a number, not as an unknown option.
@@ -544,14 +385,12 @@ def stage_move(
     dry_run: bool = STAGE_DRY_RUN,
 ) -> None:
     """Move to an absolute position (or by a relative one)."""
-    import numpy as np
+    from rig.app.stage import move
 
-    def move(rig: Rig) -> np.ndarray:
-        if not rig.stage.status().homed:
-            fail("the stage is not homed; run 'rig stage home' first")
-        return rig.stage.move_by(position) if relative else rig.stage.move_to(position)
+    def move_it(rig: Rig) -> Any:
+        return move(rig, position, relative)
 
-    console.print(f"at {np.round(_with_stage(config, move, dry_run=dry_run), 4).tolist()} mm")
+    console.print(f"at {_position(_with_stage(config, move_it, dry_run=dry_run))} mm")
 
 
 @stage_app.command("check-geometry")
@@ -572,95 +411,40 @@ def stage_check_geometry(
 ) -> None:
     """Measure the stage's squareness and scale with the camera and a checkerboard: the
     [stage.geometry] section to paste into rig.toml (docs/stage-geometry.md)."""
-    import numpy as np
-    from rich.table import Table
-
-    from calib.geometry.board import Checkerboard
-    from rig.export import load_camera_model
-    from rig.geometry_check import check_positions, measure_geometry
+    from rig.app.stage import check_geometry, geometry_request
+    from rig.printing import geometry_table
     from rig.storage import write_text_atomic
 
-    try:
-        columns, rows = (int(n) for n in board.lower().split("x"))
-    except ValueError:
-        fail(f"--board {board!r} is not COLUMNSxROWS (inner corners, e.g. 9x6)")
-    if columns < 3 or rows < 3:
-        fail(f"--board {board}: at least 3x3 inner corners are needed")
+    request = geometry_request(board, square_mm, intrinsics, travel_mm, centre, home)
     _check_output_folder(out)
-    try:
-        centre_mm = [float(v) for v in centre.split(",")] if centre else None
-    except ValueError:
-        fail(f"--centre {centre!r} is not X,Y,Z in mm (e.g. --centre=-150,-150,-150)")
     rig_config = _config(config)
-    try:
-        camera, read = load_camera_model(intrinsics)
-    except user_errors() as error:
-        fail(explain(error))
-
-    def check(rig: Rig) -> GeometryCheck:
-        if home:
-            rig.stage.home()
-        if not rig.stage.status().homed:
-            fail("the stage is not homed; run 'rig stage home' first (or give --home)")
-        start = centre_mm if centre_mm is not None else rig.stage.position().tolist()
-        positions = check_positions(start, travel_mm, rig_config.stage.axes)
-        with _stages() as progress:
-            return measure_geometry(rig, Checkerboard((columns, rows), square_mm), camera, positions, progress)
-
-    result = _with_stage(config, check, dry_run=dry_run)
-    table = Table(title=f"Stage geometry from {result.fit.positions} positions (intrinsics: {read})")
-    for column in ("", "measured", "1-sigma (fit)", "1-sigma (intrinsics)", "1-sigma"):
-        table.add_column(column, justify="right")
-    names = ("squareness XY (deg)", "squareness XZ (deg)", "squareness YZ (deg)", "scale X (%)", "scale Y (%)", "scale Z (%)")
-    for index, name in enumerate(names):
-        unit = np.degrees(1.0) if index < 3 else 100.0
-        intrinsic = f"{unit * result.intrinsics_sigma[index]:.4f}" if result.intrinsics_known else "unknown"
-        table.add_row(
-            name,
-            f"{unit * result.fit.numbers[index]:+.4f}",
-            f"{unit * result.fit.sigma[index]:.4f}",
-            intrinsic,
-            f"{unit * result.total_sigma[index]:.4f}",
-        )
-    console.print(table)
+    with _stages() as progress:
+        result, read = check_geometry(rig_config, request, dry_run, progress)
+    console.print(geometry_table(result, read))
     console.print(f"fit residual {result.fit.residual_rms_mm:.4f} mm RMS (board pose noise and the stage's repeatability)")
     if not result.intrinsics_known:
-        console.print("the intrinsics carry no covariance: their own uncertainty is not in the 1-sigma", markup=False)
+        _print("the intrinsics carry no covariance: their own uncertainty is not in the 1-sigma")
     section = result.config_section(rig_config.stage.geometry)
     console.print(section, markup=False, highlight=False)
     if out is not None:
-        try:
-            write_text_atomic(out, section)
-        except OSError as error:
-            fail(explain(error))
-        console.print(f"written to {out}", markup=False)
+        write_text_atomic(out, section)
+        _print(f"written to {out}")
 
 
 @stage_app.command("position")
 def stage_position(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Print the stage's read-back position and state."""
-    import numpy as np
-
     status = _with_stage(config, lambda rig: rig.stage.status(), dry_run=dry_run)
-    console.print(
-        f"{np.round(status.position_mm, 4).tolist()} mm, {status.state}, {'homed' if status.homed else 'not homed'}"
-        + (f", alarm: {status.alarm}" if status.alarm else ""),
-        markup=False,
-    )
+    homed = "homed" if status.homed else "not homed"
+    _print(f"{_position(status.position_mm)} mm, {status.state}, {homed}" + (f", alarm: {status.alarm}" if status.alarm else ""))
 
 
 @stage_app.command("stop")
 def stage_stop(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Stop any motion (controlled deceleration), saying what was found."""
-    import numpy as np
+    from rig.app.stage import stop
 
-    def stop(rig: Rig) -> str:
-        found = getattr(rig.stage, "found_moving", None)  # GRBL holds a moving controller as it connects
-        rig.stage.stop()
-        status = rig.stage.status()
-        return f"{found + '; ' if found else ''}stopped: {status.state} at {np.round(status.position_mm, 3).tolist()} mm"
-
-    console.print(_with_stage(config, stop, dry_run=dry_run), markup=False, soft_wrap=True)
+    _print(_with_stage(config, stop, dry_run=dry_run))
 
 
 @stage_app.command("unlock")
@@ -674,31 +458,20 @@ def stage_unlock(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_
 def sim_start(config: Path | None = CONFIG_OPTION) -> None:
     """Start the configured stage's simulator and the fake camera in the background: a
     machine that stays on, which every --dry-run command (and the built-in fake rig) uses."""
-    from rig.sim import SimError, start
+    from rig.sim import start
 
     _config(config)  # one clear line for a bad config before anything starts
-    failures: tuple[type[Exception], ...] = (SimError, *user_errors())
-    try:
-        record = start(config)
-    except failures as error:
-        fail(explain(error))
-    console.print(
-        f"simulator running: {record['driver']} on {record['port']} (process {record['pid']}); stop it with 'rig sim stop'", markup=False
-    )
+    record = start(config)
+    _print(f"simulator running: {record['driver']} on {record['port']} (process {record['pid']}); stop it with 'rig sim stop'")
 
 
 @sim_app.command("stop")
 def sim_stop() -> None:
     """Stop the simulator 'rig sim start' started."""
-    from rig.sim import SimError, stop
+    from rig.sim import stop
 
-    try:
-        record = stop()
-    except SimError as error:
-        fail(explain(error))
-    console.print(
-        "no simulator was running" if record is None else f"simulator stopped ({record['driver']} on {record['port']})", markup=False
-    )
+    record = stop()
+    _print("no simulator was running" if record is None else f"simulator stopped ({record['driver']} on {record['port']})")
 
 
 @sim_app.command("status")
@@ -707,9 +480,7 @@ def sim_status() -> None:
     from rig.served import running
 
     record = running()
-    console.print(
-        "no simulator running" if record is None else f"{record['driver']} on {record['port']} (process {record['pid']})", markup=False
-    )
+    _print("no simulator running" if record is None else f"{record['driver']} on {record['port']} (process {record['pid']})")
 
 
 @camera_app.command("live")
@@ -720,60 +491,24 @@ def camera_live(
 ) -> None:
     """A focusing aid: a local page with the live frame, a sharpness figure and the exposure
     histogram, a few updates a second; Ctrl-C stops it."""
-    import threading
+    from rig.app.camera import live
 
-    from rig.hardware import open_camera
-    from rig.live import LiveView
-    from rig.session import Interrupted, signals_raise_interrupted
-
-    rig_config = _config(config)
-    try:
-        with open_camera(rig_config, dry_run=dry_run) as camera:
-            try:
-                view = LiveView(camera, port).start()
-            except OSError as error:
-                fail(f"cannot serve on 127.0.0.1:{port} ({error.strerror}); choose another --port")
-            console.print(f"live view on {view.url} (Ctrl-C to stop)", markup=False)
-            try:
-                with signals_raise_interrupted():
-                    threading.Event().wait()
-            except Interrupted:
-                pass
-            finally:
-                view.close()
-    except user_errors() as error:
-        fail(explain(error))
+    live(_config(config), port, dry_run, lambda url: _print(f"live view on {url} (Ctrl-C to stop)"))
     console.print("live view stopped")
 
 
 @camera_app.command("list")
 def camera_list() -> None:
-    """The GenICam cameras (GigE Vision, USB3 Vision) this machine sees, with the serial that
-    names one in [camera], and the video devices OpenCV can open."""
-    import glob
+    """The cameras this machine sees, as each camera kind finds them (GenICam cameras on GigE
+    Vision and USB3 Vision, video devices OpenCV can open), with the keys that name one in [camera]."""
+    from rig.app.camera import discover_cameras
+    from rig.printing import discovery_table
 
-    from rich import box
-    from rich.table import Table
-
-    from drivers.camera import CameraError
-    from drivers.genicam import list_cameras
-
-    try:
-        found: list | None = list_cameras()
-    except CameraError as error:  # Aravis not installed: the video devices can still be listed
-        console.print(f"GenICam cameras cannot be listed: {error}", markup=False, soft_wrap=True)
-        found = None
-    if found:
-        table = Table("vendor", "model", "serial", "address", "protocol", box=box.SIMPLE)
-        for camera in found:
-            table.add_row(camera.vendor, camera.model, camera.serial, camera.address, camera.protocol)
-        console.print(table)
-    elif found is not None:
-        console.print(
-            "no GenICam camera seen: check its power and cable, and that a GigE camera is on this machine's subnet (docs/hardware.md)"
-        )
-    videos = sorted(glob.glob("/dev/video*"))
-    console.print(f'video devices (driver = "opencv"): {", ".join(videos) if videos else "none"}', markup=False)
+    for found in discover_cameras():
+        if found.devices:
+            console.print(discovery_table(found))
+        if found.note:
+            _print(f'driver = "{found.kind}": {found.note}')
 
 
 @camera_app.command("snap")
@@ -783,17 +518,10 @@ def camera_snap(
     config: Path | None = CONFIG_OPTION,
 ) -> None:
     """Grab one frame and save it losslessly."""
-    from rig.hardware import open_camera
-    from rig.storage import write_png_atomic
+    from rig.app.camera import snap
 
     _check_output_folder(out)
-    rig_config = _config(config)
-    try:
-        with open_camera(rig_config, dry_run=dry_run) as camera:
-            frame = camera.grab()
-        write_png_atomic(out, frame.image)
-    except user_errors() as error:
-        fail(explain(error))
+    frame = snap(_config(config), out, dry_run)
     console.print(f"{frame.image.shape[1]}x{frame.image.shape[0]} {frame.bit_depth}-bit frame: {out}")
 
 
@@ -808,18 +536,13 @@ def session_repair(
     from rig.repair import repair, repair_plan
 
     directory = SessionDirectory(session)
-    try:
-        directory.read()
-        actions = repair_plan(directory) if dry_run else repair(directory)
-    except user_errors() as error:
-        fail(explain(error))
-    if not actions:
-        console.print(f"{session}: nothing to repair", markup=False, soft_wrap=True)
-        return
+    directory.read()
+    actions = repair_plan(directory) if dry_run else repair(directory)
     for action in actions:
-        console.print(("would " if dry_run else "") + action, markup=False, soft_wrap=True)
-    if not dry_run:
-        console.print(f"{session}: repaired; {directory.frame_count()} frames kept", markup=False, soft_wrap=True)
+        _print(("would " if dry_run else "") + action)
+    _print(
+        f"{session}: nothing to repair" if not actions else "" if dry_run else f"{session}: repaired; {directory.frame_count()} frames kept"
+    )
 
 
 @app.command("report")
@@ -827,11 +550,7 @@ def report_command(session: Path = typer.Argument(..., help="A calibrated sessio
     """Rebuild the HTML report of a calibrated session (report.html, figures in report/)."""
     from rig.report import build_report
 
-    try:
-        page = build_report(session)
-    except user_errors() as error:
-        fail(explain(error))
-    console.print(f"report: {page}", markup=False)
+    console.print(f"report: {build_report(session)}", markup=False)
 
 
 @app.command("compare")
@@ -843,33 +562,14 @@ def compare_command(
 ) -> None:
     """Two calibrations of one camera side by side: how far apart they project each ray,
     against what their uncertainties allow (a check for drift after a bump or a refocus)."""
-    from calib.compare import compare
-    from rig.export import load_camera_model
+    from rig.app.compare import compare_files
 
     _check_output_folder(out)
-    try:
-        (model_a, read_a), (model_b, read_b) = load_camera_model(first), load_camera_model(second)
-        comparison = compare(model_a, model_b)
-        if out is not None:
-            from rig.report.figures import projection_difference
-            from rig.storage import write_bytes_atomic
-
-            write_bytes_atomic(out, projection_difference(comparison, f"{first.name} against {second.name}"))
-    except user_errors() as error:
-        fail(explain(error))
-    summary = {
-        "a": read_a,
-        "b": read_b,
-        "median_difference_px": comparison.median_px,
-        "max_difference_px": comparison.max_px,
-        "max_sigmas": comparison.max_sigmas,
-        "consistent": comparison.consistent,
-        "verdict": comparison.verdict(),
-    }
+    comparison, summary = compare_files(first, second, out)
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return
-    console.print(f"A: {read_a}\nB: {read_b}", markup=False)
+    console.print(f"A: {summary['a']}\nB: {summary['b']}", markup=False)
     console.print(comparison.verdict(), markup=False)
     if out is not None:
         console.print(f"map: {out}", markup=False)
@@ -902,28 +602,14 @@ def wand_acquire(
 ) -> None:
     """Record frame pairs of a waved wand: the [wand] cameras of the config, or the
     simulated stereo rig with --dry-run."""
-    from rig.wand import acquire_wand
+    from rig.app.wand import acquire as acquire_pairs
 
     rig_config = _config(config)
-    if not dry_run and not resume and rig_config.wand is None:
-        fail("no camera pair configured: add a [wand] section with left and right cameras (docs/config.md), or use --dry-run")
-    try:
-        with _progress() as progress:
-            task = progress.add_task("frame pairs", total=frames, group="")
-
-            def report(done: int, total: int) -> None:
-                progress.update(task, completed=done, total=total)
-
-            session, status = acquire_wand(out, rig_config, frames, dry_run=dry_run, seed=seed, on_frame=report, resume=resume)
-    except user_errors() as error:
-        fail(explain(error))
-    kept = session.frame_count()
-    if status == "interrupted":
-        fail(f"interrupted; {kept} frame pairs kept in {out}; continue with 'rig wand acquire --resume --out {out}'", code=130)
-    if status == "failed":
-        fail(f"wand acquisition failed: {session.read().reason}; {kept} frame pairs are kept in {out}")
-    console.print(f"wand session complete: {kept} frame pairs in {out}")
-    _print_pair_skew(session)
+    with _frames("frame pairs") as progress:
+        said, skew = acquire_pairs(out, rig_config, frames, dry_run, seed, resume, lambda done, total: progress(done, total, ""))
+    console.print(said)
+    if skew is not None:
+        _print(skew)
 
 
 @wand_app.command("calibrate")
@@ -937,40 +623,36 @@ def wand_calibrate(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Calibrate both cameras, their relative pose and the scale from a wand session."""
-    import numpy as np
-
     from calib import WandMethod
-    from rig.export import ExportError, check_pair_format, export_pair
-    from rig.records import SessionDirectory
-    from rig.wand import calibrate_wand_session
+    from rig.app.wand import calibrate as calibrate_pair
 
     chosen = _method(WandMethod, method)
     _check_output_folder(out)
-    if out is None and export_format != "opencv":
-        fail("--export says how to write --out; give --out FILE too")
-    try:
-        check_pair_format(export_format)
-    except ExportError as error:
-        fail(explain(error))
-    try:
-        with _stages() as progress:
-            result = calibrate_wand_session(session, chosen, progress)
-        written = export_pair(result, export_format, out) if out is not None else []
-    except user_errors() as error:
-        fail(explain(error))
+    with _stages() as progress:
+        result, written, skew = calibrate_pair(session, chosen, out, export_format, progress)
     for file in written:
         errors.print(f"wrote {file}", markup=False, highlight=False)
     if as_json:
         typer.echo(result.model_dump_json(indent=2))
         return
+    for line in _pair_lines(result):
+        console.print(line)
+    if skew is not None:
+        _print(skew)
+
+
+def _pair_lines(result: Any) -> list[str]:
+    import numpy as np
+
+    lines = []
     for side, K_rows in (("left", result.K_left), ("right", result.K_right)):
         K = np.asarray(K_rows)
         values = {"fu": K[0, 0], "fv": K[1, 1], "u0": K[0, 2], "v0": K[1, 2]}
         cells = [
             f"{name} {value:.3f}" + (f" +- {result.std[f'{side}.{name}']:.3f}" if result.std else "") for name, value in values.items()
         ]
-        console.print(f"{side}: " + "  ".join(cells))
-    console.print(
+        lines.append(f"{side}: " + "  ".join(cells))
+    lines.append(
         f"T {np.round(result.T_mm, 3).tolist()} mm; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used"
     )
-    _print_pair_skew(SessionDirectory(session))
+    return lines

@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, model_validator
 
+from rig.errors import RigError
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
@@ -22,6 +24,7 @@ from rig.devices import (
     DEFAULT_CAMERA_DRIVER,
     DEFAULT_STAGE_DRIVER,
     DEFAULT_WAND_CAMERA_DRIVER,
+    STAGE_KINDS,
     AxisConfig,
     CameraConfig,
     FakeCameraConfig,
@@ -78,11 +81,11 @@ class RigConfig(StrictModel):
 
     @model_validator(mode="after")
     def _trigger_wiring(self) -> RigConfig:
-        output = getattr(self.stage, "trigger_output", None)
-        camera_trigger = getattr(self.camera, "trigger", None)
-        if output is not None and (self.camera.driver != "genicam" or camera_trigger != "hardware"):
+        output = STAGE_KINDS[self.stage.driver].trigger_output(self.stage)
+        if output is not None and not CAMERA_KINDS[self.camera.driver].line_triggered(self.camera):
+            able = [kind.name for kind in CAMERA_KINDS.values() if kind.waits_on_line is not None]
             raise ValueError(
-                f'[stage] trigger_output = "{output}" pulses a camera\'s trigger line: give [camera] driver = "genicam"'
+                f'[stage] trigger_output = "{output}" pulses a camera\'s trigger line: give [camera] driver = "{" or ".join(able)}"'
                 ' and trigger = "hardware"'
             )
         return self
@@ -112,7 +115,7 @@ def _with_driver(section: Any, default: str) -> Any:
     return {"driver": default, **section} if isinstance(section, dict) else section
 
 
-class ConfigError(Exception):
+class ConfigError(RigError):
     """A config file that cannot be used; ``problems`` lists (field path, message)."""
 
     def __init__(self, path: str, problems: list[tuple[str, str]]) -> None:

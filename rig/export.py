@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from calib.compare import CameraModel
+from rig.errors import RigError
 from rig.records import SelfcalResult, WandResult, opencv_coefficients
 from rig.storage import write_file_storage_atomic, write_text_atomic
 
@@ -37,7 +38,7 @@ class ExportFormat(str, Enum):
     JSON = "json"
 
 
-class ExportError(ValueError):
+class ExportError(RigError):
     """An export that cannot be made as asked, with the reason and the fix."""
 
 

@@ -16,9 +16,11 @@ from typing import Any
 
 from drivers.camera import Camera
 from drivers.stage import Approach, Stage
+from fakes.simulator import StageSimulator, WiredOutputs
 from fakes.world import Mount, World, default_world
 from rig.config import RigConfig
 from rig.devices import CAMERA_KINDS, STAGE_KINDS, FakeCameraConfig
+from rig.errors import SimError
 
 log = logging.getLogger("rig.hardware")
 
@@ -27,7 +29,7 @@ log = logging.getLogger("rig.hardware")
 class Rig:
     stage: Stage
     camera: Camera
-    simulator: Any | None = None  # the stage simulator when simulated, for fault injection in tests
+    simulator: StageSimulator | None = None  # the stage simulator when simulated (fakes.simulator: faults, at_rest)
     camera_simulator: Any | None = None  # the camera's protocol simulator on a dry run (GenICam)
 
 
@@ -118,7 +120,7 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
                 stage = stage_kind.open(config.stage)
         stack.enter_context(stage)
         stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
-        for warning in getattr(stage, "warnings", ()):
+        for warning in stage.warnings:
             log.warning(warning)
         if served is not None and camera_kind.simulated:
             from rig.served import ServedCamera
@@ -128,16 +130,13 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
         else:
             camera, camera_simulator = _start_camera(camera_config, world, dry_run, stack)
         stack.callback(camera.close)
-        output = getattr(config.stage, "trigger_output", None)
+        output = stage_kind.trigger_output(config.stage)
         if output is not None:
-            from drivers.genicam import GenicamCamera
-            from drivers.stage.grbl import GrblStage
             from rig.triggered import StageTriggeredCamera
 
-            assert isinstance(camera, GenicamCamera) and isinstance(stage, GrblStage)  # as the config's validation requires
             if camera_simulator is not None:
-                if simulator is None:
-                    raise ValueError(
+                if not isinstance(simulator, WiredOutputs):
+                    raise SimError(
                         "the simulator 'rig sim start' serves cannot fire the simulated camera's trigger line:"
                         " stop it (rig sim stop) to rehearse [stage] trigger_output"
                     )

@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from calib import DegenerateMotionError, observability
 from calib.selfcal.observability import DEFAULT_MIN_FIGURE
 from rig.config import AxisConfig, PlanDefaults
+from rig.errors import RigError
 from rig.reading import read_text
 from rig.storage import write_model_atomic
 
@@ -77,7 +78,7 @@ class Plan(BaseModel):
         write_model_atomic(path, self)
 
 
-class PlanError(Exception):
+class PlanError(RigError):
     """A plan that must not be run, with the reason."""
 
 

@@ -29,6 +29,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationErr
 from calib import PARAMETER_NAMES, SelfcalMethod, WandMethod
 from calib.compare import CameraModel
 from rig.devices.models import StageGeometryConfig
+from rig.errors import RigError
 from rig.plan import Plan
 from rig.reading import read_text
 from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_model_atomic
@@ -63,7 +64,7 @@ RecordT = TypeVar("RecordT", bound="Record")
 NOT_JSON = (ValueError, RecursionError)
 
 
-class SessionError(Exception):
+class SessionError(RigError):
     """A session that cannot be created, resumed or read, with the reason and the fix."""
 
 

@@ -52,10 +52,12 @@ def image_name(index: int) -> str:
 def hardware_digest(config: RigConfig) -> str:
     """What must not change between the start of a session and its resume: the stage, the
     camera and the simulated world (plan defaults may, and so may the port a device is on)."""
+    from rig.devices import STAGE_KINDS
+
     relevant = config.model_dump(mode="json", include={"stage", "camera", "fake"})
     # Where a device is plugged in is not what it is: a re-plugged adapter that comes back as
     # ttyUSB1 is the same stage. (Nor is the stage's stated geometry part of the hardware.)
-    for location in ("port", "can_channel"):
+    for location in STAGE_KINDS[config.stage.driver].location_keys:
         relevant["stage"].pop(location, None)
     relevant["stage"].pop("geometry", None)
     if config.fake.world:  # what the simulated world is, not only where its file is

@@ -27,15 +27,12 @@ from pathlib import Path
 from typing import Any
 
 from rig.devices import CAMERA_KINDS, STAGE_KINDS
+from rig.errors import SimError
 from rig.served import alive, record_path, running, sim_folder
 from rig.storage import write_json_atomic
 
 START_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 10.0
-
-
-class SimError(Exception):
-    """A simulator that cannot be started, found or stopped, with the reason."""
 
 
 def start(config_path: Path | None) -> dict[str, Any]:

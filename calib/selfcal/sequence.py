@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 
 from calib.camera import PARAMETER_NAMES
-from calib.errors import CalibrationError, DegenerateMotionError
+from calib.errors import CalibrationError, DegenerateMotionError, SequenceError
 from calib.geometry.homography import transfer
 from calib.geometry.normalization import normalizing_transform
 from calib.progress import ProgressCallback, no_progress
@@ -162,7 +162,7 @@ def _groups(frames: Sequence[CapturedFrame]) -> dict[int, _Group]:
     """(base, moves, moves from the base in mm) per group, validated before any tracking."""
     names = [f.name for f in frames]
     if len(set(names)) != len(names):
-        raise ValueError("frame names must be unique: reports refer to frames by name")
+        raise SequenceError("frame names must be unique: reports refer to frames by name")
     grouped: dict[int, tuple[list[CapturedFrame], list[CapturedFrame]]] = {}
     for frame in frames:
         bases, moves = grouped.setdefault(frame.group, ([], []))
@@ -170,9 +170,9 @@ def _groups(frames: Sequence[CapturedFrame]) -> dict[int, _Group]:
     result = {}
     for group, (bases, moves) in grouped.items():
         if len(bases) != 1:
-            raise ValueError(f"group {group} has {len(bases)} base frames; each group needs exactly one")
+            raise SequenceError(f"group {group} has {len(bases)} base frames; each group needs exactly one")
         if len(moves) not in (2, 3):
-            raise ValueError(f"group {group} has {len(moves)} moved frames; each group needs 2 or 3")
+            raise SequenceError(f"group {group} has {len(moves)} moved frames; each group needs 2 or 3")
         base_mm = np.asarray(bases[0].stage_position_mm, float)
         moves_mm = np.array([np.asarray(m.stage_position_mm, float) - base_mm for m in moves])
         _check_orthogonal(group, moves_mm)
@@ -198,7 +198,7 @@ def orthogonality_problem(moves_mm: Sequence[Sequence[float] | np.ndarray] | np.
 def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
     problem = orthogonality_problem(moves_mm)
     if problem:
-        raise ValueError(f"group {group}: {problem}")
+        raise SequenceError(f"group {group}: {problem}")
 
 
 def calibrate_sequence(
@@ -213,7 +213,7 @@ def calibrate_sequence(
     DegenerateMotionError when too few usable groups remain (naming what was rejected).
     """
     if not frames:
-        raise ValueError("the sequence has no frames")
+        raise SequenceError("the sequence has no frames")
     groups = _groups(frames)
     reports, image_size = _screen_frames(frames)
     accepted: dict[int, _GroupTracks] = {}
@@ -405,7 +405,7 @@ def _screen_frames(frames: Sequence[CapturedFrame]) -> tuple[dict[str, FrameRepo
     size = looks[0].size
     for index, (frame, look) in enumerate(zip(frames, looks, strict=True)):
         if look.size != size:
-            raise ValueError(f"{frame.name} is {look.size[1]}x{look.size[0]}, the others {size[1]}x{size[0]}")
+            raise SequenceError(f"{frame.name} is {look.size[1]}x{look.size[0]}, the others {size[1]}x{size[0]}")
         reports[frame.name].sharpness = look.sharpness
         problem = look.exposure_problem
         if problem is None and index > 0:

@@ -73,7 +73,7 @@ class Approach:
 def check_limits(target_mm: np.ndarray, limits: Sequence[AxisLimits]) -> None:
     """Raise LimitViolation naming the first axis whose target is outside its limits."""
     if len(target_mm) != len(limits):
-        raise ValueError(f"a target needs {len(limits)} coordinates ({', '.join(a.name for a in limits)}), got {len(target_mm)}")
+        raise LimitViolation(f"a target needs {len(limits)} coordinates ({', '.join(a.name for a in limits)}), got {len(target_mm)}")
     for value, axis in zip(target_mm, limits, strict=True):
         if not np.isfinite(value):
             raise LimitViolation(f"target {axis.name}={value} mm is not a number; no command was sent")
@@ -167,6 +167,10 @@ class Stage(Protocol):
     tolerance_mm: float
     settle_s: float
     approach: Approach
+    # What the driver found as it connected that the user should know, and a motion it found
+    # under way and held (None when the stage was at rest).
+    warnings: Sequence[str]
+    found_moving: str | None
 
     def home(self) -> None: ...
 
@@ -193,6 +197,14 @@ class Stage(Protocol):
     def __exit__(self, *exc_info: object) -> None: ...
 
 
+@runtime_checkable
+class PulsesOutput(Protocol):
+    """A stage controller with an output it can pulse after a move has settled (GRBL's coolant
+    outputs, wired to a camera's trigger line)."""
+
+    def pulse_output(self, output: str) -> None: ...
+
+
 class StageBase(ABC):
     """What every driver shares, written once: soft-limit and homed checks before anything
     is sent, relative moves as absolute targets (a retried command cannot move twice), the
@@ -214,6 +226,7 @@ class StageBase(ABC):
     approach: Approach = Approach()
     # What the driver found on connect that the user should know (set by the driver).
     warnings: Sequence[str] = ()
+    found_moving: str | None = None
 
     # -- hooks ------------------------------------------------------------------------
 

@@ -7,8 +7,10 @@ ConnectionError, a target outside the soft limits a ValueError.
 
 from __future__ import annotations
 
+from drivers.errors import DeviceError
 
-class StageError(Exception):
+
+class StageError(DeviceError):
     """Base class of everything a stage driver raises."""
 
 

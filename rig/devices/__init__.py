@@ -1,8 +1,10 @@
 """The device registry: the only place that lists device kinds.
 
 Each kind is a name, its pydantic config model (a member of the stage or camera section's
-union, discriminated by ``driver``), how to open the real device and how to simulate it.
-Adding a driver is one module here and one line below.
+union, discriminated by ``driver``), how to open the real device and how to simulate it, how
+to discover its devices, which config keys are a device's location and which its identity,
+and its capabilities (``rig.devices.kinds``). Adding a driver is one module here and its kind
+in the lists below.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from rig.devices.cameras import FAKE, OPENCV, FakeCameraConfig, OpenCVCameraConf
 from rig.devices.cia402 import CIA402, Cia402AxisConfig, Cia402StageConfig
 from rig.devices.genicam import GENICAM, GenicamCameraConfig
 from rig.devices.grbl import FAKE_GRBL, GRBL, FakeGrblStageConfig, GrblStageConfig
-from rig.devices.kinds import CameraKind, StageKind
+from rig.devices.kinds import CameraKind, Discovery, StageKind
 from rig.devices.models import AxisConfig, FakeRigConfig, StrictModel
 from rig.devices.zaber import ZABER, ZaberAxisConfig, ZaberStageConfig
 
@@ -40,6 +42,7 @@ __all__ = [
     "CameraKind",
     "Cia402AxisConfig",
     "Cia402StageConfig",
+    "Discovery",
     "FakeCameraConfig",
     "FakeGrblStageConfig",
     "FakeRigConfig",

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field
 
-from rig.devices.kinds import CameraKind
+from rig.devices.kinds import CameraKind, Discovery
 from rig.devices.models import StrictModel
 
 # The drivers and simulators are imported where a device is opened: reading a session's
@@ -54,4 +54,13 @@ def open_opencv(config: OpenCVCameraConfig, world: World | None) -> OpenCVCamera
 
 
 FAKE = CameraKind("fake", FakeCameraConfig, open_fake, simulated=True)
-OPENCV = CameraKind("opencv", OpenCVCameraConfig, open_opencv)
+
+
+def discover_opencv() -> Discovery:
+    import glob
+
+    videos = sorted(glob.glob("/dev/video*"))
+    return Discovery("opencv", [{"source": video} for video in videos], None if videos else "no video device (/dev/video*) seen")
+
+
+OPENCV = CameraKind("opencv", OpenCVCameraConfig, open_opencv, discover=discover_opencv, identity_keys=("source",))

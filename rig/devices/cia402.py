@@ -66,4 +66,5 @@ def simulate_cia402(
     return _connect(config, {"interface": "virtual", "channel": channel}), simulator
 
 
-CIA402 = StageKind("cia402", Cia402StageConfig, open_cia402, simulate_cia402)
+# The CAN adapter's channel is where the drives are; their node ids are which drives they are.
+CIA402 = StageKind("cia402", Cia402StageConfig, open_cia402, simulate_cia402, location_keys=("can_channel",))

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field, model_validator
 
-from rig.devices.kinds import CameraKind
+from rig.devices.kinds import CameraKind, Discovery
 from rig.devices.models import StrictModel
 
 SIMULATED_SERIAL = "SIM0001"
@@ -76,4 +76,34 @@ def simulate_genicam(config: GenicamCameraConfig, world: World, stack: contextli
     return open_genicam(config, world, serial=serial), simulator
 
 
-GENICAM = CameraKind("genicam", GenicamCameraConfig, open_genicam, simulate=simulate_genicam)
+def discover_genicam() -> Discovery:
+    from drivers.camera import CameraError
+    from drivers.genicam import list_cameras
+
+    try:
+        found = list_cameras()
+    except CameraError as error:  # Aravis not installed: the other kinds can still be listed
+        return Discovery(GENICAM_NAME, note=f"GenICam cameras cannot be listed: {error}")
+    if not found:
+        return Discovery(
+            GENICAM_NAME,
+            note="no GenICam camera seen: check its power and cable, and that a GigE camera is on this machine's subnet (docs/hardware.md)",
+        )
+    devices = [{"vendor": c.vendor, "model": c.model, "serial": c.serial, "address": c.address, "protocol": c.protocol} for c in found]
+    return Discovery(GENICAM_NAME, devices)
+
+
+def waits_on_its_line(config: GenicamCameraConfig) -> bool:
+    return config.trigger == "hardware"
+
+
+GENICAM_NAME = "genicam"
+GENICAM = CameraKind(
+    GENICAM_NAME,
+    GenicamCameraConfig,
+    open_genicam,
+    simulate=simulate_genicam,
+    discover=discover_genicam,
+    identity_keys=("serial", "user_id", "address"),
+    waits_on_line=waits_on_its_line,
+)

@@ -116,5 +116,18 @@ def serve_grbl(config: _GrblFields, fake: FakeRigConfig, world: World, stack: co
     return simulator
 
 
-GRBL = StageKind("grbl", GrblStageConfig, open_grbl, simulate_grbl, serve_grbl, connect_served_grbl)
-FAKE_GRBL = StageKind("fake-grbl", FakeGrblStageConfig, None, simulate_grbl, serve_grbl, connect_served_grbl)
+def trigger_output(config: _GrblFields) -> str | None:
+    return config.trigger_output
+
+
+GRBL = StageKind(
+    "grbl",
+    GrblStageConfig,
+    open_grbl,
+    simulate_grbl,
+    serve_grbl,
+    connect_served_grbl,
+    location_keys=("port",),
+    pulses_output=trigger_output,
+)
+FAKE_GRBL = StageKind("fake-grbl", FakeGrblStageConfig, None, simulate_grbl, serve_grbl, connect_served_grbl, pulses_output=trigger_output)

@@ -80,4 +80,4 @@ def serve_zaber(config: ZaberStageConfig, fake: FakeRigConfig, world: World, sta
     return simulator
 
 
-ZABER = StageKind("zaber", ZaberStageConfig, open_zaber, simulate_zaber, serve_zaber, _connect)
+ZABER = StageKind("zaber", ZaberStageConfig, open_zaber, simulate_zaber, serve_zaber, _connect, location_keys=("port",))

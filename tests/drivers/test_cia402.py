@@ -79,7 +79,7 @@ def test_stop_mid_move_halts_every_drive_between_start_and_target(channel):
 
 @pytest.mark.parametrize("fault, code", [("fault_mid_move", "0x8611"), ("limit_hit", "0x8612")])
 def test_a_drive_fault_mid_move_arrives_as_its_emcy_code_and_needs_an_explicit_reset(stage, sim, fault, code):
-    sim.inject(2, fault, at=0.3)
+    sim.inject(fault, node_id=2, at=0.3)
     started = time.monotonic()
     with pytest.raises(DeviceAlarm, match=f"node 2 alarm {code}") as raised:
         stage.move_to([0.0, 120.0, 0.0])
@@ -94,7 +94,7 @@ def test_a_drive_fault_mid_move_arrives_as_its_emcy_code_and_needs_an_explicit_r
 
 
 def test_a_failed_homing_is_an_alarm(sim, channel):
-    sim.inject(1, "homing_fail")
+    sim.inject("homing_fail", node_id=1)
     with Cia402Stage({"interface": "virtual", "channel": channel}, axes(), heartbeat_ms=20, sdo_timeout_s=0.2) as stage:
         with pytest.raises(DeviceAlarm, match="homing cycle failed"):
             stage.home()
@@ -102,7 +102,7 @@ def test_a_failed_homing_is_an_alarm(sim, channel):
 
 
 def test_heartbeat_loss_is_a_disconnect(stage, sim):
-    sim.inject(3, "heartbeat_loss")
+    sim.inject("heartbeat_loss", node_id=3)
     started = time.monotonic()
     with pytest.raises(Disconnected, match="node 3: heartbeat lost"):
         for _ in range(50):
@@ -112,9 +112,9 @@ def test_heartbeat_loss_is_a_disconnect(stage, sim):
 
 
 def test_an_unanswered_sdo_is_a_timeout_and_slow_replies_are_tolerated(stage, sim):
-    sim.inject(1, "slow_replies", delay_s=0.02)
+    sim.inject("slow_replies", node_id=1, delay_s=0.02)
     np.testing.assert_allclose(stage.position(), [0.0, 0.0, 0.0])
-    sim.inject(1, "no_reply")
+    sim.inject("no_reply", node_id=1)
     started = time.monotonic()
     with pytest.raises(ReplyTimeout, match="did not answer an SDO request"):
         stage.position()

@@ -175,13 +175,50 @@ def test_a_config_that_is_not_a_text_file_is_one_line(tmp_path):
 def test_a_full_disk_is_said_in_words():
     import errno
 
-    from rig.cli import explain
+    from rig.app.errors import explain
 
     error = OSError(errno.ENOSPC, "No space left on device", "/data/s1/session.json")
     assert explain(error) == (
         "the disk is full writing /data/s1/session.json; free some space, then run the command again (an acquisition resumes with --resume)"
     )
     assert explain(ValueError("plain")) == "plain"
+
+
+def test_a_user_s_mistake_is_one_line_and_a_bug_keeps_its_traceback():
+    """The one translation site: the CLI's top-level group, for every command under it."""
+    import errno
+
+    import typer
+
+    from calib.errors import CalibrationError
+    from drivers.stage.errors import LimitViolation
+    from rig.app.errors import Failure, is_user_error
+    from rig.cli import _Commands
+    from rig.plan import PlanError
+
+    assert all(is_user_error(e) for e in (PlanError("p"), LimitViolation("l"), CalibrationError("c"), OSError(errno.ENOENT, "gone")))
+    assert not any(is_user_error(e) for e in (ValueError("v"), KeyError("k"), OSError("no errno: raised by code, not the system")))
+
+    raised: list[Exception] = []
+    probe = typer.Typer(cls=_Commands)
+    sub = typer.Typer()
+    probe.add_typer(sub, name="sub")
+
+    @sub.command("go")
+    def go() -> None:
+        raise raised[0]
+
+    @probe.command("other")
+    def other() -> None:
+        raise raised[0]
+
+    for error, code in ((PlanError("the plan is bad; fix it"), 1), (Failure("stopped by SIGINT", exit_code=130), 130)):
+        raised[:] = [error]
+        result = CliRunner().invoke(probe, ["sub", "go"])
+        assert result.exit_code == code and result.output.strip() == f"error: {error}", result.output
+    raised[:] = [ValueError("a bug")]
+    result = CliRunner().invoke(probe, ["other"])
+    assert isinstance(result.exception, ValueError) and "error: a bug" not in result.output
 
 
 def test_files_a_config_names_are_found_from_its_folder_and_must_exist(tmp_path, monkeypatch):

@@ -161,14 +161,15 @@ def test_negative_positions_are_numbers_and_the_version_is_printed():
     assert result.exit_code == 0 and result.output.strip() == f"activecal {__version__}"
 
 
-def test_ctrl_c_during_a_manual_move_stops_the_stage_and_exits_130(capsys):
+def test_ctrl_c_during_a_manual_move_stops_the_stage_and_exits_130():
     import os
     import signal
 
     import pytest
-    import typer
 
-    from rig.cli import _with_stage
+    from rig.app.errors import Failure
+    from rig.app.stage import with_stage
+    from rig.config import RigConfig
 
     seen = {}
 
@@ -179,10 +180,10 @@ def test_ctrl_c_during_a_manual_move_stops_the_stage_and_exits_130(capsys):
         os.kill(os.getpid(), signal.SIGINT)  # the user's Ctrl-C, while the move runs
         rig.stage.wait_idle(30.0)
 
-    with pytest.raises(typer.Exit) as exit_info:
-        _with_stage(None, move_then_ctrl_c)
-    assert exit_info.value.exit_code == 130
-    assert "interrupted by SIGINT; the stage was stopped" in capsys.readouterr().err
+    with pytest.raises(Failure) as raised:
+        with_stage(RigConfig(), move_then_ctrl_c)
+    assert raised.value.exit_code == 130
+    assert str(raised.value) == "interrupted by SIGINT; the stage was stopped"
     simulator = seen["rig"].simulator
     assert "feed hold" in simulator.realtime and simulator.segment is None
     assert not np.allclose(simulator.position, [-290.0, -290.0, -290.0])  # it stopped short of the target

@@ -100,10 +100,13 @@ def test_the_set_up_commands_are_what_ci_runs():
     (readme,) = [b for b in blocks() if b.page.name == "README.md" and b.language == "sh"]
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert readme.lines() == ["pip install . && rig demo", "pip install -e '.[test]' && pytest"]
-    # CI installs the same package with the lint tools besides, then runs both commands as printed.
+    # CI runs the test command first as printed, in an environment of its own without the extras;
+    # then installs the same package with the lint tools besides and runs both commands.
+    assert "\"$readme/pip\" install --quiet -e '.[test]'" in ci
+    assert any(line.startswith('(PATH="$readme:$PATH" run_pytest') for line in ci)
     assert "pip install -e '.[test,lint]'" in ci
     assert any('(cd "$workdir" && rig demo)' in line for line in ci)  # in a scratch folder
-    assert "pytest" in ci
+    assert "run_pytest" in ci and '    pytest "$@"' in ci
 
 
 def test_the_genicam_install_is_what_ci_runs():

@@ -14,12 +14,12 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+from fakes.simulator import StageSimulator
 from fakes.world import CameraModel, default_world
 from rig.config import RigConfig
 from rig.hardware import open_rig
@@ -61,12 +61,12 @@ FAULTS = [
     Fault("zaber", "peripheral_inactive", {}, "peripheral"),
     Fault("zaber", "disconnect_mid_move", {"at": 0.5}, "check the cable", link_lost=True),
     Fault("zaber", "miss_target", {"steps": 500}, "from the target"),
-    Fault("cia402", "fault_mid_move", {"code": 0x8611, "at": 0.5}, "0x8611"),
-    Fault("cia402", "limit_hit", {"at": 0.5}, "0x8612"),
-    Fault("cia402", "slow_replies", {"delay_s": 0.02}, "", outcome="complete"),
-    Fault("cia402", "no_reply", {}, "did not answer", link_lost=True),
-    Fault("cia402", "heartbeat_loss", {}, "heartbeat", link_lost=True),
-    Fault("cia402", "homing_fail", {}, "homing", at_start=True),
+    Fault("cia402", "fault_mid_move", {"node_id": 2, "code": 0x8611, "at": 0.5}, "0x8611"),
+    Fault("cia402", "limit_hit", {"node_id": 2, "at": 0.5}, "0x8612"),
+    Fault("cia402", "slow_replies", {"node_id": 2, "delay_s": 0.02}, "", outcome="complete"),
+    Fault("cia402", "no_reply", {"node_id": 2}, "did not answer", link_lost=True),
+    Fault("cia402", "heartbeat_loss", {"node_id": 2}, "heartbeat", link_lost=True),
+    Fault("cia402", "homing_fail", {"node_id": 2}, "homing", at_start=True),
 ]
 
 DEVICE_WORD = {"grbl": "GRBL", "zaber": "Zaber", "cia402": "CiA 402"}
@@ -111,18 +111,9 @@ def rig_config(driver: str, world_file: Path) -> RigConfig:
     )
 
 
-def inject(simulator, fault: Fault) -> None:
-    if fault.driver == "cia402":
-        simulator.inject(2, fault.name, **fault.options)
-    else:
-        simulator.inject(fault.name, **fault.options)
-
-
-def simulator_at_rest(simulator, driver: str) -> bool:
-    """Whether the simulated mechanism has stopped (its own state, not what the driver says)."""
-    now = time.monotonic()
-    moves = [simulator.segment] if driver == "grbl" else [axis.move for axis in simulator.axes.values()]
-    return all(move is None or move.finished(now) for move in moves)
+def inject(simulator: StageSimulator, fault: Fault) -> None:
+    assert isinstance(simulator, StageSimulator)
+    simulator.inject(fault.name, **fault.options)
 
 
 def short_plan(config: RigConfig) -> Plan:
@@ -153,7 +144,7 @@ def run(fault: Fault, folder: Path, world_file: Path) -> Outcome:
                 inject(rig.simulator, fault)
 
         status = acquire(session, plan, rig, [], strike)
-        at_rest = simulator_at_rest(rig.simulator, fault.driver)
+        at_rest = rig.simulator.at_rest()
     records = session.frames()
     for record in records:
         assert hashlib.sha256((session.root / record.image).read_bytes()).hexdigest() == record.sha256

@@ -1,0 +1,95 @@
+"""``rig calibrate`` and ``rig export``: a session's frames into calibration.json (and an
+export), and an existing calibration into another tool's format without recalibrating."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from calib import SelfcalMethod, SequenceCalibration
+from calib.progress import ProgressCallback
+from rig.app.errors import Failure, explain, is_user_error
+from rig.config import load_config
+from rig.records import SelfcalResult, SessionDirectory, WandResult
+
+
+@dataclass(frozen=True)
+class ExportRequest:
+    """Where and how ``rig calibrate --out`` writes the camera; checked before the calibration
+    runs, so a typo costs nothing."""
+
+    out: Path
+    format: str
+    keep_skew: bool
+
+
+def export_request(method: SelfcalMethod, out: Path | None, export_format: str, keep_skew: bool) -> ExportRequest | None:
+    from rig.export import check_export_request
+
+    if out is None:
+        if keep_skew or export_format != "opencv":
+            raise Failure("--export and --keep-skew say how to write --out; give --out FILE too")
+        return None
+    if method is SelfcalMethod.LINEAR:
+        raise Failure("exports are made from the refined calibration; drop --method linear to write --out")
+    check_export_request(export_format, keep_skew)
+    return ExportRequest(out, export_format, keep_skew)
+
+
+def calibrate(
+    session: Path, method: SelfcalMethod, request: ExportRequest | None, split: bool, config: Path | None, progress: ProgressCallback
+) -> tuple[SelfcalResult, SequenceCalibration, str | None]:
+    """Calibrate the session (calibration.json, no report yet: the numbers come first); returns
+    the result, its sequence for the report, and the export's note when one was asked for."""
+    from rig.calibration import calibrate_session
+    from rig.memory import share_one_allocator_arena
+
+    geometry = load_config(config).stage.geometry if config is not None else None
+    share_one_allocator_arena()  # before the progress display's thread takes an arena of its own
+    result, sequence = calibrate_session(session, method, progress, split=split, geometry=geometry, report=False)
+    note = None if request is None else export_result(result, request.format, request.out, request.keep_skew)[0]
+    return result, sequence, note
+
+
+def write_report(session: Path, sequence: SequenceCalibration, progress: ProgressCallback) -> Path:
+    from rig.calibration import write_report
+
+    try:
+        return write_report(session, sequence, progress)
+    except Exception as error:
+        if not is_user_error(error):
+            raise
+        raise Failure(f"{explain(error)} (the calibration itself is in {session / 'calibration.json'})") from error
+
+
+def export_result(result: SelfcalResult | WandResult, fmt: str, out: Path, keep_skew: bool = False) -> tuple[str, list[Path]]:
+    """Write a calibration for another tool; the line describing what was written, and the files."""
+    from rig.export import check_pair_format, export, export_pair
+
+    if isinstance(result, WandResult):
+        if keep_skew:
+            raise Failure("--keep-skew is for one camera's self-calibration; a wand pair's cameras have no skew")
+        check_pair_format(fmt)
+        written = export_pair(result, fmt, out)
+        return f"the camera pair ({result.method.value}) as {fmt}", written
+    return export(result, fmt, out, keep_skew=keep_skew), [out]
+
+
+def existing_calibration(session: Path) -> SelfcalResult | WandResult:
+    """The calibration a session holds: a wand session's pair or a self-calibration's camera."""
+    directory = SessionDirectory(session)
+    kind = directory.read().kind
+    name = "wand_calibration.json" if kind == "wand" else "calibration.json"
+    path = directory.root / name
+    if not path.exists():
+        command = "rig wand calibrate" if kind == "wand" else "rig calibrate"
+        raise Failure(f"{session} has no {name}; run '{command} {session}' first")
+    return WandResult.load(path) if kind == "wand" else SelfcalResult.load(path)
+
+
+def export_existing(session: Path, fmt: str, out: Path, keep_skew: bool) -> tuple[str, list[Path]]:
+    """``rig export``: the session's calibration as ``fmt``, without recalibrating."""
+    from rig.export import check_export_request
+
+    check_export_request(fmt, keep_skew=False)
+    return export_result(existing_calibration(session), fmt, out, keep_skew)

@@ -1,0 +1,82 @@
+"""The tables the CLI prints (rich), from the records the application layer returns."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from rich import box
+from rich.table import Table
+
+from calib import PARAMETER_NAMES
+
+if TYPE_CHECKING:
+    from rig.devices import Discovery
+    from rig.geometry_check import GeometryCheck
+    from rig.records import ErrorBudgetRecord, SelfcalResult, SplitCheck
+
+
+def intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] | None = None) -> Table:
+    table = Table(title=title)
+    budget = result.budget
+    columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma" + (" (total)" if budget else "")]
+    for column in columns + (["error"] if truth else []):
+        table.add_column(column, justify="right")
+    estimate, linear = result.parameters(), result.linear.model_dump()
+    sigma = budget.total if budget else result.std
+    for name in PARAMETER_NAMES:
+        row = [name] + ([f"{truth[name]:.3f}"] if truth else []) + [f"{linear[name]:.3f}", f"{estimate[name]:.3f}"]
+        row.append(f"{sigma[name]:.4f}" if sigma else "-")
+        if truth:
+            row.append(f"{estimate[name] - truth[name]:+.4f}")
+        table.add_row(*row)
+    return table
+
+
+def budget_table(budget: ErrorBudgetRecord) -> Table:
+    table = Table(title="Error budget (1-sigma, px)", box=box.SIMPLE_HEAD)  # no side rules: it fits 80 columns
+    for column in ("parameter", "statistical", *budget.terms, "total"):
+        table.add_column(column, justify="right", min_width=max(len(word) for word in column.split()))
+    for name in PARAMETER_NAMES:
+        terms = [f"{values[name]:.4f}" for values in budget.terms.values()]
+        table.add_row(name, f"{budget.statistical[name]:.4f}", *terms, f"{budget.total[name]:.4f}")
+    return table
+
+
+def split_table(split: SplitCheck) -> Table:
+    table = Table(title=f"Split check: groups {split.a.groups} against {split.b.groups}")
+    for column in ("parameter", "half A", "half B", "A - B", "1-sigma of A - B", "sigmas"):
+        table.add_column(column, justify="right")
+    for name in PARAMETER_NAMES:
+        a, b = getattr(split.a, name), getattr(split.b, name)
+        sigma = float(np.hypot(split.a.std[name], split.b.std[name]))
+        table.add_row(name, f"{a:.3f}", f"{b:.3f}", f"{a - b:+.4f}", f"{sigma:.4f}", f"{abs(a - b) / sigma:.1f}" if sigma else "-")
+    return table
+
+
+GEOMETRY_ROWS = ("squareness XY (deg)", "squareness XZ (deg)", "squareness YZ (deg)", "scale X (%)", "scale Y (%)", "scale Z (%)")
+
+
+def geometry_table(result: GeometryCheck, read: str) -> Table:
+    table = Table(title=f"Stage geometry from {result.fit.positions} positions (intrinsics: {read})")
+    for column in ("", "measured", "1-sigma (fit)", "1-sigma (intrinsics)", "1-sigma"):
+        table.add_column(column, justify="right")
+    for index, name in enumerate(GEOMETRY_ROWS):
+        unit = np.degrees(1.0) if index < 3 else 100.0
+        intrinsic = f"{unit * result.intrinsics_sigma[index]:.4f}" if result.intrinsics_known else "unknown"
+        table.add_row(
+            name,
+            f"{unit * result.fit.numbers[index]:+.4f}",
+            f"{unit * result.fit.sigma[index]:.4f}",
+            intrinsic,
+            f"{unit * result.total_sigma[index]:.4f}",
+        )
+    return table
+
+
+def discovery_table(found: Discovery) -> Table:
+    """A kind's devices, a column per key they have (the first names one in the config)."""
+    table = Table(*found.devices[0], title=f'driver = "{found.kind}"', box=box.SIMPLE)
+    for device in found.devices:
+        table.add_row(*device.values())
+    return table
