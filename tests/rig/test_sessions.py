@@ -68,6 +68,16 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     assert "held at 0 and the model refitted" in result.stderr
     assert "writing the report" in result.stderr and json.loads(result.stdout)  # progress on stderr, stdout stays JSON
     refined = (out / "calibration.json").read_text()
+    # rig export writes the calibration the session holds, with the same writer, recalibrating nothing.
+    report_page = (out / "report.html").stat().st_mtime_ns
+    result = runner.invoke(app, ["export", str(out), "--format", "opencv", "--out", str(tmp_path / "again.yaml")])
+    assert result.exit_code == 0 and "held at 0 and the model refitted" in result.stderr, result.output
+    assert (tmp_path / "again.yaml").read_bytes() == (tmp_path / "camera.yaml").read_bytes()
+    assert (out / "calibration.json").read_text() == refined and (out / "report.html").stat().st_mtime_ns == report_page
+    result = runner.invoke(app, ["export", str(out), "--format", "kalibr", "--keep-skew", "--out", str(tmp_path / "k.yaml")])
+    assert (
+        result.exit_code == 1 and result.output.strip() == "error: kalibr consumers ignore skew, so --keep-skew is only for --export opencv"
+    )
     result = runner.invoke(app, ["calibrate", str(out), "--method", "linear", "--json"])
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["method"] == "linear" and json.loads((out / "calibration_linear.json").read_text())["std"] is None

@@ -45,6 +45,12 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
     result = runner.invoke(app, ["report", str(out)])  # rebuilt from what the calibration stored
     assert result.exit_code == 0 and (out / "report.html").exists(), result.output
     check_pair_exports(WandResult.load(out / "wand_calibration.json"), tmp_path)
+    # The pair the session holds, exported again without recalibrating: the same file.
+    result = runner.invoke(app, ["export", str(out), "--format", "opencv", "--out", str(tmp_path / "again.yaml")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "again.yaml").read_bytes() == (tmp_path / "stereo.yaml").read_bytes()
+    result = runner.invoke(app, ["export", str(out), "--format", "colmap", "--out", str(tmp_path / "cameras.txt")])
+    assert result.exit_code == 1 and "a camera pair exports as opencv, ros, kalibr, json, not colmap" in result.output, result.output
 
 
 def check_pair_exports(record, tmp_path):
