@@ -538,11 +538,13 @@ def session_repair(
     directory = SessionDirectory(session)
     directory.read()
     actions = repair_plan(directory) if dry_run else repair(directory)
+    if not actions:
+        _print(f"{session}: nothing to repair")
+        return
     for action in actions:
         _print(("would " if dry_run else "") + action)
-    _print(
-        f"{session}: nothing to repair" if not actions else "" if dry_run else f"{session}: repaired; {directory.frame_count()} frames kept"
-    )
+    if not dry_run:
+        _print(f"{session}: repaired; {directory.frame_count()} frames kept")
 
 
 @app.command("report")

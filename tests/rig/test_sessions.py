@@ -329,6 +329,7 @@ def test_a_torn_last_record_is_named_and_repaired_then_the_session_resumes(tmp_p
     result = runner.invoke(app, ["session", "repair", str(out), "--dry-run"])
     assert result.exit_code == 0 and "would drop the torn last record" in result.output
     assert "would remove images/frame_00003.png" in result.output and (out / "images" / "frame_00003.png").exists()
+    assert all(line.startswith("would ") for line in result.output.splitlines()), result.output  # what would be done, only
     result = runner.invoke(app, ["session", "repair", str(out)])
     assert result.exit_code == 0 and "repaired; 3 frames kept" in result.output
     assert not (out / "images" / "frame_00003.png").exists()
