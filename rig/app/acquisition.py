@@ -35,17 +35,16 @@ def acquire_plan(
         raise Failure("give the plan to acquire (made by 'rig plan selfcal'), or --resume an existing session")
     if resume:
         session = SessionDirectory(out)
-    elif resume_hint is None:
-        session = create_session(out, config, plan, dry_run)
-    else:
-        session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
-    if resume:
         # A clear "is not a session" before anything else; and a session goes on as it began:
         # a dry run on the simulators, a real one on the hardware.
         recorded = session.read()
         if dry_run and not recorded.dry_run:
             raise SessionError(f"{out} was acquired with the configured hardware; resume it without --dry-run")
         dry_run = recorded.dry_run
+    elif resume_hint is None:
+        session = create_session(out, config, plan, dry_run)
+    else:
+        session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
     with session.owned():
         try:
             # From here on a signal leaves the session with a reason, even during start-up

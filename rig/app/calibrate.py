@@ -64,12 +64,11 @@ def write_report(session: Path, sequence: SequenceCalibration, progress: Progres
 
 def export_result(result: SelfcalResult | WandResult, fmt: str, out: Path, keep_skew: bool = False) -> tuple[str, list[Path]]:
     """Write a calibration for another tool; the line describing what was written, and the files."""
-    from rig.export import check_pair_format, export, export_pair
+    from rig.export import export, export_pair
 
     if isinstance(result, WandResult):
         if keep_skew:
             raise Failure("--keep-skew is for one camera's self-calibration; a wand pair's cameras have no skew")
-        check_pair_format(fmt)
         written = export_pair(result, fmt, out)
         return f"the camera pair ({result.method.value}) as {fmt}", written
     return export(result, fmt, out, keep_skew=keep_skew), [out]

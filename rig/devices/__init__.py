@@ -2,8 +2,8 @@
 
 Each kind is a name, its pydantic config model (a member of the stage or camera section's
 union, discriminated by ``driver``), how to open the real device and how to simulate it, how
-to discover its devices, which config keys are a device's location and which its identity,
-and its capabilities (``rig.devices.kinds``). Adding a driver is one module here and its kind
+to discover its devices, which config keys are only where a device is plugged in, and its
+capabilities (``rig.devices.kinds``). Adding a driver is one module here and its kind
 in the lists below.
 """
 

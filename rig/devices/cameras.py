@@ -63,4 +63,4 @@ def discover_opencv() -> Discovery:
     return Discovery("opencv", [{"source": video} for video in videos], None if videos else "no video device (/dev/video*) seen")
 
 
-OPENCV = CameraKind("opencv", OpenCVCameraConfig, open_opencv, discover=discover_opencv, identity_keys=("source",))
+OPENCV = CameraKind("opencv", OpenCVCameraConfig, open_opencv, discover=discover_opencv)

@@ -104,6 +104,5 @@ GENICAM = CameraKind(
     open_genicam,
     simulate=simulate_genicam,
     discover=discover_genicam,
-    identity_keys=("serial", "user_id", "address"),
     waits_on_line=waits_on_its_line,
 )

@@ -43,8 +43,8 @@ class StageKind(Generic[ConfigT]):
 
     ``location_keys`` are the config keys that say where the device is plugged in (a port, a
     CAN channel): a session resumes on another port, so they are not part of what the session
-    records as its hardware. Every other key is, and ``identity_keys`` are those that name
-    the device itself (a serial number): a resume finds the same device by them.
+    records as its hardware. Every other key is: a stage addressed by its serial number
+    resumes only on that stage.
     ``pulses_output`` reads the output the config wires to a camera's trigger line, for a kind
     whose driver can pulse one (it then implements ``drivers.stage.base.PulsesOutput``)."""
 
@@ -57,7 +57,6 @@ class StageKind(Generic[ConfigT]):
     serve: Callable[[ConfigT, FakeRigConfig, World, contextlib.ExitStack], Any] | None = None
     connect: Callable[[ConfigT, str], Stage] | None = None
     location_keys: tuple[str, ...] = ()
-    identity_keys: tuple[str, ...] = ()
     pulses_output: Callable[[ConfigT], str | None] | None = None
 
     def trigger_output(self, config: ConfigT) -> str | None:
@@ -66,10 +65,6 @@ class StageKind(Generic[ConfigT]):
     @property
     def always_simulated(self) -> bool:
         return self.open is None
-
-    @property
-    def servable(self) -> bool:
-        return self.serve is not None and self.connect is not None
 
 
 @dataclass(frozen=True)
@@ -89,7 +84,6 @@ class CameraKind(Generic[ConfigT]):
     simulated: bool = False
     simulate: Callable[[ConfigT, World, contextlib.ExitStack], tuple[Camera, Any]] | None = None
     discover: Callable[[], Discovery] | None = None
-    identity_keys: tuple[str, ...] = ()
     waits_on_line: Callable[[ConfigT], bool] | None = None
 
     def line_triggered(self, config: ConfigT) -> bool:
