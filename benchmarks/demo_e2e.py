@@ -22,10 +22,11 @@ from pathlib import Path
 import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 import numpy as np
 
+from rig.acquisition.plan import acquire
 from rig.config import FakeRigConfig, RigConfig
 from rig.hardware import open_rig
 from rig.plan import plan_selfcal
-from rig.session import acquire, create_session
+from rig.session import create_session
 
 
 def overhead_per_frame_ms(seed: int) -> float:

@@ -24,11 +24,12 @@ from pathlib import Path
 import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 
 from fakes.world import CameraModel, default_world
+from rig.acquisition.plan import acquire
 from rig.config import RigConfig
 from rig.hardware import open_rig
 from rig.plan import plan_selfcal
 from rig.records import SessionDirectory
-from rig.session import acquire, create_session
+from rig.session import create_session
 from rig.storage import write_model_atomic
 
 GROWTH_TARGET_MB = 50.0
@@ -85,7 +86,7 @@ def main() -> int:
 
         session = create_session(root / "session", config, plan, dry_run=True)
         with open_rig(config, dry_run=True) as rig:
-            status = acquire(session, plan, rig, [], sample)
+            status = acquire(session, plan, rig, sample)
         wall_s = time.monotonic() - started
         directory = SessionDirectory(root / "session")
         records = directory.frames()

@@ -60,12 +60,13 @@ from fakes.render import Renderer
 from fakes.sequences import random_translation_groups, render_sequence
 from fakes.texture import noise_pyramid
 from fakes.world import CameraModel, Plane, World, default_world
+from rig.acquisition.plan import acquire
 from rig.calibration import load_frames
 from rig.config import FakeRigConfig, RigConfig
 from rig.hardware import open_rig
 from rig.plan import plan_selfcal
 from rig.records import SessionDirectory
-from rig.session import acquire, create_session
+from rig.session import create_session
 
 CAMERA = CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5)
 # The same camera behind a distorting lens: the predicted coarse maps of its later frames are

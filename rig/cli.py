@@ -213,17 +213,20 @@ def acquire(
 
 @app.command("run")
 def run_command(
-    script: Path = typer.Argument(..., help="A session script (TOML; see docs/user-guide.md)."),
+    script: Path | None = typer.Argument(
+        None, help="A session script (TOML; see docs/user-guide.md); with --resume the session's own script is used."
+    ),
     out: Path = typer.Option(..., "--out", help="Session directory."),
     config: Path | None = CONFIG_OPTION,
     dry_run: bool = typer.Option(False, "--dry-run", help="Replace the configured hardware by its simulators."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted scripted session after its last frame."),
 ) -> None:
     """Run a scripted session: your own moves, waits and grabs."""
     from rig.app.acquisition import run_script_file, session_outcome
 
     rig_config = _config(config)
     with _stages() as progress:
-        status = run_script_file(script, out, rig_config, dry_run, progress)
+        status = run_script_file(script, out, rig_config, dry_run, resume, progress)
     console.print(session_outcome(status, out))
 
 

@@ -37,6 +37,8 @@ from rig.version import __version__
 
 SCHEMA_VERSION: Literal[1] = 1
 Status = Literal["running", "complete", "interrupted", "failed"]
+# The statuses a session can be resumed from ("running": its process was killed).
+RESUMABLE = ("interrupted", "failed", "running")
 CALIBRATE_COMMAND = {"selfcal": "rig calibrate SESSION", "wand": "rig wand calibrate SESSION"}
 Matrix = list[list[float]]
 

@@ -6,7 +6,6 @@ and calibrate the same way; frames grabbed inside ``selfcal_group`` steps are th
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -18,17 +17,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.sequence import orthogonality_problem
-from drivers.stage import StageError
 from drivers.stage.base import Millimetres, check_limits
+from rig.acquisition.lifecycle import Acquisition
+from rig.acquisition.stage import StageSource
 from rig.config import AxisConfig, RigConfig, tomllib
-from rig.hardware import open_rig
+from rig.hardware import Rig
 from rig.reading import read_text
-from rig.records import FrameRecord, SessionError
-from rig.remedies import failure_reason
-from rig.session import FrameWriter, Interrupted, create_session, frame_record, session_logger, signals_raise_interrupted, stop_quietly
-
-# Scripts are not resumable: a failed one is run again.
-RERUN = "then run the script again with a new --out"
+from rig.records import FrameRecord, SessionDirectory, SessionError
+from rig.session import check_resumable, create_session, frame_record, keep_recorded_frames
 
 
 class Session:
@@ -39,81 +35,115 @@ class Session:
             session.selfcal_group([-150, -150, -150], [[120, 0, 60], [-30, 100, 60]])
 
     On a clean exit the session is ``complete``; on Ctrl-C, SIGTERM or an error the stage is
-    stopped, every grabbed frame is kept, and the status says why.
+    stopped, every grabbed frame is kept, and the status says why. ``resume=True`` goes on
+    with such a session: the same code runs again, and its steps up to the last frame kept
+    are retraced without moving or grabbing (homing is done again, waits are skipped), each
+    checked against the frame it recorded; then the stage returns to that frame's position
+    and the session goes on from there.
     """
 
     def __init__(
-        self, out: str | Path, config: RigConfig | None = None, dry_run: bool = False, script: dict[str, Any] | None = None
+        self,
+        out: str | Path,
+        config: RigConfig | None = None,
+        dry_run: bool = False,
+        script: dict[str, Any] | None = None,
+        resume: bool = False,
+        resume_hint: str = ", or open it with Session(..., resume=True) to continue it",
     ) -> None:
         self.config = config or RigConfig()
-        self.out, self.dry_run, self.script = Path(out), dry_run, script
-        self._stack = contextlib.ExitStack()
+        self._resume_hint = resume_hint
+        self.out, self.dry_run, self.script, self.resume = Path(out), dry_run, script, resume
         self._index = 0
         self._step = 0
         self._group = 0
         self._last_target: np.ndarray | None = None  # the last commanded position, for frame records
+        self._retrace: list[FrameRecord] = []  # the frames a resumed session kept, to retrace
+        self._position: np.ndarray | None = None  # where the stage would be, while retracing
+        self._acquisition: Acquisition[Rig] | None = None
 
     def __enter__(self) -> Session:
-        self.directory = create_session(self.out, self.config, None, self.dry_run, script=self.script or {"python": True})
-        self.log = session_logger(self.directory)
-        try:
-            self.rig = self._stack.enter_context(open_rig(self.config, dry_run=self.dry_run))
-            self.directory.update(stage_identity=self.rig.stage.identity())
-            self._stack.enter_context(signals_raise_interrupted())
-        except BaseException:
-            self._stack.close()
-            raise
-        self._writer = FrameWriter(self.directory)
-        self.log.info("scripted session started")
+        if self.resume:
+            directory = SessionDirectory(self.out)
+        else:
+            script = self.script or {"python": True}
+            directory = create_session(self.out, self.config, None, self.dry_run, script=script, resume_hint=self._resume_hint)
+        acquisition = self._acquisition = Acquisition(directory, ScriptSource(self), self.resume)
+        acquisition.__enter__()
+        self.directory, self.log, self.rig, self.writer = directory, acquisition.log, acquisition.devices, acquisition.writer
+        self.log.info("scripted session %s", "resumed" if self._retrace else "started")
         return self
 
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None) -> None:
-        try:
-            self._writer.close()
-        except OSError as write_error:
-            kind, error = type(write_error), write_error
-        if kind is None:
-            self.directory.update(status="complete", reason=None)
-            self.log.info("complete: %d frames", self._index)
-        else:
-            interrupted = kind in (Interrupted, KeyboardInterrupt)
-            stopped = stop_quietly(self.rig, self.log, None if interrupted else error)
-            status = "interrupted" if interrupted else "failed"
-            reason = f"{kind.__name__}: {error}; {stopped}" if interrupted or error is None else failure_reason(error, stopped, RERUN)
-            self.directory.update(status=status, reason=reason)
-            self.log.error("%s: %s", status, error)
-        self._stack.close()
+        assert self._acquisition is not None
+        self._acquisition.__exit__(kind, error, traceback)
+
+    @property
+    def status(self) -> str | None:
+        """How the session ended ('complete', 'interrupted', 'failed'); None while it runs."""
+        return self._acquisition.status if self._acquisition is not None else None
+
+    def _retracing(self) -> bool:
+        return self._index < len(self._retrace)
 
     # -- steps ------------------------------------------------------------------------
 
     def home(self) -> np.ndarray:
         self._step += 1
         self.rig.stage.home()
-        return self.rig.stage.position()
+        self._position = self.rig.stage.position()
+        return self._position
 
     def move_to(self, position_mm: Millimetres) -> np.ndarray:
         self._step += 1
         self._last_target = np.asarray(position_mm, float)
+        if self._retracing():
+            self._position = self._last_target
+            return self._last_target
         self._last_read_back = self.rig.stage.move_to(self._last_target)
         return self._last_read_back
 
     def move_by(self, delta_mm: Millimetres) -> np.ndarray:
-        return self.move_to(self.rig.stage.position() + np.asarray(delta_mm, float))
+        here = self._position if self._retracing() and self._position is not None else self.rig.stage.position()
+        return self.move_to(here + np.asarray(delta_mm, float))
 
     def wait(self, seconds: float) -> None:
         self._step += 1
-        time.sleep(seconds)
+        if not self._retracing():
+            time.sleep(seconds)
 
     def grab(self, group: int | None = None, role: str = "extra", move: int | None = None) -> FrameRecord:
         """Grab at the current position and store the frame; returns its record."""
         self._step += 1
+        if self._retracing():
+            return self._retrace_grab(group, role, move)
         frame = self.rig.camera.grab()
         status = self.rig.stage.status()
         commanded = self._last_target if self._last_target is not None else status.position_mm
         record = frame_record(self._index, self._step, group, role, move, commanded, status.position_mm, frame)
-        self._writer.submit(frame, record)
+        self.writer.submit_frame(frame, record)
         self._index += 1
         return record
+
+    def _retrace_grab(self, group: int | None, role: str, move: int | None) -> FrameRecord:
+        """The frame the session kept for this grab, if it is the same grab; after the last
+        one kept the stage goes back to where it was taken."""
+        recorded = self._retrace[self._index]
+        expected = self._last_target if self._last_target is not None else self._position
+        near = 2 * self.rig.stage.tolerance_mm + 1e-6
+        same_place = expected is None or np.allclose(recorded.commanded_mm, expected, rtol=0, atol=near)
+        if (recorded.step, recorded.group, recorded.role, recorded.move) != (self._step, group, role, move) or not same_place:
+            raise SessionError(
+                f"resuming {self.out}: step {self._step} does not retrace frame {recorded.index} of the session (recorded at"
+                f" step {recorded.step}, {recorded.role} of group {recorded.group}, at {recorded.commanded_mm} mm); resume"
+                " with the script that started it"
+            )
+        self._index += 1
+        self._last_target, self._position = np.asarray(recorded.commanded_mm, float), np.asarray(recorded.readback_mm, float)
+        if not self._retracing():
+            self.log.info("retraced %d frames; back to %s mm", self._index, recorded.commanded_mm)
+            self.rig.stage.move_to(self._last_target)
+        return recorded
 
     def selfcal_group(self, base_mm: Millimetres, moves_mm: Sequence[Millimetres]) -> None:
         """A base frame and one frame after each (mutually orthogonal) move from the base."""
@@ -129,6 +159,28 @@ class Session:
         for number, move in enumerate(moves_mm, start=1):
             self.move_to(base + np.asarray(move, float))
             self.grab(self._group, "move", number)
+
+
+class ScriptSource(StageSource):
+    """A scripted session's rig; a resume hands the session the frames to retrace. The stage
+    is the script's to home, except on a resume (its homing already happened)."""
+
+    homed_on_resume_only = True
+
+    def __init__(self, session: Session) -> None:
+        super().__init__(session.config, session.dry_run)
+        self.session = session
+
+    def resume(self, directory: SessionDirectory) -> int:
+        data = check_resumable(directory, "selfcal", self.config)
+        if data.plan is not None:
+            raise SessionError(f"{directory.root} is a plan's session; resume it with 'rig acquire --resume --out {directory.root}'")
+        if self.dry_run and not data.dry_run:
+            raise SessionError(f"{directory.root} was acquired with the configured hardware; resume it without a dry run")
+        self.dry_run = self.session.dry_run = data.dry_run  # a session goes on as it began
+        self.session.script = data.script
+        self.session._retrace = keep_recorded_frames(directory)
+        return len(self.session._retrace)
 
 
 # -- script files -------------------------------------------------------------------
@@ -289,8 +341,19 @@ def inside_shape(where: str, delta: Sequence[float], coordinates: int) -> np.nda
     return np.asarray(delta, float)
 
 
-def run_script(script: Script, out: str | Path, config: RigConfig, dry_run: bool, progress: ProgressCallback = no_progress) -> str:
-    """Run a script into a new session; returns its final status."""
+def run_script(
+    script: Script | None,
+    out: str | Path,
+    config: RigConfig,
+    dry_run: bool,
+    progress: ProgressCallback = no_progress,
+    resume: bool = False,
+) -> str:
+    """Run a script into a new session (with ``resume``, the rest of the script the session
+    at ``out`` recorded); its final status, the reason in session.json."""
+    if resume:
+        script = recorded_script(out)
+    assert script is not None, "a new session is given its script"
     check_script_envelope(script, config.stage.axes)
     total = count_steps(script.steps)
     done = 0
@@ -300,12 +363,24 @@ def run_script(script: Script, out: str | Path, config: RigConfig, dry_run: bool
         done += 1
         progress("script steps", done, total)
 
+    recorded = script.model_dump(mode="json")
+    session = Session(out, config, dry_run, script=recorded, resume=resume, resume_hint=", or add --resume to continue it")
     try:
-        with Session(out, config, dry_run, script=script.model_dump(mode="json")) as session:
+        with session:
             progress("script steps", 0, total)
             run_steps(session, script.steps, on_step)
-    except (Interrupted, KeyboardInterrupt):
-        return "interrupted"
-    except StageError:
-        return "failed"
-    return "complete"
+    except Exception:
+        if session.status is None:  # refused before it started: nothing was recorded
+            raise
+    assert session.status is not None
+    return session.status
+
+
+def recorded_script(out: str | Path) -> Script:
+    """The script a scripted session at ``out`` recorded, to resume it."""
+    data = SessionDirectory(out).read()
+    if data.script is None:
+        raise SessionError(f"{out} is a plan's session; resume it with 'rig acquire --resume --out {out}'")
+    if "steps" not in data.script:
+        raise SessionError(f"{out} was written by a Python program; resume it there, with Session(..., resume=True)")
+    return Script.model_validate(data.script)

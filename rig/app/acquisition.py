@@ -10,7 +10,7 @@ from calib.progress import ProgressCallback
 from rig.app.errors import Failure
 from rig.config import RigConfig
 from rig.plan import Plan, PlanStep, load_plan
-from rig.records import FrameRecord, SessionDirectory, SessionError
+from rig.records import SessionDirectory, SessionError
 
 # (frames done, frames in all, what is being taken): the CLI's progress bar.
 FrameProgress = Callable[[int, int, str], None]
@@ -28,8 +28,8 @@ def acquire_plan(
 ) -> str:
     """Run ``plan`` into a new session at ``out`` (or, with ``resume``, the rest of the plan
     the session there recorded); returns its final status."""
-    from rig.hardware import open_rig
-    from rig.session import Interrupted, acquire, create_session, open_for_resume, signals_raise_interrupted
+    from rig.acquisition.plan import PlanSource, run_plan
+    from rig.session import create_session
 
     if not resume and plan is None:
         raise Failure("give the plan to acquire (made by 'rig plan selfcal'), or --resume an existing session")
@@ -45,26 +45,15 @@ def acquire_plan(
         session = create_session(out, config, plan, dry_run)
     else:
         session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
-    with session.owned():
-        try:
-            # From here on a signal leaves the session with a reason, even during start-up
-            # (connecting, homing) before the acquisition loop takes over.
-            with signals_raise_interrupted():
-                records: list[FrameRecord] = []
-                if resume:
-                    session, plan, records = open_for_resume(out, config)
-                assert plan is not None
-                total, groups = len(plan.steps()), len(plan.groups)
-                progress(len(records), total, "")
-                with open_rig(config, dry_run=dry_run, use_served=use_served) as rig:
+    source = PlanSource(config, plan, dry_run, use_served)
+    total = len(plan.steps()) if plan is not None else (session.read().frames_planned or 0)
+    progress(session.frame_count() if resume else 0, total, "")
 
-                    def on_frame(done: int, total: int, step: PlanStep) -> None:
-                        progress(done, total, f"group {step.group} of {groups}")
+    def on_step(done: int, total: int, step: PlanStep) -> None:
+        assert source.plan is not None
+        progress(done, total, f"group {step.group} of {len(source.plan.groups)}")
 
-                    return acquire(session, plan, rig, records, on_frame)
-        except Interrupted as signal_name:
-            session.update(status="interrupted", reason=f"{signal_name} received during start-up; resume with --resume")
-            return "interrupted"
+    return run_plan(session, source, resume, on_step)
 
 
 def acquire_plan_file(config: RigConfig, plan: Path | None, out: Path, dry_run: bool, resume: bool, progress: FrameProgress) -> str:
@@ -72,13 +61,13 @@ def acquire_plan_file(config: RigConfig, plan: Path | None, out: Path, dry_run: 
     return acquire_plan(config, loaded, out, dry_run, resume, progress)
 
 
-def run_script_file(script: Path, out: Path, config: RigConfig, dry_run: bool, progress: ProgressCallback) -> str:
+def run_script_file(script: Path | None, out: Path, config: RigConfig, dry_run: bool, resume: bool, progress: ProgressCallback) -> str:
     from rig.scripting import load_script, run_script
 
-    status = run_script(load_script(script), out, config, dry_run, progress)
-    if status == "interrupted":
-        raise Failure(f"interrupted; the frames grabbed so far are kept in {out}", exit_code=130)
-    return status
+    if not resume and script is None:
+        raise Failure("give the script to run (TOML; see docs/user-guide.md), or --resume an existing scripted session")
+    loaded = None if resume or script is None else load_script(script)
+    return run_script(loaded, out, config, dry_run, progress, resume=resume)
 
 
 def session_outcome(status: str, out: Path) -> str:

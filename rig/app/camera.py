@@ -30,9 +30,9 @@ def snap(config: RigConfig, out: Path, dry_run: bool) -> Frame:
 
 def live(config: RigConfig, port: int, dry_run: bool, started: Callable[[str], None]) -> None:
     """Serve the live view until Ctrl-C or SIGTERM; ``started`` is told its address."""
+    from rig.acquisition import Interrupted, signals_raise_interrupted
     from rig.hardware import open_camera
     from rig.live import LiveView
-    from rig.session import Interrupted, signals_raise_interrupted
 
     with open_camera(config, dry_run=dry_run) as camera:
         try:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,20 +24,17 @@ T = TypeVar("T")
 def with_stage(config: RigConfig, action: Callable[[Rig], T], dry_run: bool = False) -> T:
     """Run ``action`` on the opened rig; Ctrl-C or SIGTERM stops the stage (a feed hold) and
     fails with exit 130 saying whether the stop worked."""
+    from rig.acquisition import Interrupted, signals_raise_interrupted
+    from rig.acquisition.stage import stop_stage_quietly
     from rig.hardware import open_rig
-    from rig.session import Interrupted, signals_raise_interrupted
 
     with open_rig(config, dry_run=dry_run) as rig:
         try:
             with signals_raise_interrupted():
                 return action(rig)
         except Interrupted as signal_name:
-            try:
-                rig.stage.stop()
-                said = "the stage was stopped"
-            except Exception as error:  # what the user needs is whether it still moves
-                said = f"stopping it failed ({error}): the stage may still be moving"
-            raise Failure(f"interrupted by {signal_name}; {said}", exit_code=130) from None
+            stopped = stop_stage_quietly(rig, logging.getLogger("rig.stage"), None)
+            raise Failure(f"interrupted by {signal_name}; {stopped}", exit_code=130) from None
 
 
 def require_homed(rig: Rig, remedy: str = "run 'rig stage home' first") -> None:

@@ -17,7 +17,8 @@ def acquire(
 ) -> tuple[str, str | None]:
     """Record the pairs; the line saying so and the pair-skew summary, or Failure for a
     session that was interrupted (exit 130) or failed."""
-    from rig.wand import acquire_wand, pair_skew_summary
+    from rig.acquisition.wand import acquire_wand
+    from rig.wand import pair_skew_summary
 
     if not dry_run and not resume and config.wand is None:
         raise Failure("no camera pair configured: add a [wand] section with left and right cameras (docs/config.md), or use --dry-run")

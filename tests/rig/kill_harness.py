@@ -62,8 +62,8 @@ def main() -> None:
         setattr(owner, attribute, wrapped)
 
     import fakes.camera
+    import rig.acquisition.writer
     import rig.records
-    import rig.session
     import rig.storage
     from drivers.stage.grbl import GrblStage  # the built-in fake rig's driver
 
@@ -71,7 +71,7 @@ def main() -> None:
     wrap(GrblStage, "move_to", before="between-frames")
     wrap(GrblStage, "_send_target", after="during-move")
     wrap(fakes.camera.FakeCamera, "_render", before="during-grab")
-    wrap(rig.session, "write_png_atomic", after="image-written")
+    wrap(rig.acquisition.writer, "write_png_atomic", after="image-written")
     wrap(rig.records, "append_line_durably", after="record-appended")
 
     replace = os.replace

@@ -1,6 +1,6 @@
 """Every hint the CLI prints names an option that exists: globally (every --option in the
 rig package's strings is one some command has) and where a command cannot do what another
-can (rig demo and rig run have no --resume, so their refusals do not offer it)."""
+can (rig demo has no --resume, so its refusal does not offer it; rig run's does)."""
 
 from __future__ import annotations
 
@@ -42,10 +42,10 @@ def test_commands_without_resume_never_offer_it(tmp_path):
     (taken / "keep.txt").write_text("mine")
     script = tmp_path / "script.toml"
     script.write_text('[[steps]]\ntype = "home"\n')
-    for command in (["demo", "--out", str(taken)], ["run", str(script), "--out", str(taken), "--dry-run"]):
+    for command, resumable in ((["demo", "--out", str(taken)], False), (["run", str(script), "--out", str(taken), "--dry-run"], True)):
         result = runner.invoke(app, command)
         assert result.exit_code == 1 and "exists and is not empty" in result.output, result.output
-        assert "--resume" not in result.output, result.output
+        assert ("--resume" in result.output) == resumable, result.output
     assert (taken / "keep.txt").read_text() == "mine"
 
 

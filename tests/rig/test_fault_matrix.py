@@ -21,10 +21,11 @@ import pytest
 
 from fakes.simulator import StageSimulator
 from fakes.world import CameraModel, default_world
+from rig.acquisition.plan import acquire
 from rig.config import RigConfig
 from rig.hardware import open_rig
 from rig.plan import Plan, plan_selfcal
-from rig.session import acquire, create_session
+from rig.session import create_session
 from rig.storage import write_model_atomic, write_text_atomic
 
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "fault-matrix.md"
@@ -143,7 +144,7 @@ def run(fault: Fault, folder: Path, world_file: Path) -> Outcome:
             if done == FRAMES_BEFORE_THE_FAULT and not fault.at_start:
                 inject(rig.simulator, fault)
 
-        status = acquire(session, plan, rig, [], strike)
+        status = acquire(session, plan, rig, strike)
         at_rest = rig.simulator.at_rest()
     records = session.frames()
     for record in records:

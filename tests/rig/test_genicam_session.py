@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import pytest
 
+from rig.acquisition.plan import acquire
 from rig.config import load_config
 from rig.hardware import open_rig
 from rig.plan import plan_selfcal
 from rig.records import SessionDirectory
-from rig.session import acquire, create_session
+from rig.session import create_session
 
 # Every test here drives Aravis's fake GigE Vision camera.
 pytestmark = pytest.mark.genicam
@@ -32,7 +33,7 @@ def test_a_camera_unplugged_mid_session_fails_it_and_keeps_the_frames(tmp_path, 
     try:
         session = create_session(tmp_path / "s", config, plan, dry_run=False)
         with open_rig(config) as rig:  # the built-in fake stage, and the camera on the network
-            status = acquire(session, plan, rig, [], unplug_after_three)
+            status = acquire(session, plan, rig, unplug_after_three)
     finally:
         simulator.close()
     directory = SessionDirectory(tmp_path / "s")

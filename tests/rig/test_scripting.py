@@ -82,7 +82,7 @@ def test_a_move_only_known_at_run_time_fails_with_the_stage_stopped_and_frames_k
     result = runner.invoke(app, ["run", str(script), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 1 and "outside the soft limits" in result.output
     data = json.loads((out / "session.json").read_text())
-    assert data["status"] == "failed" and "LimitViolation" in data["reason"] and "run the script again" in data["reason"]
+    assert data["status"] == "failed" and "LimitViolation" in data["reason"] and "the stage was stopped" in data["reason"]
     assert len(SessionDirectory(out).frames()) == 1
 
 

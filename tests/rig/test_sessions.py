@@ -13,12 +13,13 @@ import time
 import pytest
 from typer.testing import CliRunner
 
+from rig.acquisition.plan import acquire
 from rig.cli import app
 from rig.config import load_config
 from rig.hardware import open_rig
 from rig.plan import load_plan
 from rig.records import SessionDirectory
-from rig.session import acquire, create_session, open_for_resume
+from rig.session import create_session
 
 runner = CliRunner()
 
@@ -145,7 +146,7 @@ def interrupted_session(tmp_path, config_path, after_frames):
             if done == after_frames:
                 os.kill(os.getpid(), signal.SIGTERM)
 
-        assert acquire(session, plan, rig, [], interrupt) == "interrupted"
+        assert acquire(session, plan, rig, interrupt) == "interrupted"
     return session, out
 
 
@@ -191,7 +192,7 @@ def acquire_with_fault(tmp_path, config_path, after_frames: int, fault: str, **o
             if done == after_frames:
                 rig.simulator.inject(fault, **options)
 
-        status = acquire(session, plan, rig, [], strike)
+        status = acquire(session, plan, rig, strike)
     return status, session, rig.simulator
 
 
@@ -251,7 +252,7 @@ def test_acquire_never_homes_a_real_stage_by_itself(tmp_path, small_rig_config, 
         session = create_session(tmp_path / "session", config, plan, dry_run=False)
         with open_rig(config) as rig:
             assert rig.simulator is None  # the real driver, on a device it does not know is simulated
-            assert acquire(session, plan, rig, []) == "failed"
+            assert acquire(session, plan, rig) == "failed"
         assert not [line for line in simulator.lines if line.startswith(("$H", "$X", "G"))]  # neither homed, unlocked nor moved
         data = session.read()
         # GRBL boots into its alarm lock when homing is on: named as such, and left for the user to clear.
@@ -260,14 +261,13 @@ def test_acquire_never_homes_a_real_stage_by_itself(tmp_path, small_rig_config, 
         with open_rig(config) as rig:
             rig.stage.clear_alarm()  # the user's 'rig stage unlock'
         with open_rig(config) as rig:
-            assert acquire(*open_for_resume(session.root, config)[:2], rig, []) == "failed"
+            assert acquire(session, None, rig, resume_with=config) == "failed"
         assert "the stage is not homed; run 'rig stage home'" in session.read().reason  # unlocked is not homed
         assert not [line for line in simulator.lines if line.startswith(("$H", "G"))]
         with open_rig(config) as rig:
             rig.stage.home()  # the user's 'rig stage home'
         with open_rig(config) as rig:
-            resumed, resumed_plan, records = open_for_resume(session.root, config)
-            assert acquire(resumed, resumed_plan, rig, records) == "complete"  # homed in an earlier command: trusted
+            assert acquire(session, None, rig, resume_with=config) == "complete"  # homed in an earlier command: trusted
 
 
 def test_a_resume_finds_the_controller_by_what_it_is_not_by_the_port_it_is_on(tmp_path, small_rig_config, monkeypatch):
@@ -291,20 +291,19 @@ def test_a_resume_finds_the_controller_by_what_it_is_not_by_the_port_it_is_on(tm
                 if done == 3:
                     first.inject("disconnect_mid_move", at=0.2)
 
-            assert acquire(session, plan, rig, [], unplugged) == "failed"
+            assert acquire(session, plan, rig, unplugged) == "failed"
     assert session.read().stage_identity == "GRBL VER:1.1h.20190825:rig-A"
     with GrblSimulator(build_info="rig-B", **fast) as other:  # another controller
         with open_rig(on(other)) as rig:
             rig.stage.home()
-            assert acquire(*open_for_resume(session.root, on(other))[:2], rig, session.frames()) == "failed"
+            assert acquire(session, None, rig, resume_with=on(other)) == "failed"
         reason = session.read().reason
         assert "the stage controller connected is 'GRBL VER:1.1h.20190825:rig-B', the session started with" in reason
         assert not [line for line in other.lines if line.startswith("G90")]  # nothing moved
     # The same controller again, on whatever pty it gets.
     with GrblSimulator(build_info="rig-A", **fast) as replugged, open_rig(on(replugged)) as rig:
         rig.stage.home()
-        resumed, resumed_plan, records = open_for_resume(session.root, on(replugged))
-        assert acquire(resumed, resumed_plan, rig, records) == "complete"
+        assert acquire(session, None, rig, resume_with=on(replugged)) == "complete"
 
 
 def test_the_hardware_digest_names_the_devices_not_where_they_are_plugged_in():
@@ -342,9 +341,9 @@ def test_a_torn_last_record_is_named_and_repaired_then_the_session_resumes(tmp_p
 def test_a_signal_during_start_up_leaves_the_session_interrupted_with_its_reason(tmp_path, small_rig_config, monkeypatch):
     import contextlib
 
-    import rig.hardware
+    import rig.acquisition.stage
 
-    real_open_rig = rig.hardware.open_rig
+    real_open_rig = rig.acquisition.stage.open_rig
 
     @contextlib.contextmanager
     def slow_start(*arguments, **options):  # the user's Ctrl-C while the rig is still being connected
@@ -352,7 +351,7 @@ def test_a_signal_during_start_up_leaves_the_session_interrupted_with_its_reason
         with real_open_rig(*arguments, **options) as opened:
             yield opened
 
-    monkeypatch.setattr(rig.hardware, "open_rig", slow_start)
+    monkeypatch.setattr(rig.acquisition.stage, "open_rig", slow_start)
     plan, out = plan_file(tmp_path, small_rig_config), tmp_path / "session"
     result = runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 130 and "Traceback" not in result.output, result.output

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from fakes.grbl_sim import GrblSimulator
+from rig.acquisition.plan import acquire
 from rig.config import ConfigError, load_config
 from rig.hardware import open_rig
 from rig.plan import plan_selfcal
 from rig.records import SessionDirectory
-from rig.session import acquire, create_session
+from rig.session import create_session
 
 
 def test_grbl_switches_a_coolant_output_once_the_motion_before_it_is_done():

@@ -141,9 +141,9 @@ def test_an_interrupted_wand_session_resumes_to_the_pairs_an_uninterrupted_one_r
     import os
     import signal
 
+    from rig.acquisition.wand import acquire_wand
     from rig.config import RigConfig
     from rig.records import SessionDirectory
-    from rig.wand import acquire_wand
 
     whole = tmp_path / "whole"
     assert runner.invoke(app, ["wand", "acquire", "--out", str(whole), "--frames", "24", "--seed", "3", "--dry-run"]).exit_code == 0
