@@ -36,11 +36,11 @@ from calib.selfcal.sequence import calibrate_sequence
 from fakes.point_scene import project
 from fakes.render import Renderer
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import CameraModel, CheckerboardTexture, Mount, Photometry, Plane, World, default_world
+from fakes.world import CheckerboardTexture, Mount, Photometry, Plane, World, WorldCamera, default_world
 
 CAMERAS = {
-    "paper": CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),
-    "realistic": CameraModel(
+    "paper": WorldCamera(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),
+    "realistic": WorldCamera(
         width_px=1920,
         height_px=1200,
         fu=1400.0,
@@ -58,7 +58,7 @@ NAMES = ("fu", "fv", "skew", "u0", "v0")
 GROUPS = 8
 
 
-def truth(camera: CameraModel) -> np.ndarray:
+def truth(camera: WorldCamera) -> np.ndarray:
     return np.array([camera.fu, camera.fv, camera.skew, camera.u0, camera.v0])
 
 
@@ -84,7 +84,7 @@ def self_calibration(camera_name: str, seed: int) -> dict:
     }
 
 
-def board_pose(rng: np.random.Generator, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+def board_pose(rng: np.random.Generator, camera: WorldCamera) -> tuple[np.ndarray, np.ndarray]:
     """(rotation, centre) of the board in camera coordinates: about 60% of the image width,
     tilted 20-45 degrees about a random axis, rolled at random, centred anywhere over the
     middle 60% of the image, and redrawn until the whole board with its margin is in view

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
 
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 from rig.acquisition.plan import acquire
 from rig.config import RigConfig
 from rig.hardware import open_rig
@@ -58,7 +58,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as folder:
         root = Path(folder)
         world = default_world(11)
-        world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.0, u0=319.5, v0=255.5)
+        world.camera = WorldCamera(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.0, u0=319.5, v0=255.5)
         world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
         write_model_atomic(root / "world.json", world)
         config = RigConfig.model_validate(

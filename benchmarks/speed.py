@@ -59,7 +59,7 @@ from calib.selfcal.sequence import CapturedFrame, calibrate_sequence
 from fakes.render import Renderer
 from fakes.sequences import random_translation_groups, render_sequence
 from fakes.texture import noise_pyramid
-from fakes.world import CameraModel, Plane, World, default_world
+from fakes.world import Plane, World, WorldCamera, default_world
 from rig.acquisition.plan import acquire
 from rig.calibration import load_frames
 from rig.config import FakeRigConfig, RigConfig
@@ -68,12 +68,12 @@ from rig.plan import plan_selfcal
 from rig.records import SessionDirectory
 from rig.session import create_session
 
-CAMERA = CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5)
+CAMERA = WorldCamera(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5)
 # The same camera behind a distorting lens: the predicted coarse maps of its later frames are
 # pixels off where the lens bends the image, so they are searched from a deeper pyramid
 # level and only SIFT is saved (calib.selfcal.sequence): what a real lens may cost.
 CAMERA_DISTORTING = CAMERA.model_copy(update={"distortion": (-0.06, 0.015, 0.0004, -0.0003, 0.0)})
-CAMERA_2048 = CameraModel(width_px=2048, height_px=2048, fu=2000.0, fv=2000.0, skew=0.4, u0=1023.5, v0=1023.5)
+CAMERA_2048 = WorldCamera(width_px=2048, height_px=2048, fu=2000.0, fv=2000.0, skew=0.4, u0=1023.5, v0=1023.5)
 RIG_COMMAND = [sys.executable, "-c", "from rig.cli import app; app()"]
 CHECKERBOARD_PROCESS = """
 import sys
@@ -106,7 +106,7 @@ print(len(images), int(np.mean([image.mean() for image in images])))
 PEAK_RSS_PROCESS = "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
 
 
-def rendered_frames(groups: int, seed: int = 0, camera: CameraModel = CAMERA) -> list[CapturedFrame]:
+def rendered_frames(groups: int, seed: int = 0, camera: WorldCamera = CAMERA) -> list[CapturedFrame]:
     world = default_world(seed)
     world.camera, world.photometry = camera, PHOTOMETRY
     return render_sequence(world, random_translation_groups(groups, seed=np.random.default_rng(seed)))
@@ -151,7 +151,7 @@ def checkerboard_seconds(images: list[np.ndarray]) -> float:
     return time.perf_counter() - start
 
 
-def fake_rig(folder: Path, camera: CameraModel | None, seed: int = 0) -> RigConfig:
+def fake_rig(folder: Path, camera: WorldCamera | None, seed: int = 0) -> RigConfig:
     """The built-in fake rig, its world seen by ``camera`` when one is given."""
     if camera is None:
         return RigConfig(fake=FakeRigConfig(seed=seed))

@@ -66,13 +66,13 @@ def checkerboard_stereo(rig, rng):
     import cv2
 
     from fakes.render import Renderer
-    from fakes.world import CameraModel, CheckerboardTexture, Mount, Photometry, Plane, World
+    from fakes.world import CheckerboardTexture, Mount, Photometry, Plane, World, WorldCamera
 
     board = CheckerboardTexture(square_mm=100.0, columns=10, rows=7)
     pattern = (board.columns - 1, board.rows - 1)
     worlds = []
     for camera in (rig.left, rig.right):
-        model = CameraModel(width_px=512, height_px=512, fu=camera.K[0, 0], fv=camera.K[1, 1], u0=camera.K[0, 2], v0=camera.K[1, 2])
+        model = WorldCamera(width_px=512, height_px=512, fu=camera.K[0, 0], fv=camera.K[1, 1], u0=camera.K[0, 2], v0=camera.K[1, 2])
         mount = Mount(rotation_deg=tuple(np.degrees(Rotation.from_matrix(camera.R).as_rotvec())), offset_mm=tuple(camera.centre_mm))
         plane = Plane(name="board", center_mm=(250.0, 0.0, 3600.0), size_mm=(1200.0, 900.0), texture=board)
         worlds.append(
@@ -123,9 +123,10 @@ def trial(job):
     inside = np.all((left > 0) & (left < 511) & (right > 0) & (right < 511), axis=(1, 2))
     left[~inside], right[~inside] = np.nan, np.nan
     start = time.perf_counter()
-    es = calibrate(left, right, BAR_LENGTH_MM, rig.left.size_px, rig.right.size_px, method="es", seed=seed)
+    sizes = [rig.left.size_px, rig.right.size_px]
+    es = calibrate([left, right], BAR_LENGTH_MM, sizes, method="es", seed=seed)
     es_seconds = time.perf_counter() - start
-    ba = calibrate(left, right, BAR_LENGTH_MM, rig.left.size_px, rig.right.size_px, method="ba", seed=seed)
+    ba = calibrate([left, right], BAR_LENGTH_MM, sizes, method="ba", seed=seed)
     truth = (rig.left.K, rig.right.K, rig.R, rig.T)
     board = checkerboard_stereo(rig, rng)
     record = {"noise": noise, "seed": seed, "es_seconds": es_seconds}
@@ -134,15 +135,13 @@ def trial(job):
         bar_left, bar_right = project(rig, bars)
         bar_left = bar_left + rng.normal(0, noise, bar_left.shape)
         bar_right = bar_right + rng.normal(0, noise, bar_right.shape)
-        candidates = [("es", (es.K_left, es.K_right, es.R, es.T)), ("ba", (ba.K_left, ba.K_right, ba.R, ba.T)), ("truth", truth)]
+        candidates = [("es", (*es.K, es.R[1], es.T[1])), ("ba", (*ba.K, ba.R[1], ba.T[1])), ("truth", truth)]
         if board is not None:
             candidates.append(("board", board))
         for name, calibration in candidates:
             lengths = bar_lengths(*calibration, bar_left, bar_right)
             record[f"{motion}.{name}"] = (lengths.mean(), lengths.std(), lengths.min(), lengths.max())
-    estimates = [("es", es.K_left, es.K_right), ("ba", ba.K_left, ba.K_right)] + (
-        [("board", board[0], board[1])] if board is not None else []
-    )
+    estimates = [("es", *es.K), ("ba", *ba.K)] + ([("board", board[0], board[1])] if board is not None else [])
     for name, K_left, K_right in estimates:
         record[f"{name}.f_error"] = (K_left[0, 0] - 1200.0, K_right[0, 0] - 1200.0)
         record[f"{name}.pp_error"] = (

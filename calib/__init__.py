@@ -7,7 +7,7 @@ they share is ``calib.geometry``, the camera and its lens model ``calib.camera``
 
 from typing import TYPE_CHECKING, Any
 
-from calib.camera import PARAMETER_NAMES, Intrinsics, camera_matrix
+from calib.camera import PARAMETER_NAMES, CameraModel, Intrinsics, camera_matrix
 from calib.errors import CalibrationError, DegenerateMotionError, NotPositiveDefiniteError, SingularConfigurationError
 from calib.methods import SelfcalMethod, WandMethod
 from calib.selfcal.linear import LinearSolution, linear_intrinsics, sigma_from_eigenvalues, sigma_from_minors
@@ -34,6 +34,7 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "PARAMETER_NAMES",
     "CalibrationError",
+    "CameraModel",
     "CapturedFrame",
     "DegenerateMotionError",
     "Intrinsics",

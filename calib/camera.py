@@ -142,3 +142,35 @@ def project(K: np.ndarray, points: np.ndarray, distortion: Sequence[float] | np.
 def ideal_coordinates(pixels: np.ndarray, K: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
     """(..., 2) pixels -> (..., 2) ideal normalised coordinates: K inverted, lens undone."""
     return undistort(normalised_from_pixels(K, pixels), distortion)
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """THE camera, as calib computes it, rig records and exports it and fakes simulate it:
+    intrinsics K (3, 3), the lens's coefficients (k1, k2, p1, p2[, k3], this module's lens
+    model), the image size (width, height) in pixels and, when known, the covariance of
+    ``parameter_names`` (fu, fv, skew, u0, v0, then any of k1 k2 p1 p2, in the calibration's
+    order)."""
+
+    K: np.ndarray
+    distortion: np.ndarray
+    image_size: tuple[int, int]
+    covariance: np.ndarray | None = None
+    parameter_names: tuple[str, ...] = ()
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return Intrinsics(self.K)
+
+    @property
+    def lens_coefficients(self) -> np.ndarray:
+        """(5,) k1 k2 p1 p2 k3, as OpenCV's functions and the formats built on them take them."""
+        return np.asarray(_coefficients(self.distortion), float)
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) points in the camera's frame -> (..., 2) pixels."""
+        return project(self.K, points, self.distortion)
+
+    def rays(self, pixels: np.ndarray) -> np.ndarray:
+        """(..., 2) pixels -> (..., 2) ideal normalised coordinates (x / z, y / z) of their rays."""
+        return ideal_coordinates(pixels, self.K, self.distortion if np.any(self.distortion) else None)

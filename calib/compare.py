@@ -15,31 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.camera import PARAMETER_NAMES, camera_matrix, ideal_coordinates, intrinsic_parameters, project
+from calib.camera import PARAMETER_NAMES, CameraModel, camera_matrix, ideal_coordinates, intrinsic_parameters, project
 from calib.errors import IncomparableModelsError
-from calib.selfcal.refine import RefinedSolution
 
 CONSISTENT_SIGMAS = 3.0
-
-
-@dataclass(frozen=True)
-class CameraModel:
-    """Intrinsics K (3, 3), distortion (k1, k2, p1, p2[, k3]), image size (width, height) and,
-    when known, the covariance of ``parameter_names`` (fu, fv, skew, u0, v0, then any of
-    k1 k2 p1 p2, in the calibration's order)."""
-
-    K: np.ndarray
-    distortion: np.ndarray
-    image_size: tuple[int, int]
-    covariance: np.ndarray | None = None
-    parameter_names: tuple[str, ...] = ()
-
-    @classmethod
-    def of(cls, solution: RefinedSolution, image_size: tuple[int, int]) -> CameraModel:
-        """A refinement's camera with its covariance (``std`` names its parameters, in order)."""
-        return cls(
-            solution.K, np.asarray(solution.distortion, float), image_size, np.asarray(solution.covariance, float), tuple(solution.std)
-        )
 
 
 def image_grid(image_size: tuple[int, int], columns: int = 24) -> np.ndarray:

@@ -13,22 +13,19 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from calib.camera import ideal_coordinates
 from fakes.texture import NoisePyramid, checkerboard_albedo, noise_pyramid
-from fakes.world import CameraModel, CheckerboardTexture, Plane, World
+from fakes.world import CheckerboardTexture, Plane, World, WorldCamera
 
 # Footprints, depth signs and coverage vary slowly across the image: they are decided on a
 # coarse grid of this pitch (pixels) and interpolated, which halves the frame time.
 _FOOTPRINT_PITCH = 16
 
 
-def ideal_rays(camera: CameraModel) -> np.ndarray:
+def ideal_rays(camera: WorldCamera) -> np.ndarray:
     """(H, W, 2) float32 ideal normalised coordinates (x / z, y / z) of every pixel centre,
     through the calibration core's own lens model (``calib.camera``)."""
     v, u = np.mgrid[0 : camera.height_px, 0 : camera.width_px].astype(np.float64)
-    pixels = np.stack([u, v], axis=-1)
-    distortion = camera.distortion if camera.has_distortion else None
-    return ideal_coordinates(pixels, camera.K, distortion).astype(np.float32)
+    return camera.model.rays(np.stack([u, v], axis=-1)).astype(np.float32)
 
 
 def plane_map(plane: Plane, rotation: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, float]:
@@ -56,7 +53,7 @@ class Renderer:
     """Renders a world; caches what depends only on the camera and the textures."""
 
     def __init__(self, world: World) -> None:
-        self._camera: CameraModel | None = None
+        self._camera: WorldCamera | None = None
         self._pyramids: dict[str, tuple[tuple, NoisePyramid]] = {}
         self._rng = np.random.default_rng(world.seed)
         self._prepare(world)

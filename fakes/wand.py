@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from calib.camera import CameraModel
 from drivers.camera import CameraError, Frame
 
 BAR_LENGTH_MM = 750.6
@@ -34,16 +35,24 @@ def _look_at(centre: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class StereoCamera:
-    K: np.ndarray
+    """One camera of the simulated rig: the calibration core's camera model at a pose."""
+
+    model: CameraModel
     R: np.ndarray  # world -> camera
     centre_mm: np.ndarray
-    size_px: tuple[int, int] = (512, 512)
+
+    @property
+    def K(self) -> np.ndarray:
+        return self.model.K
+
+    @property
+    def size_px(self) -> tuple[int, int]:
+        return self.model.image_size
 
     def project(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(pixels (..., 2), depth (...,)) of world points."""
         camera = (np.asarray(points_mm) - self.centre_mm) @ self.R.T
-        pixels = camera @ self.K.T
-        return pixels[..., :2] / pixels[..., 2:3], camera[..., 2]
+        return self.model.project(camera), camera[..., 2]
 
 
 @dataclass(frozen=True)
@@ -65,9 +74,11 @@ class StereoRig:
 def paper_rig(baseline_mm: float = 2600.0, distance_mm: float = 3500.0) -> StereoRig:
     K_left = np.array([[1200.0, 0.0, 250.3], [0.0, 1200.0, 260.1], [0.0, 0.0, 1.0]])
     K_right = np.array([[1200.0, 0.0, 262.7], [0.0, 1200.0, 249.4], [0.0, 0.0, 1.0]])
-    left = StereoCamera(K_left, np.eye(3), np.zeros(3))
+    left = StereoCamera(CameraModel(K_left, np.zeros(4), (512, 512)), np.eye(3), np.zeros(3))
     right_centre = np.array([baseline_mm, 120.0, 300.0])
-    right = StereoCamera(K_right, _look_at(right_centre, np.array([300.0, 150.0, distance_mm])), right_centre)
+    right = StereoCamera(
+        CameraModel(K_right, np.zeros(4), (512, 512)), _look_at(right_centre, np.array([300.0, 150.0, distance_mm])), right_centre
+    )
     return StereoRig(left, right)
 
 

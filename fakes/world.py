@@ -21,6 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
+from calib.camera import CameraModel
 from calib.selfcal.stage_geometry import StageGeometry
 
 WORLD_SCHEMA_VERSION: Literal[1] = 1
@@ -36,7 +37,7 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class CameraModel(_Model):
+class WorldCamera(_Model):
     """True intrinsics (pixels; origin at the top-left pixel's centre) and lens distortion
     in OpenCV's radial-tangential convention (k1, k2, p1, p2, k3)."""
 
@@ -56,6 +57,11 @@ class CameraModel(_Model):
     @property
     def has_distortion(self) -> bool:
         return any(c != 0.0 for c in self.distortion)
+
+    @property
+    def model(self) -> CameraModel:
+        """This camera as the calibration core's camera model, which projects it."""
+        return CameraModel(self.K, np.asarray(self.distortion, float), (self.width_px, self.height_px))
 
 
 class Mount(_Model):
@@ -191,7 +197,7 @@ class World(_Model):
 
     schema_version: Literal[1] = WORLD_SCHEMA_VERSION
     seed: int = 0
-    camera: CameraModel
+    camera: WorldCamera
     mount: Mount = Field(default_factory=Mount)
     stage_position_mm: Vector3 = Field((0.0, 0.0, 0.0), description="where the stage says it is")
     stage_last_direction: Vector3 = Field((0.0, 0.0, 0.0), description="sign of each axis's last motion (backlash)")
@@ -241,7 +247,7 @@ def default_world(seed: int = 0) -> World:
     whose normal is tilted 20 degrees from the optical axis."""
     return World(
         seed=seed,
-        camera=CameraModel(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),
+        camera=WorldCamera(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),
         mount=Mount(rotation_deg=(2.0, -3.0, 1.5)),
         planes=[
             Plane(

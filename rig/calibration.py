@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
-from calib.compare import CameraModel, compare
+from calib.compare import compare
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
@@ -263,7 +263,7 @@ def selfcal_result(
 def split_check(sequence: SequenceCalibration) -> SplitCheck:
     """Calibrate the even and the odd groups apart and compare them where it matters: in the image."""
     split = calibrate_halves(sequence)
-    halves = [CameraModel.of(s, sequence.image_size) for s in (split.a, split.b)]
+    halves = [s.camera_model(sequence.image_size) for s in (split.a, split.b)]
     comparison = compare(halves[0], halves[1])
     return SplitCheck(
         a=HalfCalibration.model_validate({**_estimate(split.a), "groups": split.groups_a, "std": split.a.std}),

@@ -649,15 +649,16 @@ def wand_calibrate(
 def _pair_lines(result: Any) -> list[str]:
     import numpy as np
 
+    from rig.report.wand import camera_name
+
     lines = []
-    for side, K_rows in (("left", result.K_left), ("right", result.K_right)):
-        K = np.asarray(K_rows)
+    for index, camera in enumerate(result.cameras):
+        side, K = camera_name(index, len(result.cameras)), np.asarray(camera.K)
         values = {"fu": K[0, 0], "fv": K[1, 1], "u0": K[0, 2], "v0": K[1, 2]}
         cells = [
             f"{name} {value:.3f}" + (f" +- {result.std[f'{side}.{name}']:.3f}" if result.std else "") for name, value in values.items()
         ]
         lines.append(f"{side}: " + "  ".join(cells))
-    lines.append(
-        f"T {np.round(result.T_mm, 3).tolist()} mm; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used"
-    )
+    poses = "; ".join(f"T {np.round(camera.T_mm, 3).tolist()} mm" for camera in result.cameras[1:])
+    lines.append(f"{poses}; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used")
     return lines

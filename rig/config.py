@@ -51,20 +51,32 @@ class PlanDefaults(StrictModel):
 
 
 class WandConfig(StrictModel):
-    """A camera pair for ``rig wand acquire`` (without --dry-run) and the wand's length."""
+    """The cameras of ``rig wand acquire`` (without --dry-run), ``[[wand.cameras]]`` with camera 0
+    the reference, and the wand's length. A ``[wand.left]`` and ``[wand.right]`` (the first
+    format) read as cameras 0 and 1."""
 
-    left: CameraConfig
-    right: CameraConfig
+    cameras: list[CameraConfig] = Field(min_length=2)
     bar_length_mm: float = Field(750.6, gt=0)
     max_pair_skew_ms: float = Field(
-        2.0, gt=0, description="cameras with device clocks: a pair exposed further apart than this is dropped and taken again"
+        2.0,
+        gt=0,
+        description="cameras with device clocks: a frame whose views were exposed further apart than this is dropped and taken again",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_left_and_right(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "cameras" not in data and ("left" in data or "right" in data):
+            old = dict(data)
+            cameras = [old.pop("left", None), old.pop("right", None)]
+            return {**old, "cameras": cameras}
+        return data
 
     @model_validator(mode="after")
     def _real_cameras(self) -> WandConfig:
-        for side, camera in (("left", self.left), ("right", self.right)):
+        for number, camera in enumerate(self.cameras):
             if CAMERA_KINDS[camera.driver].simulated:
-                raise ValueError(f"the {side} camera is the fake camera; the simulated stereo rig is 'rig wand acquire --dry-run'")
+                raise ValueError(f"camera {number} is the fake camera; the simulated stereo rig is 'rig wand acquire --dry-run'")
         return self
 
 
@@ -104,9 +116,11 @@ class RigConfig(StrictModel):
         if isinstance(data.get("wand"), dict):
             wand = data["wand"]
             # The wand's pair is always real cameras ('rig wand acquire --dry-run' simulates the whole rig).
+            cameras = wand.get("cameras")
             data["wand"] = {
                 **wand,
                 **{side: _with_driver(wand[side], DEFAULT_WAND_CAMERA_DRIVER) for side in ("left", "right") if side in wand},
+                **({"cameras": [_with_driver(c, DEFAULT_WAND_CAMERA_DRIVER) for c in cameras]} if isinstance(cameras, list) else {}),
             }
         return {key: value for key, value in data.items() if value is not None}
 

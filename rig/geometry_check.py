@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.compare import CameraModel
+from calib.camera import CameraModel
 from calib.errors import CalibrationError
 from calib.geometry.board import Checkerboard, camera_centres_mm, find_corners
 from calib.progress import ProgressCallback, no_progress

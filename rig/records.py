@@ -24,10 +24,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from calib import PARAMETER_NAMES, SelfcalMethod, WandMethod
-from calib.compare import CameraModel
+from calib.camera import CameraModel
 from rig.devices.models import StageGeometryConfig
 from rig.errors import RigError
 from rig.plan import Plan
@@ -35,7 +35,12 @@ from rig.reading import read_text
 from rig.storage import append_line_durably, sha256_of, write_json_atomic, write_model_atomic
 from rig.version import __version__
 
-SCHEMA_VERSION: Literal[1] = 1
+SCHEMA_VERSION: Literal[1] = 1  # of a record no version has changed yet
+# session.json 2: a wand frame's views as a list (frames.jsonl); 1 held a pair as left_* and right_*.
+SESSION_VERSION: Literal[2] = 2
+SESSION_VERSIONS_READ = (1, 2)
+# wand_calibration.json 2: cameras[i]; 1 held K_left, K_right and the right camera's R, T_mm.
+WAND_RESULT_VERSION: Literal[2] = 2
 Status = Literal["running", "complete", "interrupted", "failed"]
 # The statuses a session can be resumed from ("running": its process was killed).
 RESUMABLE = ("interrupted", "failed", "running")
@@ -101,7 +106,7 @@ def invalid_record(path: Path, model: type[BaseModel], error: ValidationError) -
 class VersionedRecord(Record):
     """A record that is a file of its own: which format, which software, when."""
 
-    schema_version: Literal[1] = SCHEMA_VERSION
+    schema_version: int = SCHEMA_VERSION
     software_version: str = __version__
     created: str = Field(default_factory=now)
 
@@ -110,7 +115,17 @@ class VersionedRecord(Record):
 
 
 class SessionRecord(VersionedRecord):
-    """``session.json``."""
+    """``session.json``; one of version 1 reads as version 2 (only its wand frame lines
+    differ, and they read as they are) and is rewritten as one."""
+
+    schema_version: Literal[2] = SESSION_VERSION
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_version_1(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("schema_version") == 1:
+            return {**data, "schema_version": SESSION_VERSION}
+        return data
 
     updated: str = Field(default_factory=now)
     kind: Literal["selfcal", "wand"] = "selfcal"
@@ -158,21 +173,53 @@ class FrameRecord(Record):
     device: DeviceFrame | None = Field(None, description="what a camera with its own clock says of the frame")
 
 
+class WandView(Record):
+    """One camera's frame of a wand frame."""
+
+    image: str
+    sha256: str
+    timestamp_s: float | None = Field(None, description="host monotonic clock when this camera's frame arrived, s")
+    offset_ms: float | None = Field(None, description="this camera's exposure (or arrival) less camera 0's, ms")
+
+
 class WandFrameRecord(Record):
-    """One frame pair of a wand session: a line of ``frames.jsonl``."""
+    """One frame of a wand session, a view per camera (``views[i]`` is camera i's): a line of
+    ``frames.jsonl``."""
 
     index: int
     role: Literal["wand"] = "wand"
-    left_image: str
-    left_sha256: str
-    right_image: str
-    right_sha256: str
-    left_timestamp_s: float | None = Field(None, description="host monotonic clock when the left frame arrived, s")
-    right_timestamp_s: float | None = Field(None, description="host monotonic clock when the right frame arrived, s")
-    skew_ms: float | None = Field(None, description="the right frame's exposure (or arrival) less the left's")
+    views: list[WandView] = Field(min_length=2)
     skew_timebase: Literal["device", "host"] | None = Field(
         None, description="device: from the cameras' timestamps on the host's clock; host: from the arrival times"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_a_pair(cls, data: Any) -> Any:
+        """A version-1 line (left_* and right_* fields) as the two views it is."""
+        if not isinstance(data, dict) or "views" in data or "left_image" not in data:
+            return data
+        old = dict(data)
+        skew = old.pop("skew_ms", None)
+        views = [
+            {
+                "image": old.pop(f"{side}_image", None),
+                "sha256": old.pop(f"{side}_sha256", None),
+                "timestamp_s": old.pop(f"{side}_timestamp_s", None),
+                "offset_ms": offset,
+            }
+            for side, offset in (("left", None if skew is None else 0.0), ("right", skew))
+        ]
+        return {**old, "views": views}
+
+    @property
+    def skew_ms(self) -> float | None:
+        """How far apart the views were exposed (or arrived): the latest less the earliest."""
+        offsets = [view.offset_ms for view in self.views]
+        if any(offset is None for offset in offsets):
+            return None
+        known = [0.0, *(offset for offset in offsets if offset is not None)]
+        return max(known) - min(known)
 
 
 LOCK_FILE = "session.lock"
@@ -283,7 +330,7 @@ class SessionDirectory:
             raise SessionError(f"{self.session_json} is not valid JSON ({error})") from None
         if not isinstance(data, dict):
             raise SessionError(f"{self.session_json} is not a session record (a JSON object); the session is damaged")
-        if data.get("schema_version") != SCHEMA_VERSION:
+        if data.get("schema_version") not in SESSION_VERSIONS_READ:
             raise SessionError(f"{self.root}: session format {data.get('schema_version')} is not supported by this version")
         try:
             return SessionRecord.model_validate(data)
@@ -445,6 +492,8 @@ class SelfcalResult(VersionedRecord, Estimate):
     RMS of every frame used, by name. Null fields for ``method = linear`` are those only the
     refinement gives."""
 
+    schema_version: Literal[1] = SCHEMA_VERSION
+
     kind: Literal["selfcal"] = "selfcal"
     method: SelfcalMethod
     image_size: tuple[int, int] = Field(description="(width, height), pixels")
@@ -484,21 +533,30 @@ class SelfcalResult(VersionedRecord, Estimate):
         return CameraModel(self.camera_matrix, self.distortion_coefficients[:4], self.image_size, covariance, names)
 
 
-class WandResult(VersionedRecord):
-    """``wand_calibration.json``: a calibrated camera pair (paper 002's method).
+class WandCamera(Record):
+    """One camera a wand calibrated, and where it is: a point X in camera 0's frame is
+    ``R @ X + T_mm`` in this camera's (camera 0's own pose is the identity)."""
 
-    A point X in the left camera's frame is ``R @ X + T_mm`` in the right camera's frame."""
-
-    kind: Literal["wand"] = "wand"
-    method: WandMethod
-    image_size: tuple[int, int] = Field(description="(width, height) of both cameras, pixels")
-    bar_length_mm: float
-    K_left: Matrix3x3
-    K_right: Matrix3x3
-    distortion_left: list[float] = Field(description="k1 k2")
-    distortion_right: list[float] = Field(description="k1 k2")
+    image_size: tuple[int, int] = Field(description="(width, height), pixels")
+    K: Matrix3x3
+    distortion: list[float] = Field(description="k1 k2")
     R: Matrix3x3
     T_mm: list[float]
+
+    def model(self) -> CameraModel:
+        """The camera as the calibration core's camera model (without a covariance)."""
+        return CameraModel(np.asarray(self.K, float), np.asarray(self.distortion, float), self.image_size)
+
+
+class WandResult(VersionedRecord):
+    """``wand_calibration.json``: the cameras a wand calibrated (paper 002's method), ``cameras[i]``
+    camera i, its pose relative to camera 0."""
+
+    schema_version: Literal[2] = WAND_RESULT_VERSION
+    kind: Literal["wand"] = "wand"
+    method: WandMethod
+    bar_length_mm: float
+    cameras: list[WandCamera] = Field(min_length=2)
     std: dict[str, float]
     parameter_names: list[str]
     covariance: SquareMatrix | None
@@ -507,7 +565,25 @@ class WandResult(VersionedRecord):
     frames: int
     frames_used: int
     markers_dropped: dict[str, int]
-    convention: str = "a point X in the left camera's frame is R @ X + T_mm in the right camera's frame"
+    convention: str = "a point X in camera 0's frame is cameras[i].R @ X + cameras[i].T_mm in camera i's frame"
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_a_pair(cls, data: Any) -> Any:
+        """A version-1 record (``K_left``, ``K_right``, one ``R`` and ``T_mm``) as its two cameras."""
+        if not isinstance(data, dict) or data.get("schema_version") != 1:
+            return data
+        old = dict(data)
+        size = old.pop("image_size", None)
+        R, T = old.pop("R", None), old.pop("T_mm", None)
+        first = {"image_size": size, "K": old.pop("K_left", None), "distortion": old.pop("distortion_left", None)}
+        second = {"image_size": size, "K": old.pop("K_right", None), "distortion": old.pop("distortion_right", None)}
+        old.pop("convention", None)
+        return {
+            **old,
+            "schema_version": WAND_RESULT_VERSION,
+            "cameras": [{**first, "R": np.eye(3).tolist(), "T_mm": [0.0, 0.0, 0.0]}, {**second, "R": R, "T_mm": T}],
+        }
 
 
 ALL_RECORDS: tuple[type[Record], ...] = (SessionRecord, FrameRecord, WandFrameRecord, SelfcalResult, WandResult)

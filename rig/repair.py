@@ -42,7 +42,16 @@ def repair(session: SessionDirectory) -> list[str]:
     return actions
 
 
-IMAGE_KEYS = ("image", "left_image", "right_image")
+IMAGE_KEYS = ("image", "left_image", "right_image")  # a frame's, and a version-1 wand pair's
+
+
+def named_images(record: dict) -> set[str]:
+    """The images a frames.jsonl line names (a wand frame's views' too)."""
+    named = {str(record[key]) for key in IMAGE_KEYS if key in record}
+    views = record.get("views")
+    if isinstance(views, list):
+        named.update(str(view["image"]) for view in views if isinstance(view, dict) and "image" in view)
+    return named
 
 
 def _unrecorded_images(session: SessionDirectory, ignore_torn_tail: bool) -> list[Path]:
@@ -57,5 +66,5 @@ def _unrecorded_images(session: SessionDirectory, ignore_torn_tail: bool) -> lis
         except NOT_JSON:
             continue
         if isinstance(record, dict):
-            named.update(str(record[key]) for key in IMAGE_KEYS if key in record)
+            named.update(named_images(record))
     return sorted(path for path in session.images.glob("*.png") if f"images/{path.name}" not in named)

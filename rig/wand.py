@@ -15,6 +15,7 @@ from rig.calibration import read_image
 from rig.records import (
     SessionDirectory,
     SessionError,
+    WandCamera,
     WandFrameRecord,
     WandResult,
     require_each_index_once,
@@ -36,56 +37,56 @@ def pair_skew_summary(records: list[WandFrameRecord]) -> str | None:
 def calibrate_wand_session(
     root: str | Path, method: WandMethod | str = WandMethod.BA, progress: ProgressCallback = no_progress
 ) -> WandResult:
-    """Detect and label the markers of every pair, calibrate the pair, write
-    ``wand_calibration.json`` and the report; ``rig.export.export_pair`` writes it for other tools."""
+    """Detect and label the markers in every camera's view of every frame, calibrate the
+    cameras, write ``wand_calibration.json`` and the report; ``rig.export.export_pair`` writes
+    it for other tools."""
     method = parse_method(WandMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("wand")
     assert data.bar_length_mm is not None  # every wand session records it
-    views: dict[str, list[np.ndarray]] = {"left": [], "right": []}
-    dropped: dict[str, int] = {}
-    sizes: set[tuple[int, int]] = set()
     records = session.wand_frames()
-    require_each_index_once(session, [r.index for r in records], "frame pairs", "the session is damaged")
+    require_each_index_once(session, [r.index for r in records], "frames", "the session is damaged")
+    cameras = {len(r.views) for r in records}
+    if len(cameras) > 1:
+        raise SessionError(f"{session.root}: the frames hold views of {sorted(cameras)} cameras, not one number; the session is damaged")
+    count = cameras.pop() if cameras else 2
+    views: list[list[np.ndarray]] = [[] for _ in range(count)]
+    sizes: list[set[tuple[int, int]]] = [set() for _ in range(count)]
+    dropped: dict[str, int] = {}
     for number, record in enumerate(records):
         progress("finding markers", number, len(records))
-        for side, image_name, sha256 in (
-            ("left", record.left_image, record.left_sha256),
-            ("right", record.right_image, record.right_sha256),
-        ):
-            image = read_image(session.verify_image(image_name, sha256, f"{side} frame {record.index}"))
-            sizes.add((image.shape[1], image.shape[0]))
+        for camera, view in enumerate(record.views):
+            image = read_image(session.verify_image(view.image, view.sha256, f"camera {camera} frame {record.index}"))
+            sizes[camera].add((image.shape[1], image.shape[0]))
             labelled, reason = label_markers(detect_blobs(image))
             if labelled is None:
-                key = f"{side}: {(reason or 'unlabelled').split(' (')[0]}"
+                key = f"camera {camera}: {(reason or 'unlabelled').split(' (')[0]}"
                 dropped[key] = dropped.get(key, 0) + 1
                 labelled = np.full((3, 2), np.nan)
-            views[side].append(labelled)
-    if len(sizes) != 1:
-        raise SessionError(f"{session.root}: the frames are not all one size ({sorted(sizes)}); the session is damaged")
-    size = sizes.pop()
-    left, right = np.array(views["left"]), np.array(views["right"])
-    result = calibrate_wand(left, right, data.bar_length_mm, size, size, method=method, seed=data.seed or 0, progress=progress)
+            views[camera].append(labelled)
+    for camera, seen in enumerate(sizes):
+        if len(seen) > 1:
+            raise SessionError(f"{session.root}: camera {camera}'s frames are not all one size ({sorted(seen)}); the session is damaged")
+    image_sizes = [seen.pop() if seen else (0, 0) for seen in sizes]
+    observed = [np.array(frames).reshape(-1, 3, 2) for frames in views]
+    result = calibrate_wand(observed, data.bar_length_mm, image_sizes, method=method, seed=data.seed or 0, progress=progress)
     calibration = WandResult(
         method=method,
-        image_size=size,
         bar_length_mm=data.bar_length_mm,
-        K_left=result.K_left.tolist(),
-        K_right=result.K_right.tolist(),
-        distortion_left=result.distortion_left.tolist(),
-        distortion_right=result.distortion_right.tolist(),
-        R=result.R.tolist(),
-        T_mm=result.T.tolist(),
+        cameras=[
+            WandCamera(image_size=size, K=K.tolist(), distortion=distortion.tolist(), R=R.tolist(), T_mm=T.tolist())
+            for size, K, distortion, R, T in zip(image_sizes, result.K, result.distortion, result.R, result.T, strict=True)
+        ],
         std=result.std,
         parameter_names=list(result.parameter_names),
         covariance=result.covariance.tolist() if result.covariance is not None else None,
         wand_score=result.wand_score,
         rms_reprojection_px=float(np.sqrt(np.mean(result.residuals_px**2) * 2)) if len(result.residuals_px) else None,
-        frames=len(left),
+        frames=len(records),
         frames_used=result.frames_used,
         markers_dropped=dropped,
     )
     calibration.save(session.root / "wand_calibration.json")
-    save_wand_observations(session.root, left, right, result.residuals_px, result.residual_camera, result.observed_px)
+    save_wand_observations(session.root, observed, result.residuals_px, result.residual_camera, result.observed_px)
     build_report(session.root)
     return calibration

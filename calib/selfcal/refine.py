@@ -24,6 +24,7 @@ import scipy.sparse
 
 from calib.camera import (
     PARAMETER_NAMES,
+    CameraModel,
     Intrinsics,
     camera_matrix,
     distort,
@@ -106,6 +107,10 @@ class RefinedSolution(Intrinsics):
     # The whole solution vector (intrinsics, distortion, rotation, planes, points), for
     # ``input_sensitivities``.
     unknowns: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    def camera_model(self, image_size: tuple[int, int]) -> CameraModel:
+        """The refined camera with its covariance (``std`` names its parameters, in order)."""
+        return CameraModel(self.K, np.asarray(self.distortion, float), image_size, np.asarray(self.covariance, float), tuple(self.std))
 
 
 class _Layout:

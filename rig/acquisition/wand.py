@@ -1,4 +1,4 @@
-"""A wand session: frame pairs from the two cameras while the wand is waved (or the
+"""A wand session: a frame from each camera, together, while the wand is waved (or the
 simulated stereo rig waves it)."""
 
 from __future__ import annotations
@@ -14,39 +14,45 @@ from fakes.wand import BAR_LENGTH_MM, fake_wand_cameras
 from rig.acquisition.lifecycle import Acquisition, run
 from rig.config import RigConfig, WandConfig
 from rig.devices import CAMERA_KINDS
-from rig.pair import Pair, grab_pair_in_step
-from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord
+from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord, WandView
 from rig.session import check_resumable, keep_recorded
+from rig.views import Views, grab_views_in_step
 
-NO_PAIR = "the config has no [wand] section with the left and right cameras; see docs/config.md, or use --dry-run"
-CameraPair = tuple[Camera, Camera]
+NO_CAMERAS = "the config has no [wand] section with its cameras; see docs/config.md, or use --dry-run"
+Cameras = list[Camera]
 
 
 @contextlib.contextmanager
-def open_camera_pair(wand: WandConfig | None, dry_run: bool, frames: int, seed: int, first_frame: int = 0) -> Iterator[CameraPair]:
-    """(left, right): the simulated stereo rig's cameras with ``dry_run`` (from pose
-    ``first_frame`` on), else the ``[wand]`` cameras through the device registry; closed on exit."""
+def open_cameras(wand: WandConfig | None, dry_run: bool, frames: int, seed: int, first_frame: int = 0) -> Iterator[Cameras]:
+    """The simulated stereo rig's cameras with ``dry_run`` (from pose ``first_frame`` on), else
+    the ``[wand]`` cameras through the device registry, camera 0 first; closed on exit."""
     if dry_run:
-        yield fake_wand_cameras(frames, seed, first_frame=first_frame)
+        yield list(fake_wand_cameras(frames, seed, first_frame=first_frame))
         return
     if wand is None:
-        raise SessionError(NO_PAIR)
+        raise SessionError(NO_CAMERAS)
     with contextlib.ExitStack() as stack:
         cameras = []
-        for side in (wand.left, wand.right):
-            camera = CAMERA_KINDS[side.driver].open(side, None)  # never the fake camera: WandConfig refuses it
+        for config in wand.cameras:
+            camera = CAMERA_KINDS[config.driver].open(config, None)  # never the fake camera: WandConfig refuses it
             stack.callback(camera.close)
             cameras.append(camera)
-        yield cameras[0], cameras[1]
+        yield cameras
 
 
-def image_names(index: int) -> dict[str, str]:
-    return {side: f"images/{side}_{index:05d}.png" for side in ("left", "right")}
+def image_names(index: int, cameras: int) -> list[str]:
+    """Where each camera's view of frame ``index`` lives, relative to the session directory."""
+    return [f"images/cam{camera}_{index:05d}.png" for camera in range(cameras)]
+
+
+def first_format_image_names(index: int) -> list[str]:
+    """Where a version-1 session (a pair, left and right) put frame ``index``'s views."""
+    return [f"images/{side}_{index:05d}.png" for side in ("left", "right")]
 
 
 class WandSource:
-    """The camera pair; a resume goes on with the session's own frame count, seed and dry run.
-    Nothing moves, so there is nothing to stop."""
+    """The wand's cameras; a resume goes on with the session's own frame count, seed and dry
+    run. Nothing moves, so there is nothing to stop."""
 
     go_on = "resume with --resume"
 
@@ -60,51 +66,46 @@ class WandSource:
             raise SessionError(f"{session.root} recorded the configured cameras; resume it without --dry-run")
         self.frames, self.seed, self.dry_run = data.frames_planned or self.frames, data.seed or 0, data.dry_run
         records = session.wand_frames()
-        images = [
-            (name, sha256, f"{side} frame {r.index}")
-            for r in records
-            for side, name, sha256 in (("left", r.left_image, r.left_sha256), ("right", r.right_image, r.right_sha256))
-        ]
-        keep_recorded(session, [r.index for r in records], images, set(image_names(len(records)).values()), "frame pairs")
+        images = [(view.image, view.sha256, f"camera {camera} frame {r.index}") for r in records for camera, view in enumerate(r.views)]
+        # The frame being written when it stopped, named as this version names it or as the
+        # one that began the session did.
+        in_flight = {*image_names(len(records), max((len(r.views) for r in records), default=2)), *first_format_image_names(len(records))}
+        keep_recorded(session, [r.index for r in records], images, in_flight, "frames")
         self.first_frame = len(records)
         return len(records)
 
-    def connect(self) -> AbstractContextManager[CameraPair]:
-        return open_camera_pair(self.config.wand, self.dry_run, self.frames, self.seed, first_frame=self.first_frame)
+    def connect(self) -> AbstractContextManager[Cameras]:
+        return open_cameras(self.config.wand, self.dry_run, self.frames, self.seed, first_frame=self.first_frame)
 
-    def start(self, acquisition: Acquisition[CameraPair]) -> None:
+    def start(self, acquisition: Acquisition[Cameras]) -> None:
         pass
 
-    def stop(self, cameras: CameraPair, failure: BaseException | None, log: logging.Logger) -> str:
+    def stop(self, cameras: Cameras, failure: BaseException | None, log: logging.Logger) -> str:
         return ""
 
-    def take_pairs(self, acquisition: Acquisition[CameraPair], on_pair: Callable[[int, int], None] | None = None) -> None:
-        left, right = acquisition.devices
+    def take_frames(self, acquisition: Acquisition[Cameras], on_frame: Callable[[int, int], None] | None = None) -> None:
         wand = self.config.wand
         max_skew_ms = wand.max_pair_skew_ms if wand is not None else WandConfig.model_fields["max_pair_skew_ms"].default
         for index in range(acquisition.kept, self.frames):
-            submit_pair(acquisition, index, grab_pair_in_step(left, right, max_skew_ms, index, acquisition.log))
-            if on_pair is not None:
-                on_pair(index + 1, self.frames)
+            submit_views(acquisition, index, grab_views_in_step(acquisition.devices, max_skew_ms, index, acquisition.log))
+            if on_frame is not None:
+                on_frame(index + 1, self.frames)
 
 
-def submit_pair(acquisition: Acquisition[CameraPair], index: int, pair: Pair) -> None:
-    names = image_names(index)
+def submit_views(acquisition: Acquisition[Cameras], index: int, views: Views) -> None:
+    names = image_names(index, len(views.frames))
 
     def seal(hashes: list[str]) -> WandFrameRecord:
         return WandFrameRecord(
             index=index,
-            left_image=names["left"],
-            left_sha256=hashes[0],
-            right_image=names["right"],
-            right_sha256=hashes[1],
-            left_timestamp_s=pair.left.timestamp_s,
-            right_timestamp_s=pair.right.timestamp_s,
-            skew_ms=round(pair.skew_ms, 6),
-            skew_timebase=pair.timebase,
+            views=[
+                WandView(image=name, sha256=sha256, timestamp_s=frame.timestamp_s, offset_ms=round(offset, 6))
+                for name, sha256, frame, offset in zip(names, hashes, views.frames, views.offsets_ms, strict=True)
+            ],
+            skew_timebase=views.timebase,
         )
 
-    acquisition.writer.submit([(names["left"], pair.left), (names["right"], pair.right)], seal)
+    acquisition.writer.submit(list(zip(names, views.frames, strict=True)), seal)
 
 
 def acquire_wand(
@@ -116,7 +117,7 @@ def acquire_wand(
     on_frame: Callable[[int, int], None] | None = None,
     resume: bool = False,
 ) -> tuple[SessionDirectory, str]:
-    """Grab ``frames`` pairs while someone waves the wand (or the simulated rig does); with
+    """Grab ``frames`` frames of every camera while someone waves the wand (or the simulated rig does); with
     ``resume``, go on with an interrupted or failed wand session (its own frame count, seed
     and dry run). Returns the session and its final status: 'complete', 'interrupted'
     (Ctrl-C, SIGTERM) or 'failed' (a camera that stops delivering, a full disk), frames kept."""
@@ -125,7 +126,7 @@ def acquire_wand(
         if dry_run:
             bar_length_mm = BAR_LENGTH_MM
         elif config.wand is None:
-            raise SessionError(NO_PAIR)
+            raise SessionError(NO_CAMERAS)
         else:
             bar_length_mm = config.wand.bar_length_mm
         session.create(
@@ -133,4 +134,4 @@ def acquire_wand(
             resume_hint=", or add --resume to continue it",
         )
     source = WandSource(config, frames, dry_run, seed)
-    return session, run(Acquisition(session, source, resume), lambda acquisition: source.take_pairs(acquisition, on_frame))
+    return session, run(Acquisition(session, source, resume), lambda acquisition: source.take_frames(acquisition, on_frame))

@@ -21,7 +21,7 @@ def acquire(
     from rig.wand import pair_skew_summary
 
     if not dry_run and not resume and config.wand is None:
-        raise Failure("no camera pair configured: add a [wand] section with left and right cameras (docs/config.md), or use --dry-run")
+        raise Failure("no wand cameras configured: add a [wand] section with its [[wand.cameras]] (docs/config.md), or use --dry-run")
     session, status = acquire_wand(out, config, frames, dry_run=dry_run, seed=seed, on_frame=progress, resume=resume)
     kept = session.frame_count()
     if status == "interrupted":

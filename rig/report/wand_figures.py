@@ -32,19 +32,26 @@ def bar_lengths(lengths_mm: np.ndarray, bar_length_mm: float) -> bytes:
     return png(figure)
 
 
-def reprojection_per_camera(residual: np.ndarray, camera: np.ndarray, observed: np.ndarray, image_size: tuple[int, int]) -> bytes:
-    """Per camera: the residual vectors where the markers were (one scale for both), and the
+def reprojection_per_camera(
+    residual: np.ndarray, camera: np.ndarray, observed: np.ndarray, image_sizes: list[tuple[int, int]], names: list[str]
+) -> bytes:
+    """Per camera: the residual vectors where the markers were (one scale for all), and the
     histogram of their lengths with the RMS."""
     magnitude = np.linalg.norm(residual, axis=1)
+    image_size = image_sizes[0]
     scale, typical = residual_scale(residual, image_size)
     figure, grid = plt.subplots(
-        2, 2, figsize=(10, 5 * image_size[1] / image_size[0] + 3.2), height_ratios=[image_size[1] / image_size[0], 0.45]
+        2,
+        len(names),
+        figsize=(5 * len(names), 5 * image_size[1] / image_size[0] + 3.2),
+        height_ratios=[image_size[1] / image_size[0], 0.45],
+        squeeze=False,
     )
-    for index, side in enumerate(SIDES):
+    for index, side in enumerate(names):
         chosen = camera == index
         vectors, histogram = grid[0, index], grid[1, index]
-        rms = draw_residuals(vectors, observed[chosen], residual[chosen], scale, image_size, linewidth_pt=0.7)
-        vectors.set_title(f"{side} camera: {int(chosen.sum())} markers, RMS {rms:.3f} px", fontsize=9)
+        rms = draw_residuals(vectors, observed[chosen], residual[chosen], scale, image_sizes[index], linewidth_pt=0.7)
+        vectors.set_title(f"{side}: {int(chosen.sum())} markers, RMS {rms:.3f} px", fontsize=9)
         histogram.hist(magnitude[chosen], bins=40, color="tab:blue")
         histogram.axvline(rms, color="tab:red", label=f"RMS {rms:.4f} px")
         histogram.set_xlabel("|residual| (px)")
@@ -75,24 +82,25 @@ def _frustum(
     axes.text(*centre, label, color=colour, fontsize=8)
 
 
-def pair_and_volume(
-    K_left: np.ndarray,
-    K_right: np.ndarray,
-    R: np.ndarray,
-    T_mm: np.ndarray,
-    image_size: tuple[int, int],
+def cameras_and_volume(
+    K: list[np.ndarray],
+    R: list[np.ndarray],
+    T_mm: list[np.ndarray],
+    image_sizes: list[tuple[int, int]],
+    names: list[str],
     ends_a: np.ndarray,
     ends_c: np.ndarray,
 ) -> bytes:
-    """Both cameras (left camera's frame, mm) with the wand's ends where they were seen, and
-    the box they fill: the volume the calibration is supported in."""
+    """The cameras (camera 0's frame, mm) with the wand's ends where they were seen, and the
+    box they fill: the volume the calibration is supported in."""
     figure = plt.figure(figsize=(7, 6))
     axes = figure.add_subplot(projection="3d")
     ends = np.vstack([ends_a, ends_c])
     depth = 0.35 * float(np.median(ends[:, 2])) if len(ends) else 500.0
-    right_centre = -R.T @ T_mm
-    _frustum(axes, np.zeros(3), np.eye(3), K_left, image_size, depth, "tab:blue", "left")
-    _frustum(axes, right_centre, R.T, K_right, image_size, depth, "tab:orange", "right")
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for index, name in enumerate(names):
+        centre = -R[index].T @ T_mm[index]
+        _frustum(axes, centre, R[index].T, K[index], image_sizes[index], depth, colours[index % len(colours)], name)
     if len(ends):
         shown = np.linspace(0, len(ends_a) - 1, min(len(ends_a), 150)).astype(int)
         for a, c in zip(ends_a[shown], ends_c[shown], strict=True):
@@ -110,5 +118,6 @@ def pair_and_volume(
     axes.set_xlabel("x (mm)")
     axes.set_ylabel("y (mm)")
     axes.set_zlabel("z (mm)")
-    axes.set_title(f"the camera pair (baseline {np.linalg.norm(T_mm):.1f} mm) and the wand volume", fontsize=9)
+    baselines = ", ".join(f"{np.linalg.norm(T):.1f}" for T in T_mm[1:])
+    axes.set_title(f"the cameras (baseline {baselines} mm) and the wand volume", fontsize=9)
     return png(figure)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from calib import SequenceCalibration, calibrate_translation_groups, camera_matrix
-from calib.compare import CameraModel, compare, image_grid, projection_uncertainty
+from calib.camera import CameraModel
+from calib.compare import compare, image_grid, projection_uncertainty
 from calib.selfcal.split import calibrate_halves
 from fakes.point_scene import simulate_motion_set
 
@@ -54,7 +55,7 @@ def test_two_halves_of_a_noisy_motion_set_agree_within_their_uncertainty():
     )
     split = calibrate_halves(sequence)
     assert split.groups_a == [1, 3, 5, 7] and split.groups_b == [2, 4, 6, 8]
-    halves = [CameraModel.of(s, (1920, 1200)) for s in (split.a, split.b)]
+    halves = [s.camera_model((1920, 1200)) for s in (split.a, split.b)]
     assert compare(*halves).consistent
     short = SequenceCalibration(solved.linear, solved.refined, observations=list(scene.groups)[:6], with_distortion=True)
     with pytest.raises(Exception, match="needs at least 8 usable groups"):

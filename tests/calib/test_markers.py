@@ -51,11 +51,11 @@ def test_rendered_wand_frames_calibrate_the_stereo_rig():
 
     rig = paper_rig()
     left, right = observations(rig, wand_trajectory(160, seed=4, spread_mm=(350.0, 200.0, 400.0)))
-    result = calibrate(left, right, 750.6, rig.left.size_px, rig.right.size_px, seed=2)
-    assert abs(result.K_left[0, 0] - 1200.0) / 1200.0 < 5e-3
-    assert abs(result.K_right[0, 0] - 1200.0) / 1200.0 < 5e-3
-    np.testing.assert_allclose(result.R, rig.R, atol=3e-3)
-    assert np.linalg.norm(result.T - rig.T) / np.linalg.norm(rig.T) < 5e-3
+    result = calibrate([left, right], 750.6, [rig.left.size_px, rig.right.size_px], seed=2)
+    assert abs(result.K[0][0, 0] - 1200.0) / 1200.0 < 5e-3
+    assert abs(result.K[1][0, 0] - 1200.0) / 1200.0 < 5e-3
+    np.testing.assert_allclose(result.R[1], rig.R, atol=3e-3)
+    assert np.linalg.norm(result.T[1] - rig.T) / np.linalg.norm(rig.T) < 5e-3
     assert result.wand_score < 0.2
 
 
@@ -68,7 +68,7 @@ def test_degenerate_wand_motions_are_named():
     rig = paper_rig()
     left, right = observations(rig, wand_trajectory(80, seed=5, spread_mm=(350.0, 200.0, 400.0), rotate=False))
     with pytest.raises(DegenerateMotionError, match="only translated"):
-        calibrate(left, right, 750.6, (512, 512), (512, 512))
+        calibrate([left, right], 750.6, [(512, 512), (512, 512)])
     baseline = rig.right.centre_mm / np.linalg.norm(rig.right.centre_mm)
     poses = wand_trajectory(80, seed=6, spread_mm=(300.0, 200.0, 400.0), rotate=False)
     centres = poses.mean(axis=1)
@@ -76,7 +76,7 @@ def test_degenerate_wand_motions_are_named():
     parallel = centres[:, None, :] + offsets[None, :, None] * baseline
     left, right = observations(rig, parallel)
     with pytest.raises(DegenerateMotionError, match="parallel to the baseline"):
-        calibrate(left, right, 750.6, (512, 512), (512, 512))
+        calibrate([left, right], 750.6, [(512, 512), (512, 512)])
 
 
 def test_a_wand_carried_by_the_translation_stage_is_reported_as_only_translated():
@@ -90,4 +90,4 @@ def test_a_wand_carried_by_the_translation_stage_is_reported_as_only_translated(
     positions = rng.uniform([-300, -200, -300], [300, 200, 300], size=(60, 3))
     left, right = observations(paper_rig(), stage_carried_wand(positions))
     with pytest.raises(DegenerateMotionError, match="only translated"):
-        calibrate(left, right, 750.6, (512, 512), (512, 512))
+        calibrate([left, right], 750.6, [(512, 512), (512, 512)])

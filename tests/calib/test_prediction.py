@@ -9,7 +9,7 @@ from calib.selfcal import sequence
 from calib.selfcal.prediction import MovePredictor, ReferenceGroup
 from calib.selfcal.sequence import calibrate_sequence
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 
 K = np.array([[1000.0, 0.3, 640.0], [0.0, 990.0, 500.0], [0.0, 0.0, 1.0]])
 R = Rotation.from_euler("xyz", [4.0, -7.0, 12.0], degrees=True).as_matrix()
@@ -69,7 +69,7 @@ def test_moves_in_a_plane_predict_only_moves_in_that_plane():
 @pytest.fixture(scope="module")
 def undistorted_sequence():
     world = default_world(5)
-    world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
+    world.camera = WorldCamera(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
     return render_sequence(world, random_translation_groups(6, seed=5))
 
 
@@ -84,7 +84,7 @@ def test_later_groups_are_tracked_from_predicted_maps_and_calibrate_as_well(undi
 
 def test_a_distorting_lens_is_predicted_roughly_and_searched_deeper(monkeypatch):
     world = default_world(6)
-    world.camera = CameraModel(
+    world.camera = WorldCamera(
         width_px=800, height_px=500, fu=580.0, fv=580.0, u0=401.0, v0=247.0, distortion=(-0.06, 0.015, 0.0004, -0.0003, 0.0)
     )
     frames = render_sequence(world, random_translation_groups(5, seed=6))

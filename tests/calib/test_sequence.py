@@ -9,14 +9,14 @@ from calib import DegenerateMotionError
 from calib.selfcal.sequence import calibrate_sequence
 from fakes.camera import FakeCamera
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 
 TRUTH = np.array([640.0, 640.0, 0.2, 319.5, 255.5])
 
 
 def small_world(seed):
     world = default_world(seed)
-    world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
+    world.camera = WorldCamera(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
     return world
 
 

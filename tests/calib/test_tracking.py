@@ -3,12 +3,12 @@ import numpy as np
 
 from calib.selfcal import tracking
 from fakes.render import Renderer
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 
 
 def rendered(width_px, height_px):
     world = default_world(3)
-    world.camera = CameraModel(
+    world.camera = WorldCamera(
         width_px=width_px, height_px=height_px, fu=width_px, fv=width_px, u0=(width_px - 1) / 2, v0=(height_px - 1) / 2
     )
     return Renderer(world).render(world)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.errors import SingularConfigurationError
+from calib.errors import CalibrationError, SingularConfigurationError
 from calib.geometry.two_view import skew_matrix
 from calib.wand.closed_form import focal_from_semi_calibrated, semi_calibrated, solve_for_principal_points
 
@@ -149,14 +149,18 @@ def test_the_public_calibrate_gives_the_rig_and_an_honest_wand_score():
     rng = np.random.default_rng(9)
     left, right = left + rng.normal(0, 0.05, left.shape), right + rng.normal(0, 0.05, right.shape)
     left[3, 1] = np.nan  # a dropped marker: the frame still serves the bundle adjustment
-    result = calibrate(left, right, BAR_MM, (512, 512), (512, 512), seed=1)
+    result = calibrate([left, right], BAR_MM, [(512, 512), (512, 512)], seed=1)
     assert result.method == "ba" and result.frames_used == 100
-    np.testing.assert_allclose(result.K_left[0, 0], F_PX, rtol=1e-3)
+    np.testing.assert_allclose(result.K[0][0, 0], F_PX, rtol=1e-3)
+    np.testing.assert_array_equal(result.R[0], np.eye(3))  # camera 0 is the reference frame
+    np.testing.assert_array_equal(result.T[0], np.zeros(3))
     # With a 24-degree field of view the principal points and T are the loosest parameters:
     # judge them by their own reported 1-sigma.
     t_std = np.array([result.std[n] for n in ("tx", "ty", "tz")])
-    assert np.all(np.abs(result.T - T) < 5 * t_std)
-    assert np.abs(result.K_left[:2, 2] - K_left[:2, 2]).max() < 5 * max(result.std["left.u0"], result.std["left.v0"])
+    assert np.all(np.abs(result.T[1] - T) < 5 * t_std)
+    assert np.abs(result.K[0][:2, 2] - K_left[:2, 2]).max() < 5 * max(result.std["left.u0"], result.std["left.v0"])
     assert 0 < result.wand_score < 0.05
-    with pytest.raises(ValueError, match="must both be"):
-        calibrate(left[:, :2], right, BAR_MM, (512, 512), (512, 512))
+    with pytest.raises(ValueError, match="must all be"):
+        calibrate([left[:, :2], right], BAR_MM, [(512, 512), (512, 512)])
+    with pytest.raises(CalibrationError, match="the wand calibrates a camera pair; got 3 views, give two"):
+        calibrate([left, right, right], BAR_MM, [(512, 512)] * 3)

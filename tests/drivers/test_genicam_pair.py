@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from drivers.camera import CameraError
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 from tests.genicam_support import second_loopback_address
 
 # Every test here drives Aravis's fake GigE Vision camera.
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.genicam
 @pytest.fixture
 def world():
     world = default_world(3)
-    world.camera = CameraModel(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
+    world.camera = WorldCamera(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
     return world
 
 

@@ -8,13 +8,13 @@ from drivers.camera import Camera
 from fakes.camera import FakeCamera
 from fakes.point_scene import project
 from fakes.render import Renderer
-from fakes.world import CameraModel, CheckerboardTexture, NoiseTexture, Photometry, Plane, World, default_world
+from fakes.world import CheckerboardTexture, NoiseTexture, Photometry, Plane, World, WorldCamera, default_world
 
 QUIET = Photometry(read_noise=0.0, shot_noise=False)
 
 
 def board_world(distortion=(0.0,) * 5, skew=0.0):
-    camera = CameraModel(width_px=1280, height_px=960, fu=1100.0, fv=1095.0, skew=skew, u0=641.3, v0=478.2, distortion=distortion)
+    camera = WorldCamera(width_px=1280, height_px=960, fu=1100.0, fv=1095.0, skew=skew, u0=641.3, v0=478.2, distortion=distortion)
     board = CheckerboardTexture(square_mm=40.0, columns=12, rows=9)
     plane = Plane(name="board", center_mm=(30.0, -20.0, 900.0), rotation_deg=(15.0, -25.0, 5.0), size_mm=(560.0, 440.0), texture=board)
     return World(camera=camera, planes=[plane], photometry=QUIET)
@@ -84,7 +84,7 @@ def test_fine_texture_far_away_does_not_alias():
     plane = Plane(name="wall", center_mm=(0.0, 0.0, 4000.0), rotation_deg=(0.0, 30.0, 0.0), size_mm=(3000.0, 3000.0), texture=texture)
 
     def render(scale):
-        camera = CameraModel(
+        camera = WorldCamera(
             width_px=256 * scale,
             height_px=256 * scale,
             fu=400.0 * scale,

@@ -1,6 +1,6 @@
 import pytest
 
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 from rig.storage import write_model_atomic
 
 
@@ -8,7 +8,7 @@ from rig.storage import write_model_atomic
 def small_rig_config(tmp_path):
     """A config whose fake world has a 640x512 camera: the whole pipeline, quickly."""
     world = default_world(5)
-    world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
+    world.camera = WorldCamera(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
     world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
     write_model_atomic(tmp_path / "world.json", world)
     config = tmp_path / "rig.toml"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from fakes.world import CameraModel, Photometry, StageImperfection, default_world
+from fakes.world import Photometry, StageImperfection, WorldCamera, default_world
 from rig.cli import app
 from rig.records import SessionDirectory
 from rig.storage import leftover_temporaries, write_model_atomic
@@ -28,7 +28,7 @@ runner = CliRunner()
 
 def noise_free_config(folder: Path, groups: int = 6) -> Path:
     world = default_world(7)
-    world.camera = CameraModel(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
+    world.camera = WorldCamera(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
     world.photometry = Photometry(read_noise=0.0, shot_noise=False)
     world.stage = StageImperfection()
     # A pixel here spans about 3 mm of the wall: texels of 1.5 mm suffice and build 4x faster

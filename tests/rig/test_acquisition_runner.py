@@ -49,7 +49,7 @@ class Source:
     def fingerprint(self, out: Path) -> list[tuple]:
         session = SessionDirectory(out)
         if self.name == "wand":
-            return [(r.index, r.left_sha256, r.right_sha256) for r in session.wand_frames()]
+            return [(r.index, *(view.sha256 for view in r.views)) for r in session.wand_frames()]
         return [(r.index, r.step, r.group, r.role, tuple(r.commanded_mm)) for r in session.frames()]
 
 

@@ -9,14 +9,14 @@ import urllib.request
 import numpy as np
 
 from fakes.camera import FakeCamera
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 from rig.live import LiveView, frame_statistics
 from tests.rig.browser import headless
 
 
 def small_world(defocus_px: float = 0.0):
     world = default_world(4)
-    world.camera = CameraModel(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
+    world.camera = WorldCamera(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
     world.photometry = world.photometry.model_copy(update={"defocus_px": defocus_px})
     return world
 

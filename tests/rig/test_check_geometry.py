@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from fakes.world import CameraModel, CheckerboardTexture, Mount, Plane, StageImperfection, World
+from fakes.world import CheckerboardTexture, Mount, Plane, StageImperfection, World, WorldCamera
 from rig.cli import app
 from rig.storage import write_model_atomic
 
@@ -17,7 +17,7 @@ INJECTED = {"squareness_deg": (0.1, 0.0, 0.0), "scale_error_percent": (0.0, 0.0,
 def board_world() -> World:
     return World(
         seed=4,
-        camera=CameraModel(width_px=800, height_px=600, fu=800.0, fv=800.0, skew=0.0, u0=399.5, v0=299.5),
+        camera=WorldCamera(width_px=800, height_px=600, fu=800.0, fv=800.0, skew=0.0, u0=399.5, v0=299.5),
         mount=Mount(rotation_deg=(2.0, -3.0, 1.5), offset_mm=(150.0, 150.0, 150.0)),
         stage=StageImperfection(**INJECTED),
         planes=[

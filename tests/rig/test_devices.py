@@ -95,7 +95,7 @@ def test_the_example_wand_pair_config_checks():
 
     config = load_config(EXAMPLES / "rig-wand.toml")
     assert config.wand is not None and config.wand.bar_length_mm == 750.6
-    assert [config.wand.left.source, config.wand.right.source] == [0, 1]
+    assert [camera.source for camera in config.wand.cameras] == [0, 1]
     result = CliRunner().invoke(app, ["config", "check", str(EXAMPLES / "rig-wand.toml")])
     assert result.exit_code == 0 and result.output.strip().endswith("rig-wand.toml: ok"), result.output
 
@@ -119,7 +119,7 @@ def test_a_wand_pair_of_fake_cameras_is_refused_by_config_check(tmp_path):
     result = CliRunner().invoke(app, ["config", "check", str(path)])
     assert result.exit_code == 1
     assert "wand: Value error, " not in result.output
-    assert f"{path}: wand: the left camera is the fake camera; the simulated stereo rig is 'rig wand acquire --dry-run'" in result.output
+    assert f"{path}: wand: camera 0 is the fake camera; the simulated stereo rig is 'rig wand acquire --dry-run'" in result.output
 
 
 def test_a_configured_camera_is_used_or_fails_never_silently_replaced_by_the_fake(tmp_path):

@@ -8,7 +8,6 @@ import pytest
 import yaml
 
 from calib import SelfcalMethod, SequenceCalibration, calibrate_translation_groups, camera_matrix
-from calib.camera import project
 from fakes.point_scene import simulate_motion_set
 from rig.calibration import selfcal_result
 from rig.export import ExportError, ExportFormat, export, exported_model
@@ -37,8 +36,8 @@ def points():
 
 
 def expected_pixels(result, points, keep_skew=False):
-    model = exported_model(result, keep_skew)
-    return project(model.K, points, model.distortion)
+    model, _ = exported_model(result, keep_skew)
+    return model.project(points)
 
 
 def opencv_pixels(K, distortion, points):
@@ -50,7 +49,7 @@ def test_the_zero_skew_refit_is_what_exports_carry_and_its_cost_is_said(result):
     refit = result.zero_skew
     assert refit.skew == 0.0 and refit.std["skew"] == 0.0 and result.skew > 0.5
     assert refit.rms_increase_px > 0 and refit.rms_reprojection_px == pytest.approx(result.rms_reprojection_px + refit.rms_increase_px)
-    assert "held at 0 and the model refitted" in exported_model(result).note
+    assert "held at 0 and the model refitted" in exported_model(result)[1]
 
 
 def test_opencv_export_reads_back_with_file_storage(result, points, tmp_path):
@@ -124,3 +123,55 @@ def test_impossible_exports_are_refused_with_the_fix(result, tmp_path):
     with pytest.raises(ExportError, match="without --method linear"):
         export(linear, "ros", tmp_path / "x.yaml")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+FILE_NAMES = {
+    "opencv": "camera.yaml",
+    "ros": "camera_info.yaml",
+    "kalibr": "camchain.yaml",
+    "colmap": "cameras.txt",
+    "mrcal": "camera.cameramodel",
+    "json": "camera.json",
+}
+
+
+@pytest.mark.parametrize("fmt", list(FILE_NAMES))
+def test_every_format_reads_back_as_the_camera_it_wrote(result, points, tmp_path, fmt):
+    from rig.export import load_camera_model
+
+    path = tmp_path / FILE_NAMES[fmt]
+    export(result, fmt, path)
+    model, said = load_camera_model(path)
+    expected = result.camera_model() if fmt == "json" else exported_model(result)[0]
+    assert model.image_size == expected.image_size and str(path) in said
+    np.testing.assert_allclose(model.K, expected.K, rtol=1e-15, atol=1e-12)
+    np.testing.assert_allclose(model.lens_coefficients, expected.lens_coefficients, rtol=1e-15, atol=1e-18)
+    np.testing.assert_allclose(model.project(points), expected.project(points), atol=1e-9)
+    if fmt == "json":  # the whole record: the covariance comes back too
+        np.testing.assert_array_equal(model.covariance, expected.covariance)
+        assert "with its covariance" in said
+    else:
+        assert model.covariance is None and "no covariance" in said
+
+
+def test_the_opencv_export_keeping_the_skew_reads_back_with_it(result, tmp_path):
+    from rig.export import load_camera_model
+
+    export(result, "opencv", tmp_path / "skewed.yaml", keep_skew=True)
+    model, _ = load_camera_model(tmp_path / "skewed.yaml")
+    assert model.K[0, 1] == result.skew and model.K.tolist() == result.K
+
+
+def test_a_camera_file_that_is_none_of_the_formats_is_one_line(tmp_path):
+    from rig.export import load_camera_model
+
+    for name, text in (
+        ("notes.txt", "just some notes\n"),
+        ("cameras.txt", "# Camera list\n1 SIMPLE_RADIAL 640 480 500 320 240 0.1\n"),
+        ("camera.cameramodel", "{'lensmodel': 'LENSMODEL_SPLINED_STEREOGRAPHIC_order=3', 'intrinsics': [1, 2]}\n"),
+        ("camchain.yaml", "cam0:\n  camera_model: omni\n"),
+    ):
+        (tmp_path / name).write_text(text)
+        with pytest.raises(ExportError) as raised:
+            load_camera_model(tmp_path / name)
+        assert str(tmp_path / name) in str(raised.value) and "\n" not in str(raised.value)

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from fakes.simulator import StageSimulator
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 from rig.acquisition.plan import acquire
 from rig.config import RigConfig
 from rig.hardware import open_rig
@@ -96,7 +96,7 @@ STAGES = {
 @pytest.fixture(scope="module")
 def world_file(tmp_path_factory) -> Path:
     world = default_world(3)
-    world.camera = CameraModel(width_px=160, height_px=128, fu=160.0, fv=160.0, skew=0.0, u0=79.5, v0=63.5)
+    world.camera = WorldCamera(width_px=160, height_px=128, fu=160.0, fv=160.0, skew=0.0, u0=79.5, v0=63.5)
     world.mount = world.mount.model_copy(update={"offset_mm": (-150.0, -150.0, -150.0)})
     path = tmp_path_factory.mktemp("world") / "world.json"
     write_model_atomic(path, world)

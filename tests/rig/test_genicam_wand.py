@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from fakes.world import CameraModel, default_world
+from fakes.world import WorldCamera, default_world
 from rig.records import SessionDirectory
 from tests.genicam_support import second_loopback_address
 
@@ -21,10 +21,10 @@ CONFIG = """
 [wand]
 bar_length_mm = 750.6
 max_pair_skew_ms = 25.0
-[wand.left]
+[[wand.cameras]]
 driver = "genicam"
 serial = "WANDL"
-[wand.right]
+[[wand.cameras]]
 driver = "genicam"
 serial = "WANDR"
 """
@@ -35,7 +35,7 @@ def wand_acquire(tmp_path, right_clock_offset_ns: int) -> subprocess.CompletedPr
 
     address = second_loopback_address()
     world = default_world(4)
-    world.camera = CameraModel(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
+    world.camera = WorldCamera(width_px=320, height_px=256, fu=320.0, fv=320.0, skew=0.0, u0=159.5, v0=127.5)
     (tmp_path / "rig.toml").write_text(CONFIG)
     environment = {**os.environ, "XDG_STATE_HOME": str(tmp_path / "state")}
     command = [
@@ -72,9 +72,9 @@ def test_cameras_never_in_step_fail_the_session_naming_the_dropped_pairs(tmp_pat
     assert result.returncode == 1
     session = SessionDirectory(tmp_path / "w1")
     record = session.read()
-    assert record.status == "failed" and "the cameras were not exposed together: 10 pairs in a row" in record.reason
+    assert record.status == "failed" and "the cameras were not exposed together: 10 frames in a row" in record.reason
     log = (tmp_path / "w1" / "session.log").read_text()
-    assert "pair 0 dropped: the cameras exposed +" in log and "ms apart (max_pair_skew_ms = 25)" in log
+    assert "frame 0 dropped: the cameras exposed +" in log and "ms after camera 0 (max_pair_skew_ms = 25)" in log
     assert session.wand_frames() == []
 
 

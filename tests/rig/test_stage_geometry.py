@@ -6,7 +6,7 @@ import json
 import numpy as np
 from typer.testing import CliRunner
 
-from fakes.world import CameraModel, StageImperfection, default_world
+from fakes.world import StageImperfection, WorldCamera, default_world
 from rig.cli import app
 from rig.storage import write_model_atomic
 
@@ -16,7 +16,7 @@ NAMES = ("fu", "fv", "skew", "u0", "v0")
 
 def test_a_crooked_stage_is_covered_by_the_budget_and_corrected_by_its_geometry(tmp_path):
     world = default_world(5)
-    world.camera = CameraModel(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
+    world.camera = WorldCamera(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5)
     world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
     world.stage = StageImperfection(squareness_deg=(0.08, 0.0, 0.05), scale_error_percent=(0.0, 0.0, 0.08))
     write_model_atomic(tmp_path / "world.json", world)

@@ -24,13 +24,15 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert "bundle adjustment" in result.stderr
-    assert abs(report["K_left"][0][0] - 1200.0) / 1200.0 < 5e-3
+    first, second = report["cameras"]
+    assert abs(first["K"][0][0] - 1200.0) / 1200.0 < 5e-3 and first["R"] == np.eye(3).tolist() and first["T_mm"] == [0.0] * 3
     assert report["wand_score"] < 0.2 and report["frames"] == 150 and report["std"]["left.fu"] > 0
+    assert report["schema_version"] == 2 and first["image_size"] == second["image_size"] == [512, 512]
     storage = cv2.FileStorage(str(tmp_path / "stereo.yaml"), cv2.FILE_STORAGE_READ)
-    np.testing.assert_allclose(storage.getNode("K1").mat(), report["K_left"])
-    np.testing.assert_allclose(storage.getNode("T").mat().ravel(), report["T_mm"])
+    np.testing.assert_allclose(storage.getNode("K1").mat(), first["K"])
+    np.testing.assert_allclose(storage.getNode("T").mat().ravel(), second["T_mm"])
     assert storage.getNode("D2").mat().shape == (1, 5)
-    assert json.loads((out / "wand_calibration.json").read_text())["R"] == report["R"]
+    assert json.loads((out / "wand_calibration.json").read_text())["cameras"] == report["cameras"]
     figures, loaded, verdict = open_in_browser(out / "report.html")
     assert figures == loaded == 3 and sorted(p.name for p in (out / "report").iterdir()) == [
         "bar_length.png",
@@ -55,8 +57,9 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
 
 def check_pair_exports(record, tmp_path):
     """ROS camera_info pair (rectified rows agree) and Kalibr camchain (the pose in metres), read with PyYAML."""
-    K1, K2, R, T = (np.asarray(m, float) for m in (record.K_left, record.K_right, record.R, record.T_mm))
-    D1, D2 = (np.array([*d, 0.0, 0.0, 0.0]) for d in (record.distortion_left, record.distortion_right))
+    first, second = record.cameras
+    K1, K2, R, T = (np.asarray(m, float) for m in (first.K, second.K, second.R, second.T_mm))
+    D1, D2 = (np.array([*d, 0.0, 0.0, 0.0]) for d in (first.distortion, second.distortion))
     rng = np.random.default_rng(1)
     points = np.column_stack([rng.uniform(-500, 900, 50), rng.uniform(-300, 300, 50), rng.uniform(3000, 4200, 50)])
     left_px = cv2.projectPoints(points, np.zeros(3), np.zeros(3), K1, D1)[0]
@@ -85,11 +88,30 @@ def check_pair_exports(record, tmp_path):
     np.testing.assert_allclose(read_back, right_px, atol=1e-6)
     with pytest.raises(ExportError, match="a camera pair exports as opencv, ros, kalibr, json, not colmap"):
         export_pair(record, "colmap", tmp_path / "cameras.txt")
+    check_pairs_read_back(record, tmp_path)
+
+
+def check_pairs_read_back(record, tmp_path):
+    """Every pair format reads back as the pair it wrote (ROS's pose from its rectification)."""
+    from rig.export import read_pair
+    from rig.export.pair import pair_model
+
+    written = pair_model(record)
+    for fmt, name in (("opencv", "stereo.yaml"), ("ros", "pair.yaml"), ("kalibr", "camchain.yaml"), ("json", "pair.json")):
+        export_pair(record, fmt, tmp_path / f"back-{name}")
+        read = read_pair(tmp_path / f"back-{name}", fmt)
+        for got, wanted in zip(read.cameras, written.cameras, strict=True):
+            assert got.image_size == wanted.image_size, fmt
+            np.testing.assert_allclose(got.K, wanted.K, rtol=1e-15, err_msg=fmt)
+            np.testing.assert_allclose(got.lens_coefficients, wanted.lens_coefficients, rtol=1e-15, atol=1e-18, err_msg=fmt)
+        exact = fmt != "ros"  # ROS holds the pose as rectifying rotations and a baseline, computed
+        np.testing.assert_allclose(read.R, written.R, atol=1e-15 if exact else 1e-9, err_msg=fmt)
+        np.testing.assert_allclose(read.T_mm, written.T_mm, atol=1e-12 if exact else 1e-6, err_msg=fmt)
 
 
 def test_wand_commands_refuse_what_they_cannot_do(tmp_path):
     result = runner.invoke(app, ["wand", "acquire", "--out", str(tmp_path / "w")])
-    assert result.exit_code == 1 and "no camera pair configured" in result.output
+    assert result.exit_code == 1 and "no wand cameras configured" in result.output
     result = runner.invoke(app, ["wand", "calibrate", str(tmp_path), "--method", "magic"])
     assert result.exit_code == 1 and "--method must be one of 'es', 'ba', got 'magic'" in result.output
 
@@ -112,7 +134,7 @@ def test_wand_acquire_from_two_configured_cameras(tmp_path):
     assert result.exit_code == 0, result.output
     result = runner.invoke(app, ["wand", "calibrate", str(out), "--json"])
     assert result.exit_code == 0, result.output
-    assert abs(json.loads(result.stdout)["K_right"][0][0] - 1200.0) / 1200.0 < 5e-3
+    assert abs(json.loads(result.stdout)["cameras"][1]["K"][0][0] - 1200.0) / 1200.0 < 5e-3
     short = tmp_path / "short"
     result = runner.invoke(app, ["wand", "acquire", "--out", str(short), "--frames", "130", "--config", str(config)])
     assert result.exit_code == 1 and "no frame" in result.output
@@ -156,10 +178,10 @@ def test_an_interrupted_wand_session_resumes_to_the_pairs_an_uninterrupted_one_r
     _, status = acquire_wand(cut, RigConfig(), 24, dry_run=True, seed=3, on_frame=ctrl_c_after_ten)
     assert status == "interrupted" and SessionDirectory(cut).read().reason == "SIGINT received; resume with --resume"
     # The next pair half-written when it stopped (its left image, no record) is taken again.
-    (cut / "images" / "left_00010.png").write_bytes((cut / "images" / "left_00009.png").read_bytes())
+    (cut / "images" / "cam0_00010.png").write_bytes((cut / "images" / "cam0_00009.png").read_bytes())
     result = runner.invoke(app, ["wand", "acquire", "--out", str(cut), "--resume"])  # its own frames, seed and dry run
     assert result.exit_code == 0 and "wand session complete: 24 frame pairs" in result.output, result.output
-    pairs = lambda out: [(r.index, r.left_sha256, r.right_sha256) for r in SessionDirectory(out).wand_frames()]  # noqa: E731
+    pairs = lambda out: [(r.index, *(view.sha256 for view in r.views)) for r in SessionDirectory(out).wand_frames()]  # noqa: E731
     assert pairs(cut) == pairs(whole)
     result = runner.invoke(app, ["wand", "acquire", "--out", str(cut), "--resume"])
     assert result.exit_code == 1 and "is complete; only an interrupted or failed session can be resumed" in result.output
