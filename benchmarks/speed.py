@@ -1,9 +1,12 @@
 #!/usr/bin/env python
 """Speed: the calibration, the acquisition and the CLI against their targets, side by side.
 
-Issue 15's targets, measured in one run: the calibration against OpenCV's checkerboard
-pipeline (in memory and as whole processes), its growth with the number of frames, its peak
-memory, the dry-run acquisition against the stage's physical bound, and the CLI's start-up.
+Issues 15's and 25's targets, measured in one run: the calibration against OpenCV's
+checkerboard pipeline (in memory), its growth with the number of frames, ``rig calibrate``
+until it prints the numbers against its own floor, ``rig export`` against ``rig calibrate
+--export``, the peak memory, the dry-run acquisition against the stage's physical bound, and
+the CLI's start-up. The project's modules are byte-compiled first, as ``pip install .``
+does, so that no process timed here compiles them.
 
 1. The paper's camera (1024x1024, f = 1000, skew 0.2), the default world, 8 groups (24 frames)
    rendered in memory: ``calib.selfcal.sequence.calibrate_sequence`` against OpenCV's
@@ -22,15 +25,18 @@ memory, the dry-run acquisition against the stage's physical bound, and the CLI'
    frame; at 1024^2 (the default world) and 2048^2 (the same world seen by a 2048^2 camera,
    f = 2000). Targets: within 1.1x and 1.3x. The texture pyramid is built once per process
    and is already built when this is timed; what a fresh process adds is printed.
-4. Whole processes on the files of that 1024^2 acquisition: ``rig calibrate SESSION`` against
-   a Python process that reads the 24 board views from PNG files and runs OpenCV's pipeline.
-   Medians of 3 runs. Target: within 3x. Printed beside it, a floor for that ratio: a
-   process that only imports numpy and OpenCV and reads the session's PNGs, plus the
-   session's self-calibration in memory (its frames decoded beforehand), against the
-   checkerboard process. ``rig calibrate`` does both and more (its own imports, the zero-skew
-   refit, the error budget, the files and the HTML report), so while that floor is near or
-   above 3x the target cannot be met by anything outside the calibration itself. Also
-   printed: when ``rig calibrate`` has printed the calibration (it writes the report after).
+4. Whole processes on the files of that 1024^2 acquisition (the demo's rig: the default world,
+   8 groups). ``rig calibrate SESSION`` until it has printed the calibration, against its
+   floor: a process that only imports numpy and OpenCV and reads the session's PNGs, plus the
+   session's self-calibration in memory (its frames decoded beforehand); like for like, what
+   any Python calibration from those files must do. Medians of 3 runs. Target: within 1.3x.
+   (It prints its numbers before the zero-skew refit, the files and the report, which follow.)
+   ``rig export SESSION --format opencv`` (the calibration the session holds, written) against
+   ``rig calibrate SESSION --out F --export opencv`` (the same file, calibrated again). Target:
+   at least 5x faster. Printed without a target: the whole ``rig calibrate`` against a process
+   that reads the 24 board views from PNG files and runs OpenCV's pipeline (issue 15 set 3x for
+   that ratio and withdrew it: the floor above, against the same checkerboard process, is
+   itself near 3x, so that target measured the self-calibration, not the process).
 5. Peak memory (maximum resident set) of ``rig calibrate`` on 96 frames at 2048^2 (32 groups
    acquired on the 2048^2 fake rig). Target: under 300 MiB.
 6. ``rig --help`` as a process, median of 5. Target: under 0.3 s.
@@ -41,6 +47,7 @@ Run: python benchmarks/speed.py
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import statistics
 import subprocess
@@ -222,6 +229,30 @@ def calibrate_process_seconds(session: Path) -> tuple[float, float]:
     return statistics.median(printed), statistics.median(exited)
 
 
+def export_process_seconds(session: Path, folder: Path) -> tuple[float, float]:
+    """(``rig export`` of the session's calibration, ``rig calibrate --export`` writing the same
+    file), medians; the two files must be the same bytes."""
+    exported, calibrated = folder / "exported.yaml", folder / "calibrated.yaml"
+    export_s = statistics.median(
+        process_seconds([*RIG_COMMAND, "export", str(session), "--format", "opencv", "--out", str(exported)]) for _ in range(PROCESS_RUNS)
+    )
+    calibrate_s = statistics.median(
+        process_seconds([*RIG_COMMAND, "calibrate", str(session), "--out", str(calibrated), "--export", "opencv"])
+        for _ in range(PROCESS_RUNS)
+    )
+    assert exported.read_bytes() == calibrated.read_bytes(), "rig export and rig calibrate --export wrote different files"
+    return export_s, calibrate_s
+
+
+def byte_compile_project() -> None:
+    """The project's modules compiled as an installed package's are, so that a process timed
+    here does not compile them first (PYTHONDONTWRITEBYTECODE, set on some machines, would
+    otherwise make every process do it)."""
+    root = Path(__file__).resolve().parents[1]
+    for package in ("calib", "drivers", "fakes", "rig"):
+        compileall.compile_dir(root / package, quiet=1)
+
+
 def checkerboard_process_seconds(folder: Path, images: list[np.ndarray]) -> float:
     views = folder / "board-views"
     views.mkdir()
@@ -274,6 +305,7 @@ def main() -> int:
     _, docs = _common.start(parser)
     print(f"versions: {_common.versions()}; one BLAS thread, OpenCV on one thread in this process; seed 0")
     cv2.setNumThreads(1)
+    byte_compile_project()
     # Both sides of the in-memory ratio are medians of runs taken in turn, one of each at a
     # time, so that a spell of load on a shared machine (one made OpenCV's pipeline 1.5x
     # slower for a whole block of its runs) falls on both sides alike.
@@ -294,7 +326,8 @@ def main() -> int:
         printed_s, calibrate_process_s = calibrate_process_seconds(session_1024)
         board_process_s = checkerboard_process_seconds(folder, boards)
         read_only_s = read_only_process_seconds(folder, session_1024 / "images")
-        session_memory_s = session_in_memory_seconds(session_1024)
+        session_memory_s = statistics.median(session_in_memory_seconds(session_1024) for _ in range(PROCESS_RUNS))
+        export_s, calibrate_export_s = export_process_seconds(session_1024, folder)
         _, _, session_96 = acquisition(config_2048, folder, 32)
         peak_mib = calibrate_peak_mib(session_96)
     help_s = help_seconds()
@@ -304,6 +337,8 @@ def main() -> int:
         "acquisition": acquisition_s / bound_s,
         "acquisition_2048": acquisition_2048_s / bound_2048_s,
         "process": calibrate_process_s / board_process_s,
+        "printed": printed_s / (read_only_s + session_memory_s),
+        "export": calibrate_export_s / export_s,
     }
     rows = [
         ("self-calibration, 24 x 1024^2, per frame (s)", f"{selfcal_24 / 24:.3f}", ""),
@@ -314,15 +349,25 @@ def main() -> int:
         ("self-calibration / checkerboard, in memory", f"{ratios['memory']:.1f}x", "10x"),
         ("self-calibration, 96 frames / 24 frames", f"{ratios['growth']:.2f}x", "4x"),
         (
-            "rig calibrate / checkerboard, whole processes, 24 x 1024^2",
-            f"{ratios['process']:.1f}x ({calibrate_process_s:.1f} s / {board_process_s:.1f} s)",
-            "3x",
+            "rig calibrate until it has printed the calibration / its floor, 24 x 1024^2",
+            f"{ratios['printed']:.2f}x ({printed_s:.2f} s / {read_only_s + session_memory_s:.2f} s)",
+            "1.3x",
         ),
-        ("  rig calibrate until it has printed the calibration (the report follows) (s)", f"{printed_s:.2f}", ""),
-        ("  a process that imports numpy and OpenCV and reads the session's PNGs (s)", f"{read_only_s:.2f}", ""),
-        ("  the session's self-calibration in memory, its frames decoded beforehand (s)", f"{session_memory_s:.2f}", ""),
+        ("  floor: a process that imports numpy and OpenCV and reads the session's PNGs (s)", f"{read_only_s:.2f}", ""),
+        ("  floor: the session's self-calibration in memory, its frames decoded beforehand (s)", f"{session_memory_s:.2f}", ""),
+        ("  rig calibrate until it exits (the zero-skew refit, files and report after the numbers) (s)", f"{calibrate_process_s:.2f}", ""),
         (
-            "  those two / checkerboard process: a floor for the ratio above",
+            "rig calibrate --export / rig export, the same file from the demo's session",
+            f"{ratios['export']:.1f}x ({calibrate_export_s:.2f} s / {export_s:.2f} s)",
+            "5x",
+        ),
+        (
+            "rig calibrate / checkerboard, whole processes, 24 x 1024^2 (issue 15's 3x, withdrawn)",
+            f"{ratios['process']:.1f}x ({calibrate_process_s:.1f} s / {board_process_s:.1f} s)",
+            "",
+        ),
+        (
+            "  the floor / checkerboard process: why that target was withdrawn",
             f"{(read_only_s + session_memory_s) / board_process_s:.1f}x",
             "",
         ),
@@ -353,7 +398,11 @@ def main() -> int:
         [
             (f"self-calibration within 10x of OpenCV's checkerboard pipeline in memory ({ratios['memory']:.1f}x)", ratios["memory"] <= 10),
             (f"96 frames calibrate in under 4x the time of 24 ({ratios['growth']:.2f}x)", ratios["growth"] < 4),
-            (f"rig calibrate within 3x of OpenCV's pipeline as whole processes ({ratios['process']:.1f}x)", ratios["process"] <= 3),
+            (
+                f"rig calibrate prints its numbers within 1.3x of its floor ({ratios['printed']:.2f}x)",
+                ratios["printed"] <= 1.3,
+            ),
+            (f"rig export at least 5x faster than rig calibrate --export ({ratios['export']:.1f}x)", ratios["export"] >= 5),
             (f"rig calibrate under 300 MiB at 96 x 2048^2 ({peak_mib:.0f} MiB)", peak_mib < 300),
             (
                 f"dry-run acquisition within 1.1x of the physical bound at 1024^2 ({ratios['acquisition']:.2f}x)",

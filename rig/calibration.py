@@ -2,77 +2,28 @@
 
 from __future__ import annotations
 
-import collections
-import threading
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
-from calib.compare import compare
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
 from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
-from calib.selfcal.split import calibrate_halves
 from calib.selfcal.stage_geometry import StageGeometry
+from rig.decoding import DecodedFrames
 from rig.devices.models import StageGeometryConfig
 from rig.memory import return_freed_memory
 from rig.plan import Plan
-from rig.records import ErrorBudgetRecord, HalfCalibration, SelfcalResult, SessionDirectory, SessionError, SplitCheck
+from rig.records import ErrorBudgetRecord, HalfCalibration, SelfcalResult, SessionDirectory, SplitCheck, ZeroSkewModel
 from rig.stage_geometry import recorded_geometry, stage_geometry, stage_uncertainty
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
 ESTIMATE_DISTORTION = True
 # The linear estimate is written beside the refined one, never over it.
 RESULT_FILES = {SelfcalMethod.REFINED: "calibration.json", SelfcalMethod.LINEAR: "calibration_linear.json"}
-
-
-# The decoded frames kept between reads: every frame of a 24-frame session at 1024^2 (24 MiB)
-# stays decoded and is read from its file once; a larger session is read again where the
-# calibration comes back to a frame (42 ms a frame decoded at 2048^2), and the budget still
-# holds the groups the tracking threads are working on, whose base frame each of their moves
-# reads again.
-DECODED_FRAMES_BUDGET_BYTES = 32 * 2**20
-
-
-def read_image(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise SessionError(f"{path} cannot be read as an image; the session is damaged")
-    return image
-
-
-class DecodedFrames:
-    """The most recently read frames, decoded, up to ``budget_bytes`` (least recently used
-    dropped first); shared by the tracking threads."""
-
-    def __init__(self, budget_bytes: int | None = None) -> None:
-        self.budget_bytes = DECODED_FRAMES_BUDGET_BYTES if budget_bytes is None else budget_bytes
-        self._images: collections.OrderedDict[Path, np.ndarray] = collections.OrderedDict()
-        self._bytes = 0
-        self._lock = threading.Lock()
-        self.reads = 0  # how often a file was decoded
-
-    def image(self, path: Path) -> np.ndarray:
-        with self._lock:
-            cached = self._images.get(path)
-            if cached is not None:
-                self._images.move_to_end(path)
-                return cached
-        image = read_image(path)
-        image.flags.writeable = False  # shared by every reader of the frame
-        with self._lock:
-            self.reads += 1
-            if path not in self._images and image.nbytes <= self.budget_bytes:
-                self._images[path] = image
-                self._bytes += image.nbytes
-                while self._bytes > self.budget_bytes:
-                    _, dropped = self._images.popitem(last=False)
-                    self._bytes -= dropped.nbytes
-        return image
 
 
 class SessionFrame(CapturedFrame):
@@ -100,13 +51,17 @@ class SessionFrame(CapturedFrame):
 
 
 def load_frames(
-    session: SessionDirectory, progress: ProgressCallback = no_progress, geometry: StageGeometry | None = None
+    session: SessionDirectory,
+    progress: ProgressCallback = no_progress,
+    geometry: StageGeometry | None = None,
+    decoded: DecodedFrames | None = None,
 ) -> list[CapturedFrame]:
     """The session's self-calibration frames, at the stage positions ``geometry`` says the
     read-backs really were (the read-backs themselves when it is omitted). Each frame's file is
-    checked against its sha256 now and decoded when the calibration reads it."""
+    checked against its sha256 now and decoded when the calibration reads it (through
+    ``decoded``, which may have begun on them)."""
     geometry = geometry or StageGeometry()
-    decoded = DecodedFrames()
+    decoded = decoded or DecodedFrames()
     frames: list[CapturedFrame] = []
     records = session.frames()
     for number, record in enumerate(records):
@@ -139,28 +94,55 @@ def calibrate_session(
     method the HTML report unless ``report`` is False (``write_report`` then writes it);
     return the result. ``geometry`` is the stage's ``[stage.geometry]`` (the one the session
     recorded, else the default, when omitted)."""
+    result, sequence = calibration_numbers(root, method, progress, split, geometry)
+    result = complete_calibration(root, result, sequence, progress)
+    if report and result.method is SelfcalMethod.REFINED:
+        write_report(root, sequence, progress)
+    return result, sequence
+
+
+def calibration_numbers(
+    root: str | Path,
+    method: SelfcalMethod | str = SelfcalMethod.REFINED,
+    progress: ProgressCallback = no_progress,
+    split: bool = False,
+    geometry: StageGeometryConfig | None = None,
+    decoded: DecodedFrames | None = None,
+) -> tuple[SelfcalResult, SequenceCalibration]:
+    """What ``rig calibrate`` prints: the calibration of a complete session with its error
+    budget (and ``split``'s two halves), before the zero-skew refit and the files
+    (``complete_calibration``); ``decoded`` the frames' decoding, if it has begun."""
     method = parse_method(SelfcalMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("selfcal")
     geometry = geometry or recorded_geometry(data.config)
     axis_map = stage_geometry(geometry)
-    sequence = calibrate_sequence(load_frames(session, progress, axis_map), with_distortion=ESTIMATE_DISTORTION, progress=progress)
-    zero_skew = budget = None
+    frames = load_frames(session, progress, axis_map, decoded)
+    sequence = calibrate_sequence(frames, with_distortion=ESTIMATE_DISTORTION, progress=progress)
+    budget = None
     if method is SelfcalMethod.REFINED:
-        progress("refitting with skew held at 0", 0, 1)
-        zero_skew = sequence.refit_without_skew()
         progress("error budget", 0, 1)
         budget = budget_record(sequence, geometry)
         progress("error budget", 1, 1)
-    result = selfcal_result(sequence, method, plan=data.plan, script=data.script, zero_skew=zero_skew, budget=budget)
+    result = selfcal_result(sequence, method, plan=data.plan, script=data.script, budget=budget)
     if split:
         progress("calibrating two halves of the groups", 0, 1)
         result = result.model_copy(update={"split": split_check(sequence)})
         progress("calibrating two halves of the groups", 1, 1)
-    result.save(session.root / RESULT_FILES[method])
-    if report and method is SelfcalMethod.REFINED:
-        write_report(session.root, sequence, progress)
     return result, sequence
+
+
+def complete_calibration(
+    root: str | Path, result: SelfcalResult, sequence: SequenceCalibration, progress: ProgressCallback = no_progress
+) -> SelfcalResult:
+    """The refined calibration with its zero-skew refit (what exports carry), saved as
+    ``calibration.json``; the linear one saved as ``calibration_linear.json``."""
+    if result.method is SelfcalMethod.REFINED:
+        progress("refitting with skew held at 0", 0, 1)
+        result = result.model_copy(update={"zero_skew": zero_skew_record(sequence, sequence.refit_without_skew())})
+        progress("refitting with skew held at 0", 1, 1)
+    result.save(Path(root) / RESULT_FILES[result.method])
+    return result
 
 
 def write_report(root: str | Path, sequence: SequenceCalibration, progress: ProgressCallback = no_progress) -> Path:
@@ -242,16 +224,7 @@ def selfcal_result(
             "rejected": {f.name: f.reason for f in sequence.frames if not f.used},
             "messages": sequence.messages,
             "linear": {**_estimate(linear), "condition_number": linear.condition_number},
-            "zero_skew": None
-            if zero_skew is None
-            else {
-                **_estimate(zero_skew),
-                "std": zero_skew.std,
-                "covariance": np.asarray(zero_skew.covariance).tolist(),
-                "distortion": _distortion(zero_skew) if sequence.with_distortion else None,
-                "rms_reprojection_px": zero_skew.rms_px,
-                "rms_increase_px": zero_skew.rms_px - refined.rms_px,
-            },
+            "zero_skew": None if zero_skew is None else zero_skew_record(sequence, zero_skew),
             "budget": budget,
             "stage_to_camera": refined.stage_to_camera.tolist(),
             "plan": plan,
@@ -260,8 +233,24 @@ def selfcal_result(
     )
 
 
+def zero_skew_record(sequence: SequenceCalibration, zero_skew: RefinedSolution) -> ZeroSkewModel:
+    return ZeroSkewModel.model_validate(
+        {
+            **_estimate(zero_skew),
+            "std": zero_skew.std,
+            "covariance": np.asarray(zero_skew.covariance).tolist(),
+            "distortion": _distortion(zero_skew) if sequence.with_distortion else None,
+            "rms_reprojection_px": zero_skew.rms_px,
+            "rms_increase_px": zero_skew.rms_px - sequence.refined.rms_px,
+        }
+    )
+
+
 def split_check(sequence: SequenceCalibration) -> SplitCheck:
     """Calibrate the even and the odd groups apart and compare them where it matters: in the image."""
+    from calib.compare import compare  # only for --split: nothing the plain calibration needs
+    from calib.selfcal.split import calibrate_halves
+
     split = calibrate_halves(sequence)
     halves = [s.camera_model(sequence.image_size) for s in (split.a, split.b)]
     comparison = compare(halves[0], halves[1])

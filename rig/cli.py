@@ -261,13 +261,15 @@ def calibrate(
     _check_output_folder(out)
     request = application.export_request(chosen, out, export_format, keep_skew)
     with _stages() as progress:
-        result, sequence, note = application.calibrate(session, chosen, request, split, config, progress)
+        result, sequence = application.calibrate(session, chosen, split, config, progress)
+    if not as_json:  # the numbers first; the zero-skew refit and the files they do not need follow
+        _print_calibration(session, chosen.value, result)
+    with _stages() as progress:
+        result, note = application.complete(session, result, sequence, request, progress)
     if note is not None:
         errors.print(f"{out}: {note}", markup=False, highlight=False, soft_wrap=True)
     if as_json:
         typer.echo(result.model_dump_json(indent=2))
-    else:
-        _print_calibration(session, chosen.value, result)
     if chosen is SelfcalMethod.REFINED:
         # The report comes after the numbers are printed: matplotlib and its figures are over a
         # quarter of the command's time, and what a user waits for is the calibration.

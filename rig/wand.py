@@ -11,7 +11,7 @@ from calib import WandMethod, calibrate_wand
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.wand.markers import detect_blobs, label_markers
-from rig.calibration import read_image
+from rig.decoding import read_image
 from rig.records import (
     SessionDirectory,
     SessionError,

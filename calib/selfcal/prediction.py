@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from calib.geometry.homography import transfer
 
@@ -92,6 +91,10 @@ class MovePredictor:
         start = np.concatenate(linear)
         if not np.all(np.isfinite(misfit(start))):
             return None  # a probe mapped to infinity: nothing like the frames seen
+        # Imported where it is used: scipy.optimize takes 0.15 s to import, which a caller can
+        # spend on other work while the first groups are tracked (rig calibrate does).
+        from scipy.optimize import least_squares
+
         fitted = least_squares(misfit, start, method="lm", x_scale="jac").x
         error = float(np.max(np.linalg.norm(misfit(fitted).reshape(-1, 2), axis=1)))
         if not np.isfinite(error) or error > MAX_FIT_ERROR_PX:

@@ -3,14 +3,20 @@ export), and an existing calibration into another tool's format without recalibr
 
 from __future__ import annotations
 
+import importlib
+import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from calib import SelfcalMethod, SequenceCalibration
+from calib import SelfcalMethod
 from calib.progress import ProgressCallback
 from rig.app.errors import Failure, explain, is_user_error
 from rig.config import load_config
 from rig.records import SelfcalResult, SessionDirectory, WandResult
+
+if TYPE_CHECKING:
+    from calib import SequenceCalibration
 
 
 @dataclass(frozen=True)
@@ -37,18 +43,40 @@ def export_request(method: SelfcalMethod, out: Path | None, export_format: str, 
 
 
 def calibrate(
-    session: Path, method: SelfcalMethod, request: ExportRequest | None, split: bool, config: Path | None, progress: ProgressCallback
-) -> tuple[SelfcalResult, SequenceCalibration, str | None]:
-    """Calibrate the session (calibration.json, no report yet: the numbers come first); returns
-    the result, its sequence for the report, and the export's note when one was asked for."""
-    from rig.calibration import calibrate_session
+    session: Path, method: SelfcalMethod, split: bool, config: Path | None, progress: ProgressCallback
+) -> tuple[SelfcalResult, SequenceCalibration]:
+    """The numbers ``rig calibrate`` prints: the session's calibration and its error budget,
+    before anything the numbers do not need (``complete`` follows); with its sequence."""
+    from rig.decoding import DecodedFrames
     from rig.memory import share_one_allocator_arena
 
     geometry = load_config(config).stage.geometry if config is not None else None
     share_one_allocator_arena()  # before the progress display's thread takes an arena of its own
-    result, sequence = calibrate_session(session, method, progress, split=split, geometry=geometry, report=False)
+    # The frames start decoding while the solvers are imported (a quarter of a second each
+    # for a 24-frame session at 1024^2, and the decoding runs outside Python's lock).
+    directory = SessionDirectory(session)
+    directory.read_complete("selfcal")
+    decoded = DecodedFrames()
+    decoded.prefetch([directory.root / r.image for r in directory.frames() if r.group is not None and r.role != "extra"])
+    from rig.calibration import calibration_numbers
+
+    # The move predictor's solver is first needed after two groups are tracked; its import
+    # (0.15 s) runs meanwhile, beside the tracking's OpenCV work, once every module the main
+    # thread imports is in place (so the two threads never import one module at once).
+    threading.Thread(target=importlib.import_module, args=("scipy.optimize",), name="solver-import", daemon=True).start()
+    return calibration_numbers(session, method, progress, split=split, geometry=geometry, decoded=decoded)
+
+
+def complete(
+    session: Path, result: SelfcalResult, sequence: SequenceCalibration, request: ExportRequest | None, progress: ProgressCallback
+) -> tuple[SelfcalResult, str | None]:
+    """The zero-skew refit, calibration.json and the export asked for (no report yet);
+    the complete result and the export's note."""
+    from rig.calibration import complete_calibration
+
+    result = complete_calibration(session, result, sequence, progress)
     note = None if request is None else export_result(result, request.format, request.out, request.keep_skew)[0]
-    return result, sequence, note
+    return result, note
 
 
 def write_report(session: Path, sequence: SequenceCalibration, progress: ProgressCallback) -> Path:

@@ -4,7 +4,7 @@ budget of decoded frames, and calibrate exactly as the same frames held in memor
 import numpy as np
 
 from calib import CapturedFrame, calibrate_sequence
-from rig import calibration
+from rig import calibration, decoding
 from rig.records import SessionDirectory
 
 
@@ -13,7 +13,7 @@ def test_streamed_frames_calibrate_as_frames_in_memory_whatever_the_budget(noise
     session = SessionDirectory(reference)
     results, reads = {}, {}
     for budget in (1, 10**9):  # nothing kept decoded; every frame kept
-        monkeypatch.setattr(calibration, "DECODED_FRAMES_BUDGET_BYTES", budget)
+        monkeypatch.setattr(decoding, "DECODED_FRAMES_BUDGET_BYTES", budget)
         frames = calibration.load_frames(session)
         results[budget] = calibrate_sequence(frames)
         reads[budget] = frames[0]._decoded.reads
@@ -23,3 +23,27 @@ def test_streamed_frames_calibrate_as_frames_in_memory_whatever_the_budget(noise
         np.testing.assert_array_equal(result.refined.parameters(), expected)
     assert reads[10**9] == len(frames)  # each file decoded once
     assert reads[1] > 2 * len(frames)  # read again by every tracking pass
+
+
+def test_a_prefetch_decodes_within_the_budget_and_leaves_a_damaged_file_to_its_reader(noise_free_session, tmp_path):
+    import pytest
+
+    from rig.decoding import DecodedFrames
+    from rig.records import SessionError
+
+    _, _, reference = noise_free_session
+    paths = [reference / r.image for r in SessionDirectory(reference).frames()]
+    one_frame = decoding.read_image(paths[0]).nbytes
+    decoded = DecodedFrames(budget_bytes=3 * one_frame)
+    decoded.prefetch(paths).join(timeout=60)
+    assert decoded.reads == 3  # as many as the budget holds, then it stops
+    decoded.image(paths[1])
+    assert decoded.reads == 3  # already decoded: not read again
+    damaged = tmp_path / "damaged.png"
+    damaged.write_bytes(b"not a png")
+    fresh = DecodedFrames()
+    thread = fresh.prefetch([damaged, *paths[:2]])
+    thread.join(timeout=60)
+    assert not thread.is_alive() and fresh.reads == 0  # it stopped at the damaged file, quietly
+    with pytest.raises(SessionError, match="cannot be read as an image"):
+        fresh.image(damaged)
