@@ -1,6 +1,12 @@
 """A planar checkerboard of known size: its inner corners in an image, and where the camera
-was relative to it (``cv2.solvePnP`` with known intrinsics; for views from a camera that
-only translated, one rotation shared by every view)."""
+was relative to it (for views from a camera that only translated, one rotation shared by
+every view).
+
+The pose is solved through the calibration's own camera model (``calib.camera``): corners
+are taken to ideal normalised coordinates by the full K^-1, skew included, and the lens,
+and the reprojection is ``calib.camera.project``. OpenCV's pose solvers and projection
+ignore K[0, 1]: with a skew of 0.2 px they measured a stage's 0.1 degree squareness as
+0.1126 +- 0.0014 degrees, 9 sigma off."""
 
 from __future__ import annotations
 
@@ -12,6 +18,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from calib.camera import ideal_coordinates, project
 from calib.errors import CalibrationError
 
 SUBPIXEL_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
@@ -52,17 +59,12 @@ def _oriented(corners_px: np.ndarray) -> np.ndarray:
     return corners[::-1] if np.linalg.norm(corners[-1]) < np.linalg.norm(corners[0]) else corners
 
 
-def _coefficients(distortion: np.ndarray) -> np.ndarray:
-    coefficients = np.zeros(5)
-    coefficients[: len(distortion)] = distortion
-    return coefficients
-
-
 def camera_pose(corners_px: np.ndarray, board: Checkerboard, K: np.ndarray, distortion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rotation vector, translation): a board point X is R X + t in the camera's frame."""
-    ok, rotation_vector, translation = cv2.solvePnP(
-        board.object_points(), _oriented(corners_px), K, _coefficients(distortion), flags=cv2.SOLVEPNP_ITERATIVE
-    )
+    # solvePnP is given the corners' ideal normalised coordinates and an identity camera, so
+    # that K's skew and the lens are applied as the calibration applies them, not as OpenCV does.
+    ideal = ideal_coordinates(_oriented(corners_px), K, distortion if np.any(distortion) else None)
+    ok, rotation_vector, translation = cv2.solvePnP(board.object_points(), ideal, np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok:
         raise CalibrationError("solvePnP found no pose for the checkerboard")
     return rotation_vector.ravel(), translation.ravel()
@@ -78,13 +80,12 @@ def camera_centres_mm(corners_px: Sequence[np.ndarray], board: Checkerboard, K: 
     poses = [camera_pose(c, board, K, distortion) for c in views]
     start_rotation = Rotation.from_rotvec([r for r, _ in poses]).mean().as_rotvec()
     object_points = board.object_points()
-    coefficients = _coefficients(distortion)
+    lens = distortion if np.any(distortion) else None
     observed = np.concatenate(views).ravel()
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        projected = [
-            cv2.projectPoints(object_points, x[:3], x[3 + 3 * i : 6 + 3 * i], K, coefficients)[0].reshape(-1, 2) for i in range(len(views))
-        ]
+        rotation = cv2.Rodrigues(x[:3])[0]
+        projected = [project(K, object_points @ rotation.T + x[3 + 3 * i : 6 + 3 * i], lens) for i in range(len(views))]
         return np.concatenate(projected).ravel() - observed
 
     x0 = np.concatenate([start_rotation, *[t for _, t in poses]])

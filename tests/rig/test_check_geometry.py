@@ -14,10 +14,10 @@ runner = CliRunner()
 INJECTED = {"squareness_deg": (0.1, 0.0, 0.0), "scale_error_percent": (0.0, 0.0, 0.5)}
 
 
-def board_world() -> World:
+def board_world(skew: float = 0.0) -> World:
     return World(
         seed=4,
-        camera=WorldCamera(width_px=800, height_px=600, fu=800.0, fv=800.0, skew=0.0, u0=399.5, v0=299.5),
+        camera=WorldCamera(width_px=800, height_px=600, fu=800.0, fv=800.0, skew=skew, u0=399.5, v0=299.5),
         mount=Mount(rotation_deg=(2.0, -3.0, 1.5), offset_mm=(150.0, 150.0, 150.0)),
         stage=StageImperfection(**INJECTED),
         planes=[
@@ -32,9 +32,7 @@ def board_world() -> World:
     )
 
 
-@pytest.fixture
-def rig_files(tmp_path):
-    world = board_world()
+def files_for(tmp_path, world: World):
     write_model_atomic(tmp_path / "world.json", world)
     config = tmp_path / "rig.toml"
     config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n')
@@ -46,6 +44,11 @@ def rig_files(tmp_path):
     storage.write("distortion_coefficients", np.zeros((1, 5)))
     storage.release()
     return config, intrinsics
+
+
+@pytest.fixture
+def rig_files(tmp_path):
+    return files_for(tmp_path, board_world())
 
 
 def test_check_geometry_recovers_an_injected_squareness_and_scale_within_its_sigma(rig_files, tmp_path):
@@ -82,3 +85,22 @@ def test_check_geometry_refuses_what_it_cannot_do(rig_files, tmp_path):
     assert result.exit_code == 1 and "outside its soft limits" in result.output and "--travel-mm" in result.output
     result = runner.invoke(app, [*base, "--board", "7x5", "--home", "--centre=-150,-150,-150"])
     assert result.exit_code == 1 and "no 7x5 checkerboard" in result.output
+
+
+def test_check_geometry_honours_the_cameras_skew(tmp_path):
+    """OpenCV's pose solvers ignore K[0, 1]: with a skew of 0.2 px they measured the 0.1 degree
+    squareness as 0.1126 +- 0.0014 degrees. Solved through the calibration's camera model,
+    the measurement is within 2 sigma of what was injected."""
+    import tomllib
+
+    config, intrinsics = files_for(tmp_path, board_world(skew=0.2))
+    out = tmp_path / "geometry.toml"
+    arguments = ["stage", "check-geometry", "--board", "9x6", "--square-mm", "30", "--intrinsics", str(intrinsics)]
+    arguments += ["--travel-mm", "80", "--home", "--centre", "-150,-150,-150", "--out", str(out), "--dry-run", "--config", str(config)]
+    result = runner.invoke(app, arguments)
+    assert result.exit_code == 0, result.output
+    section = tomllib.loads(out.read_text())["stage"]["geometry"]
+    measured = np.array([*section["squareness_deg"], *section["scale_error_percent"]])
+    sigma = np.array([*section["squareness_sigma_deg"], *section["scale_sigma_percent"]])
+    injected = np.array([*INJECTED["squareness_deg"], *INJECTED["scale_error_percent"]])
+    assert np.all(np.abs(measured - injected) < 2 * sigma), (measured, injected, sigma)
