@@ -27,10 +27,12 @@ def main() -> None:
         for group in plan.groups:
             session.selfcal_group(group.base_mm, group.moves_mm)
     result, _ = calibrate_session(arguments.out)
-    sigma_fu = result.std["fu"] if result.std else float("nan")
+    # std_total: the noise and the stage's stated uncertainty together, the 1-sigma to judge
+    # the calibration by; std_statistical: the noise's part alone.
+    total, statistical = (result.std_total or {}).get("fu", float("nan")), (result.std_statistical or {}).get("fu", float("nan"))
     print(
         f"fu={result.fu:.3f} fv={result.fv:.3f} u0={result.u0:.3f} v0={result.v0:.3f} "
-        f"(1-sigma fu {sigma_fu:.4f}) from {result.frames_used} frames"
+        f"(1-sigma of fu: {total:.4f} total, {statistical:.4f} statistical) from {result.frames_used} frames"
     )
 
 

@@ -185,12 +185,26 @@ def budget_note(budget: ErrorBudgetRecord) -> str:
     statistical = budget.statistical[name]
     if value <= statistical:
         return f"the 1-sigma is mostly statistical ({name}: {statistical:.4f} of {budget.total[name]:.4f} px): more groups would narrow it"
+    geometry_advice = (
+        # Once a measured geometry is in use, measuring it is not the advice again.
+        "the stated [stage.geometry] 1-sigma is what it is; a finer measurement (rig stage check-geometry over a"
+        " longer --travel-mm, or a larger board) would narrow it"
+        if stated_geometry_measured(budget.stage_geometry)
+        else "measure the stage's squareness and scale (rig stage check-geometry) and put them in [stage.geometry]"
+    )
     advice = {
-        GEOMETRY_TERM: "measure the stage's squareness and scale (rig stage check-geometry) and put them in [stage.geometry]",
+        GEOMETRY_TERM: geometry_advice,
         REPEATABILITY_TERM: "approach every position from one side, or use a stage that repeats better",
         ROTATION_TERM: "stiffen the mount, or measure the stage's error motion and state it in [stage.geometry]",
     }[term]
     return f"the {term} dominates the 1-sigma ({name}: {value:.4f} of {budget.total[name]:.4f} px): {advice}"
+
+
+def stated_geometry_measured(geometry: StageGeometryConfig) -> bool:
+    """Whether a [stage.geometry] states a measured axis map (not the defaults' unknown one)."""
+    default = StageGeometryConfig()
+    measured = ("squareness_deg", "scale_error_percent", "matrix", "squareness_sigma_deg", "scale_sigma_percent")
+    return any(getattr(geometry, name, None) != getattr(default, name, None) for name in measured)
 
 
 def selfcal_result(
@@ -211,7 +225,9 @@ def selfcal_result(
             "method": method,
             "image_size": sequence.image_size,
             **_estimate(chosen),
-            "std": dict(refined.std) if is_refined else None,  # the five and, when estimated, k1 k2 p1 p2
+            # the five and, when estimated, k1 k2 p1 p2
+            "std_statistical": dict(refined.std) if is_refined else None,
+            "std_total": (dict(budget.total) if budget is not None else dict(refined.std)) if is_refined else None,
             "parameter_names": list(refined.std),  # the covariance's order
             "covariance": np.asarray(refined.covariance).tolist() if is_refined else None,
             "distortion": _distortion(refined) if is_refined else None,

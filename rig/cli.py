@@ -562,7 +562,7 @@ def report_command(session: Path = typer.Argument(..., help="A calibrated sessio
 
 @app.command("compare")
 def compare_command(
-    first: Path = typer.Argument(..., help="A calibrated session, a calibration JSON, or an OpenCV or ROS YAML."),
+    first: Path = typer.Argument(..., help="A calibrated session, a calibration JSON, or an export of one (any format)."),
     second: Path = typer.Argument(..., help="The calibration to compare it with (same kinds)."),
     out: Path | None = typer.Option(None, "--out", help="Also draw the projection-difference map as PNG."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
@@ -572,12 +572,12 @@ def compare_command(
     from rig.app.compare import compare_files
 
     _check_output_folder(out)
-    comparison, summary = compare_files(first, second, out)
+    _, summary = compare_files(first, second, out)
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return
     console.print(f"A: {summary['a']}\nB: {summary['b']}", markup=False)
-    console.print(comparison.verdict(), markup=False)
+    console.print(summary["verdict"], markup=False)
     if out is not None:
         console.print(f"map: {out}", markup=False)
 

@@ -18,15 +18,14 @@ if TYPE_CHECKING:
 
 def intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] | None = None) -> Table:
     table = Table(title=title)
-    budget = result.budget
-    columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma" + (" (total)" if budget else "")]
+    columns = ["parameter"] + (["truth"] if truth else []) + ["linear", "estimate", "1-sigma total", "1-sigma statistical"]
     for column in columns + (["error"] if truth else []):
         table.add_column(column, justify="right")
     estimate, linear = result.parameters(), result.linear.model_dump()
-    sigma = budget.total if budget else result.std
     for name in PARAMETER_NAMES:
         row = [name] + ([f"{truth[name]:.3f}"] if truth else []) + [f"{linear[name]:.3f}", f"{estimate[name]:.3f}"]
-        row.append(f"{sigma[name]:.4f}" if sigma else "-")
+        for sigma in (result.std_total, result.std_statistical):
+            row.append(f"{sigma[name]:.4f}" if sigma else "-")
         if truth:
             row.append(f"{estimate[name] - truth[name]:+.4f}")
         table.add_row(*row)

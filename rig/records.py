@@ -41,6 +41,8 @@ SESSION_VERSION: Literal[2] = 2
 SESSION_VERSIONS_READ = (1, 2)
 # wand_calibration.json 2: cameras[i]; 1 held K_left, K_right and the right camera's R, T_mm.
 WAND_RESULT_VERSION: Literal[2] = 2
+# calibration.json 2: std_statistical and std_total; 1 held the statistical 1-sigma as std.
+SELFCAL_RESULT_VERSION: Literal[2] = 2
 Status = Literal["running", "complete", "interrupted", "failed"]
 # The statuses a session can be resumed from ("running": its process was killed).
 RESUMABLE = ("interrupted", "failed", "running")
@@ -492,12 +494,18 @@ class SelfcalResult(VersionedRecord, Estimate):
     RMS of every frame used, by name. Null fields for ``method = linear`` are those only the
     refinement gives."""
 
-    schema_version: Literal[1] = SCHEMA_VERSION
+    schema_version: Literal[2] = SELFCAL_RESULT_VERSION
 
     kind: Literal["selfcal"] = "selfcal"
     method: SelfcalMethod
     image_size: tuple[int, int] = Field(description="(width, height), pixels")
-    std: dict[str, float] | None
+    std_statistical: dict[str, float] | None = Field(
+        description="1-sigma from the measurements' noise alone (the bundle adjustment's covariance), refined only"
+    )
+    std_total: dict[str, float] | None = Field(
+        description="1-sigma of the statistical part and the stage's stated uncertainty together (the error budget's"
+        " total): the one to judge the calibration by; refined only"
+    )
     parameter_names: list[str]
     covariance: SquareMatrix | None
     distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2 (OpenCV's model)")
@@ -525,6 +533,18 @@ class SelfcalResult(VersionedRecord, Estimate):
 
     def parameters(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in PARAMETER_NAMES}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_version_1(cls, data: Any) -> Any:
+        """A version-1 record's ``std`` is its statistical 1-sigma; its total is its budget's."""
+        if not isinstance(data, dict) or data.get("schema_version") != 1:
+            return data
+        old = dict(data)
+        statistical = old.pop("std", None)
+        budget = old.get("budget")
+        total = budget.get("total") if isinstance(budget, dict) else statistical
+        return {**old, "schema_version": SELFCAL_RESULT_VERSION, "std_statistical": statistical, "std_total": total}
 
     def camera_model(self) -> CameraModel:
         """The calibrated camera as ``calib.compare`` takes it (with its covariance if refined)."""

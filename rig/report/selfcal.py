@@ -54,10 +54,11 @@ def weak_region(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, int]
 
 def verdict(result: SelfcalResult, weak: str) -> str:
     rms = result.rms_reprojection_px or 0.0
-    fu = (result.std or {}).get("fu", float("nan"))
+    fu = (result.std_statistical or {}).get("fu", float("nan"))
     known = f"fu known to +/-{fu:.4f} px"
     if result.budget is not None:
-        known = f"fu known to +/-{result.budget.total['fu']:.4f} px ({fu:.4f} statistical, the rest the stage's stated uncertainty)"
+        total = (result.std_total or {}).get("fu", float("nan"))
+        known = f"fu known to +/-{total:.4f} px total ({fu:.4f} statistical, the rest the stage's stated uncertainty)"
     return f"RMS {rms:.3f} px over {result.frames_used} frames; {known}; {weak}"
 
 
@@ -110,9 +111,10 @@ def budget_section(result: SelfcalResult) -> str:
 
 
 def _page(root: Path, result: SelfcalResult, pictures: dict[str, bytes], weak: str) -> str:
-    std = result.std or {}
-    rows = [(n, f"{getattr(result, n):.4f}", f"{std.get(n, float('nan')):.4f}") for n in PARAMETER_NAMES]
-    rows += [(n, f"{v:.6g}", f"{std.get(n, float('nan')):.2g}") for n, v in (result.distortion or {}).items()]
+    statistical, total = result.std_statistical or {}, result.std_total or {}
+    nan = float("nan")
+    rows = [(n, f"{getattr(result, n):.4f}", f"{total.get(n, nan):.4f}", f"{statistical.get(n, nan):.4f}") for n in PARAMETER_NAMES]
+    rows += [(n, f"{v:.6g}", f"{total.get(n, nan):.2g}", f"{statistical.get(n, nan):.2g}") for n, v in (result.distortion or {}).items()]
     worst = sorted(result.frame_rms_px.items(), key=lambda item: -item[1])[:5]
     zero_skew = (
         f"<p>Exports carry the refit with skew held at 0: RMS {result.zero_skew.rms_reprojection_px:.4f} px"
@@ -126,7 +128,9 @@ def _page(root: Path, result: SelfcalResult, pictures: dict[str, bytes], weak: s
 {result.frames_used} frames used, {result.frames_rejected} rejected.</p>
 {zero_skew}{split}
 <h2>Parameters</h2>
-{page.table(("parameter", "estimate", "1-sigma"), rows)}
+{page.table(("parameter", "estimate", "1-sigma total", "1-sigma statistical"), rows)}
+<p>The total 1-sigma is the one to judge the calibration by: the statistical part (the noise of the
+measurements) and the stage's stated uncertainty together (the error budget below).</p>
 {budget_section(result)}
 <h2>Largest correlations</h2>
 {page.correlation_table(result.parameter_names, result.covariance)}

@@ -32,7 +32,7 @@ def test_demo_plans_acquires_on_the_fake_rig_and_calibrates_near_the_truth(demo)
         assert abs(report[name] - report["truth"][name]) / report["truth"][name] < 1e-3, name
     for name in ("u0", "v0"):
         assert abs(report[name] - report["truth"][name]) < 0.5, name
-    assert all(report["std"][name] > 0 for name in ("fu", "fv", "skew", "u0", "v0"))
+    assert all(report["std_statistical"][name] > 0 for name in ("fu", "fv", "skew", "u0", "v0"))
     assert report["frames_used"] == 24 and report["frames_rejected"] == 0 and report["method"] == "refined"
     assert len(report["K"]) == 3 and report["rms_reprojection_px"] < 0.1
     lines = (out / "frames.jsonl").read_text().splitlines()
@@ -58,10 +58,27 @@ def test_split_halves_and_compare_say_in_words_whether_calibrations_agree(demo, 
     result = runner.invoke(app, ["compare", str(out), str(out / "calibration.json"), "--json"])
     same = json.loads(result.stdout)
     assert result.exit_code == 0 and same["consistent"] and same["max_difference_px"] < 1e-6
-    # The zero-skew export is a different model (skew 0.2 px held at 0): the comparison sees it.
+    # The export is the zero-skew refit (skew 0.2 px held at 0): compare says so, and what it costs.
     result = runner.invoke(app, ["compare", str(out), str(tmp_path / "camera.yaml"), "--out", str(tmp_path / "map.png")])
     assert result.exit_code == 0, result.output
-    assert "OpenCV YAML, no covariance" in result.stdout and "not consistent" in result.stdout
+    assert "OpenCV YAML, no covariance" in result.stdout and "not consistent" not in result.stdout
+    assert "B is A's zero-skew refit (the model every export carries), not another calibration" in " ".join(result.stdout.split())
+    result = runner.invoke(app, ["compare", str(tmp_path / "camera.yaml"), str(out), "--json"])
+    refit = json.loads(result.stdout)
+    assert refit["zero_skew_refit"] == "a" and refit["consistent"] and 0 < refit["max_difference_px"] < 1.0
+    # A camera that is not the refit (its u0 moved by 0.3 px) is judged as another calibration.
+    import cv2
+
+    storage = cv2.FileStorage(str(tmp_path / "camera.yaml"), cv2.FILE_STORAGE_READ)
+    K, distortion = storage.getNode("camera_matrix").mat(), storage.getNode("distortion_coefficients").mat()
+    storage.release()
+    K[0, 2] += 0.3
+    moved = cv2.FileStorage(str(tmp_path / "moved.yaml"), cv2.FILE_STORAGE_WRITE)
+    for name, value in (("image_width", 1024), ("image_height", 1024), ("camera_matrix", K), ("distortion_coefficients", distortion)):
+        moved.write(name, value)
+    moved.release()
+    result = runner.invoke(app, ["compare", str(out), str(tmp_path / "moved.yaml"), "--json"])
+    assert json.loads(result.stdout)["zero_skew_refit"] is None and not json.loads(result.stdout)["consistent"]
     assert (tmp_path / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     result = runner.invoke(app, ["compare", str(out), str(tmp_path / "missing.json")])
     assert result.exit_code == 1 and "does not exist" in result.output
@@ -85,8 +102,33 @@ def test_the_stage_geometry_feeds_the_true_displacements_and_the_budget(demo, tm
     assert told["budget"]["stage_geometry"]["squareness_deg"] == [0.1, 0.0, 0.0]
     assert told["budget"]["total"] == pytest.approx(told["budget"]["statistical"])  # nothing left unknown
     # The fake stage is square: telling the calibration it is not moves the estimate by far more than its noise.
-    assert max(abs(told[n] - report[n]) / report["std"][n] for n in ("fu", "skew", "v0")) > 20
+    assert max(abs(told[n] - report[n]) / report["std_statistical"][n] for n in ("fu", "skew", "v0")) > 20
     both = tmp_path / "both.toml"
     both.write_text("[stage.geometry]\nsquareness_deg = [0.1, 0.0, 0.0]\nmatrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n")
     result = runner.invoke(app, ["config", "check", str(both)])
     assert result.exit_code == 1 and "stage.fake-grbl.geometry" in result.output and "not both" in result.output
+
+
+def test_both_kinds_of_one_sigma_are_named_wherever_they_are_shown(demo):
+    out, report = demo
+    budget = report["budget"]
+    assert report["std_statistical"] == budget["statistical"] and report["std_total"] == budget["total"]
+    assert all(report["std_total"][n] >= report["std_statistical"][n] for n in report["std_statistical"])
+    result = runner.invoke(app, ["calibrate", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "1-sigma total" in result.stdout and "1-sigma statistical" in result.stdout
+    page = (out / "report.html").read_text()
+    assert "<th>1-sigma total</th><th>1-sigma statistical</th>" in page.replace("\n", "") and "fu known to +/-" in page
+
+
+def test_a_version_1_calibration_reads_with_both_kinds_of_one_sigma(demo, tmp_path):
+    from rig.records import SelfcalResult
+
+    out, report = demo
+    old = json.loads((out / "calibration.json").read_text())
+    old["std"] = old.pop("std_statistical")
+    del old["std_total"]
+    old["schema_version"] = 1
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    loaded = SelfcalResult.load(tmp_path / "old.json")
+    assert loaded.schema_version == 2 and loaded.std_statistical == report["std_statistical"] and loaded.std_total == report["std_total"]

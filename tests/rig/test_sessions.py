@@ -58,7 +58,17 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert abs(report["fu"] - 640.0) < 0.64 and abs(report["u0"] - 319.5) < 1.0
-    assert report["frames_used"] == 18 and set(report["std"]) == {"fu", "fv", "skew", "u0", "v0", "k1", "k2", "p1", "p2"}
+    assert report["frames_used"] == 18 and set(report["std_statistical"]) == set(report["std_total"]) == {
+        "fu",
+        "fv",
+        "skew",
+        "u0",
+        "v0",
+        "k1",
+        "k2",
+        "p1",
+        "p2",
+    }
     assert json.loads((out / "calibration.json").read_text())["K"] == report["K"]
     import cv2
 
@@ -81,7 +91,10 @@ def test_plan_acquire_dry_run_then_calibrate(tmp_path, small_rig_config):
     )
     result = runner.invoke(app, ["calibrate", str(out), "--method", "linear", "--json"])
     assert result.exit_code == 0, result.output
-    assert json.loads(result.stdout)["method"] == "linear" and json.loads((out / "calibration_linear.json").read_text())["std"] is None
+    assert (
+        json.loads(result.stdout)["method"] == "linear"
+        and json.loads((out / "calibration_linear.json").read_text())["std_statistical"] is None
+    )
     assert (out / "calibration.json").read_text() == refined  # the linear result lands beside the refined one
     result = runner.invoke(app, ["calibrate", str(out), "--export", "ros"])
     assert result.exit_code == 1 and "give --out FILE too" in result.output

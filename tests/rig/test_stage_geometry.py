@@ -32,7 +32,7 @@ def test_a_crooked_stage_is_covered_by_the_budget_and_corrected_by_its_geometry(
     assert result.exit_code == 0, result.output
     told_ideal = json.loads(result.stdout)
     errors = {n: told_ideal[n] - truth[n] for n in NAMES}
-    assert max(abs(errors[n]) / told_ideal["std"][n] for n in NAMES) > 20  # the noise's 1-sigma would lie ...
+    assert max(abs(errors[n]) / told_ideal["std_statistical"][n] for n in NAMES) > 20  # the noise's 1-sigma would lie ...
     assert all(abs(errors[n]) < 3 * told_ideal["budget"]["total"][n] for n in NAMES)  # ... the total does not
 
     measured = tmp_path / "measured.toml"
@@ -46,6 +46,13 @@ def test_a_crooked_stage_is_covered_by_the_budget_and_corrected_by_its_geometry(
     corrected = {n: told_truth[n] - truth[n] for n in NAMES}
     assert all(abs(corrected[n]) < 0.2 * max(abs(errors[m]) for m in NAMES) for n in NAMES), (errors, corrected)
     assert np.all([abs(corrected[n]) < 3 * told_truth["budget"]["total"][n] for n in NAMES])
+    # The advice to measure the stage is given while its geometry is the defaults' unknown one,
+    # and not repeated once a measured one is in use.
+    advice = "measure the stage's squareness and scale (rig stage check-geometry)"
+    assert advice in " ".join(runner.invoke(app, ["calibrate", str(out)]).stdout.split())
+    result = runner.invoke(app, ["calibrate", str(out), "--config", str(measured)])
+    said = " ".join(result.stdout.split())
+    assert result.exit_code == 0 and advice not in said, said
 
 
 def test_a_session_with_a_stale_frame_calibrates_with_that_frame_named(small_rig_config, tmp_path):
