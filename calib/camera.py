@@ -1,8 +1,14 @@
-"""The camera model: the five-parameter pinhole of paper 000 (section 2.1) and THE lens model.
+"""The camera model: the five-parameter pinhole of paper 000 (section 2.1) and THE lens models.
 
-The lens model is OpenCV's radial-tangential polynomial, coefficients (k1, k2, p1, p2[, k3])
-acting on ideal normalised coordinates (x, y) = (X / Z, Y / Z). It is written here once; the
-refinement, the wand's bundle adjustment and the simulators all call it.
+The lens models act on ideal normalised coordinates (x, y) = (X / Z, Y / Z), written here once
+for the refinement, the wand's bundle adjustment and the simulators alike:
+
+- ``opencv``: OpenCV's radial-tangential polynomial, coefficients (k1, k2, p1, p2[, k3]), with
+  its rational denominator (k4, k5, k6: 8 coefficients) and thin-prism terms (s1..s4: 12),
+  in OpenCV's order (``cv2.projectPoints`` takes the same array).
+- ``fisheye``: Kannala-Brandt as OpenCV's fisheye module has it (k1..k4 on the angle from the
+  axis, theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)), for lenses past
+  about 120 degrees.
 """
 
 from __future__ import annotations
@@ -68,9 +74,42 @@ def _coefficients(distortion: Sequence[float] | np.ndarray | None) -> tuple[floa
     return k1, k2, p1, p2, k3
 
 
+# How many coefficients the ``opencv`` lens model takes: k1 k2 p1 p2, k3, the rational k4-k6,
+# the thin prism s1-s4 (OpenCV's 14, a tilted sensor, is not among them).
+OPENCV_COEFFICIENT_COUNTS = (4, 5, 8, 12)
+LENS_MODELS = ("opencv", "fisheye")
+
+
+def _opencv_coefficients(distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+    """The coefficients padded to the next of OpenCV's lengths (5, 8 or 12)."""
+    values = np.zeros(0) if distortion is None else np.asarray(distortion, float).ravel()
+    if len(values) > 12:
+        raise ValueError(f"the opencv lens model takes up to 12 coefficients (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4), got {len(values)}")
+    length = next(n for n in (5, 8, 12) if n >= len(values))
+    return np.concatenate([values, np.zeros(length - len(values))])
+
+
+def _rational_and_prism(normalised: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """OpenCV's model with its rational denominator and thin-prism terms (12 coefficients)."""
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = np.concatenate([coefficients, np.zeros(12 - len(coefficients))])
+    x, y = normalised[..., 0], normalised[..., 1]
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    return np.stack(
+        [
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) + s1 * r2 + s2 * r4,
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y + s3 * r2 + s4 * r4,
+        ],
+        axis=-1,
+    )
+
+
 def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
     """(..., 2) ideal normalised coordinates -> (..., 2) distorted ones (OpenCV's model)."""
     normalised = np.asarray(normalised, float)
+    if distortion is not None and np.size(distortion) > 5:
+        return _rational_and_prism(normalised, _opencv_coefficients(distortion))
     k1, k2, p1, p2, k3 = _coefficients(distortion)
     if not any((k1, k2, p1, p2, k3)):
         return normalised
@@ -110,12 +149,42 @@ def undistort(distorted: np.ndarray, distortion: Sequence[float] | np.ndarray | 
         return distorted
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     points = np.ascontiguousarray(distorted.reshape(-1, 1, 2))
-    coefficients = np.asarray(_coefficients(distortion), float)
+    coefficients = np.asarray(_coefficients(distortion), float) if np.size(distortion) <= 5 else _opencv_coefficients(distortion)
     if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
         ideal = cv2.undistortPointsIter(points, np.eye(3), coefficients, None, None, criteria)
     else:  # OpenCV 5 folded the iteration criteria into undistortPoints
         ideal = cv2.undistortPoints(points, np.eye(3), coefficients, R=None, P=None, criteria=criteria)
     return np.asarray(ideal).reshape(distorted.shape)
+
+
+def distort_fisheye(normalised: np.ndarray, coefficients: Sequence[float] | np.ndarray) -> np.ndarray:
+    """(..., 2) ideal normalised coordinates -> (..., 2) distorted ones (Kannala-Brandt, k1..k4)."""
+    normalised = np.asarray(normalised, float)
+    k1, k2, k3, k4 = _fisheye_coefficients(coefficients)
+    r = np.hypot(normalised[..., 0], normalised[..., 1])
+    theta = np.arctan(r)
+    t2 = theta * theta
+    theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(r > 1e-12, theta_d / r, 1.0)
+    return normalised * scale[..., None]
+
+
+def undistort_fisheye(distorted: np.ndarray, coefficients: Sequence[float] | np.ndarray) -> np.ndarray:
+    """(..., 2) distorted normalised coordinates -> ideal ones (OpenCV's fisheye iteration)."""
+    distorted = np.asarray(distorted, float)
+    points = np.ascontiguousarray(distorted.reshape(-1, 1, 2))
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    ideal = cv2.fisheye.undistortPoints(points, np.eye(3), np.asarray(_fisheye_coefficients(coefficients), float), criteria=criteria)
+    return np.asarray(ideal).reshape(distorted.shape)
+
+
+def _fisheye_coefficients(coefficients: Sequence[float] | np.ndarray) -> tuple[float, float, float, float]:
+    values = [float(c) for c in np.ravel(coefficients)]
+    if len(values) > 4:
+        raise ValueError(f"the fisheye lens model takes 4 coefficients (k1 k2 k3 k4), got {len(values)}")
+    k1, k2, k3, k4 = values + [0.0] * (4 - len(values))
+    return k1, k2, k3, k4
 
 
 def pixels_from_normalised(K: np.ndarray, normalised: np.ndarray) -> np.ndarray:
@@ -157,6 +226,15 @@ class CameraModel:
     image_size: tuple[int, int]
     covariance: np.ndarray | None = None
     parameter_names: tuple[str, ...] = ()
+    lens_model: str = "opencv"  # one of LENS_MODELS; ``distortion`` holds its coefficients
+
+    def __post_init__(self) -> None:
+        if self.lens_model not in LENS_MODELS:
+            raise ValueError(f"lens_model must be one of {', '.join(LENS_MODELS)}, got {self.lens_model!r}")
+        if self.lens_model == "fisheye":
+            _fisheye_coefficients(self.distortion)
+        else:
+            _opencv_coefficients(self.distortion)
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -164,13 +242,22 @@ class CameraModel:
 
     @property
     def lens_coefficients(self) -> np.ndarray:
-        """(5,) k1 k2 p1 p2 k3, as OpenCV's functions and the formats built on them take them."""
-        return np.asarray(_coefficients(self.distortion), float)
+        """The coefficients as OpenCV's functions and the formats built on them take them: for
+        ``opencv`` k1 k2 p1 p2 k3 (5), or 8 or 12 with the rational and thin-prism terms; for
+        ``fisheye`` k1..k4."""
+        if self.lens_model == "fisheye":
+            return np.asarray(_fisheye_coefficients(self.distortion), float)
+        return _opencv_coefficients(self.distortion)
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) points in the camera's frame -> (..., 2) pixels."""
+        if self.lens_model == "fisheye":
+            points = np.asarray(points, float)
+            return pixels_from_normalised(self.K, distort_fisheye(points[..., :2] / points[..., 2:3], self.distortion))
         return project(self.K, points, self.distortion)
 
     def rays(self, pixels: np.ndarray) -> np.ndarray:
         """(..., 2) pixels -> (..., 2) ideal normalised coordinates (x / z, y / z) of their rays."""
+        if self.lens_model == "fisheye":
+            return undistort_fisheye(normalised_from_pixels(self.K, pixels), self.distortion)
         return ideal_coordinates(pixels, self.K, self.distortion if np.any(self.distortion) else None)

@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
-from calib.camera import CameraModel
+from calib.camera import OPENCV_COEFFICIENT_COUNTS, CameraModel
 from calib.selfcal.stage_geometry import StageGeometry
 
 WORLD_SCHEMA_VERSION: Literal[1] = 1
@@ -38,8 +38,10 @@ class _Model(BaseModel):
 
 
 class WorldCamera(_Model):
-    """True intrinsics (pixels; origin at the top-left pixel's centre) and lens distortion
-    in OpenCV's radial-tangential convention (k1, k2, p1, p2, k3)."""
+    """True intrinsics (pixels; origin at the top-left pixel's centre) and the lens: one of the
+    calibration core's lens models (``calib.camera``), ``opencv`` with OpenCV's 5, 8 or 12
+    coefficients (k1 k2 p1 p2 k3, then the rational k4 k5 k6, then the thin prism s1..s4) or
+    ``fisheye`` with Kannala-Brandt's 4 (k1..k4)."""
 
     width_px: int = Field(gt=0)
     height_px: int = Field(gt=0)
@@ -48,7 +50,17 @@ class WorldCamera(_Model):
     skew: float = 0.0
     u0: float
     v0: float
-    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    lens_model: Literal["opencv", "fisheye"] = "opencv"
+
+    @model_validator(mode="after")
+    def _coefficient_count(self) -> WorldCamera:
+        counts = (4,) if self.lens_model == "fisheye" else OPENCV_COEFFICIENT_COUNTS
+        if len(self.distortion) not in counts:
+            raise ValueError(
+                f"a {self.lens_model} lens takes {' or '.join(map(str, counts))} distortion coefficients, got {len(self.distortion)}"
+            )
+        return self
 
     @property
     def K(self) -> np.ndarray:
@@ -61,7 +73,7 @@ class WorldCamera(_Model):
     @property
     def model(self) -> CameraModel:
         """This camera as the calibration core's camera model, which projects it."""
-        return CameraModel(self.K, np.asarray(self.distortion, float), (self.width_px, self.height_px))
+        return CameraModel(self.K, np.asarray(self.distortion, float), (self.width_px, self.height_px), lens_model=self.lens_model)
 
 
 class Mount(_Model):

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.camera import CameraModel
-from rig.export.formats import FORMATS, ExportError, ExportFormat, detect_format
+from rig.export.formats import FORMATS, ExportError, ExportFormat, detect_format, require_carried
 from rig.export.pair import PAIR_FORMATS, check_pair_format, export_pair, read_pair
 from rig.records import SelfcalResult, opencv_coefficients
 
@@ -32,6 +32,7 @@ __all__ = [
     "exported_model",
     "load_camera_model",
     "read_pair",
+    "write_camera",
 ]
 
 
@@ -62,9 +63,19 @@ def export(
         result.save(path)
         return "the whole calibration record, with the free model, its covariance and the zero-skew refit"
     model, note = exported_model(result, keep_skew)
-    write, _ = FORMATS[fmt]
-    write(model, path, camera_name)
+    write_camera(model, fmt, path, camera_name)
     return note
+
+
+def write_camera(model: CameraModel, fmt: ExportFormat | str, path: str | os.PathLike[str], camera_name: str = "camera") -> None:
+    """One camera in a format other tools read (not json: that is a calibration's whole
+    record); ExportError for a lens the format cannot carry, naming the formats that can."""
+    chosen = check_export_request(fmt, keep_skew=False)
+    if chosen is ExportFormat.JSON:
+        raise ExportError("json is a calibration's whole record; write a camera as opencv, ros, kalibr, colmap or mrcal")
+    require_carried(model, chosen)
+    write, _ = FORMATS[chosen]
+    write(model, path, camera_name)
 
 
 def check_export_request(fmt: ExportFormat | str, keep_skew: bool) -> ExportFormat:

@@ -46,6 +46,7 @@ def test_the_jacobian_matches_finite_differences():
         np.testing.assert_allclose(d_coefficients[:, :, index], numeric, atol=1e-7)
 
 
-def test_more_than_five_coefficients_are_refused():
-    with pytest.raises(ValueError, match="up to 5 coefficients"):
-        distort(np.zeros((1, 2)), np.zeros(8))
+def test_more_than_twelve_coefficients_are_refused():
+    # 8 and 12 are OpenCV's rational and thin-prism models (tests/calib/test_lens_models.py); 14 adds a tilted sensor.
+    with pytest.raises(ValueError, match="up to 12 coefficients"):
+        distort(np.zeros((1, 2)), np.zeros(14))

@@ -175,3 +175,45 @@ def test_a_camera_file_that_is_none_of_the_formats_is_one_line(tmp_path):
         with pytest.raises(ExportError) as raised:
             load_camera_model(tmp_path / name)
         assert str(tmp_path / name) in str(raised.value) and "\n" not in str(raised.value)
+
+
+LENS_FAMILIES = {
+    "opencv4": ("opencv", [-0.21, 0.05, 0.0007, -0.0004]),
+    "opencv5": ("opencv", [-0.28, 0.09, 0.0003, 0.0002, -0.015]),
+    "opencv8": ("opencv", [-0.31, 0.12, 0.0005, -0.0003, 0.01, 0.05, 0.02, 0.004]),
+    "opencv12": ("opencv", [-0.25, 0.07, 0.0004, -0.0002, 0.0, 0.02, 0.0, 0.0, 0.001, -0.0002, -0.0008, 0.0001]),
+    "fisheye": ("fisheye", [0.06, -0.012, 0.003, -0.0005]),
+}
+CARRIED = {
+    "opencv": {"opencv4", "opencv5", "opencv8", "opencv12", "fisheye"},
+    "ros": {"opencv4", "opencv5", "opencv8", "fisheye"},
+    "kalibr": {"opencv4", "fisheye"},
+    "colmap": {"opencv4", "opencv5", "opencv8", "fisheye"},
+    "mrcal": {"opencv4", "opencv5", "opencv8", "opencv12"},
+}
+
+
+@pytest.mark.parametrize("family", list(LENS_FAMILIES))
+@pytest.mark.parametrize("fmt", list(CARRIED))
+def test_every_format_carries_the_lens_models_it_names_and_refuses_the_rest_by_name(fmt, family, tmp_path):
+    from calib.camera import CameraModel
+    from rig.export import load_camera_model, write_camera
+
+    lens_model, coefficients = LENS_FAMILIES[family]
+    model = CameraModel(camera_matrix(820.0, 815.0, 0.0, 640.3, 401.7), np.asarray(coefficients), (1280, 800), lens_model=lens_model)
+    path = tmp_path / FILE_NAMES[fmt]
+    if family not in CARRIED[fmt]:
+        able = ", ".join(f for f in CARRIED if family in CARRIED[f])
+        with pytest.raises(ExportError, match=rf"^{fmt} cannot carry .*; export this camera as {able} or json$"):
+            write_camera(model, fmt, path)
+        assert not path.exists()
+        return
+    write_camera(model, fmt, path)
+    read, _ = load_camera_model(path)
+    assert read.lens_model == lens_model and read.image_size == model.image_size
+    rng = np.random.default_rng(5)
+    theta = np.radians(rng.uniform(0.0, 70.0 if lens_model == "fisheye" else 35.0, 300))
+    azimuth = rng.uniform(0.0, 2 * np.pi, 300)
+    points = np.column_stack([np.sin(theta) * np.cos(azimuth), np.sin(theta) * np.sin(azimuth), np.cos(theta)]) * 1000.0
+    np.testing.assert_allclose(read.project(points), model.project(points), atol=0.01)  # the bound; here to 1e-9
+    np.testing.assert_allclose(read.project(points), model.project(points), atol=1e-9)

@@ -30,7 +30,9 @@ def test_the_demo_report_opens_in_a_browser_with_every_figure_and_the_verdict(tm
     ]
     figures, loaded, verdict = open_in_browser(page)
     assert figures == loaded == 5  # every figure decoded in the browser
-    match = re.match(r"RMS 0\.0\d\d px over 24 frames; fu known to \+/-(\d\.\d+) px total \((0\.0\d+) statistical, the rest the stage's", verdict)
+    match = re.match(
+        r"RMS 0\.0\d\d px over 24 frames; fu known to \+/-(\d\.\d+) px total \((0\.0\d+) statistical, the rest the stage's", verdict
+    )
     assert match is not None, verdict
     assert float(match.group(1)) > 10 * float(match.group(2))  # the default stage uncertainty dominates a perfect fake rig's noise
     screenshot = tmp_path / "report.png"
