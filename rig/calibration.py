@@ -17,7 +17,7 @@ from rig.decoding import DecodedFrames
 from rig.devices.models import StageGeometryConfig
 from rig.memory import return_freed_memory
 from rig.plan import Plan
-from rig.records import ErrorBudgetRecord, HalfCalibration, SelfcalResult, SessionDirectory, SplitCheck, ZeroSkewModel
+from rig.records import ErrorBudgetRecord, HalfCalibration, LensCheck, SelfcalResult, SessionDirectory, SplitCheck, ZeroSkewModel
 from rig.stage_geometry import recorded_geometry, stage_geometry, stage_uncertainty
 
 # Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
@@ -242,10 +242,26 @@ def selfcal_result(
             "linear": {**_estimate(linear), "condition_number": linear.condition_number},
             "zero_skew": None if zero_skew is None else zero_skew_record(sequence, zero_skew),
             "budget": budget,
+            "lens_check": lens_check_record(sequence) if is_refined else None,
             "stage_to_camera": refined.stage_to_camera.tolist(),
             "plan": plan,
             "script": script,
         }
+    )
+
+
+def lens_check_record(sequence: SequenceCalibration) -> LensCheck | None:
+    check = sequence.lens_adequacy
+    if check is None:
+        return None
+    return LensCheck(
+        radius_px=check.radius_px.tolist(),
+        radial_mean_px=check.radial_mean_px.tolist(),
+        radial_error_px=check.radial_error_px.tolist(),
+        chi2=check.chi2,
+        dof=check.dof,
+        p_value=check.p_value,
+        adequate=check.adequate,
     )
 
 

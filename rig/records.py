@@ -472,6 +472,19 @@ class SplitCheck(Record):
     verdict: str
 
 
+class LensCheck(Record):
+    """Whether the lens model is enough (``calib.selfcal.adequacy``): the refinement's radial
+    residual per ring around the principal point, inner to outer, and its chi-squared."""
+
+    radius_px: list[float]
+    radial_mean_px: list[float]
+    radial_error_px: list[float]
+    chi2: float
+    dof: int
+    p_value: float
+    adequate: bool
+
+
 class ErrorBudgetRecord(Record):
     """What the estimate's 1-sigma is made of: per parameter the statistical part (the
     refinement's covariance), each systematic term propagated from the stage's stated
@@ -519,6 +532,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     zero_skew: ZeroSkewModel | None = Field(None, description="the refit with skew 0 that exports use (refined only)")
     split: SplitCheck | None = Field(None, description="the split-halves check, when asked for (--split)")
     budget: ErrorBudgetRecord | None = Field(None, description="statistical and systematic 1-sigma (refined only)")
+    lens_check: LensCheck | None = Field(None, description="whether the lens model is enough (refined only)")
     stage_to_camera: Matrix3x3
     plan: Plan | None = None
     script: dict[str, Any] | None = None

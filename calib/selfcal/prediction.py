@@ -66,7 +66,9 @@ class MovePredictor:
             return None
         moves = np.vstack([np.asarray(g.moves_mm, float) for g in groups])
         _, singular, move_basis = np.linalg.svd(moves / np.linalg.norm(moves, axis=1)[:, None])
-        kept = move_basis[singular > MAX_OUTSIDE_SPAN * singular[0]]
+        # Fewer moves than axes (a group whose moves were dropped) span fewer directions: the
+        # basis has a row per axis, the singular values one per move.
+        kept = move_basis[: len(singular)][singular > MAX_OUTSIDE_SPAN * singular[0]]
         span = kept.T @ kept
         base_mm = np.asarray(groups[0].base_mm, float)
         width, height = image_size

@@ -24,6 +24,7 @@ from calib.geometry.homography import transfer
 from calib.geometry.normalization import normalizing_transform
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
+from calib.selfcal.adequacy import LensAdequacy, lens_adequacy
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.motion_map import MotionModel
 from calib.selfcal.pipeline import TranslationCalibration
@@ -128,6 +129,7 @@ class SequenceCalibration(TranslationCalibration):
     observations: list[Observations] = field(default_factory=list)  # the tracks the refinement used
     with_distortion: bool = False
     frame_names: list[list[str]] = field(default_factory=list)  # per refined group: its base frame, then its moves
+    lens_adequacy: LensAdequacy | None = None  # whether the lens model is enough, from the residuals' radial pattern
 
     def observation_names(self) -> list[str]:
         """The frame name of every observation of ``refined`` (its ``observed_px`` rows)."""
@@ -304,6 +306,10 @@ def calibrate_sequence(
     if rejected:
         messages.insert(0, _rejection_summary(reports))  # the reasons as completed by _name_outlier_causes
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
+    adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
+    warning = adequacy.warning("k1 k2 p1 p2" if with_distortion else "a distortion-free pinhole")
+    if warning is not None:
+        messages.append(warning)
     return SequenceCalibration(
         linear=linear,
         refined=refined,
@@ -314,6 +320,7 @@ def calibrate_sequence(
         messages=messages,
         groups_used=list(accepted),
         image_size=image_size,
+        lens_adequacy=adequacy,
     )
 
 

@@ -142,6 +142,19 @@ def residual_histogram(residual: np.ndarray) -> bytes:
     return png(figure)
 
 
+def residual_against_radius(radius_px: np.ndarray, mean_px: np.ndarray, error_px: np.ndarray, adequate: bool) -> bytes:
+    """The refinement's radial residual per ring around the principal point with its 2-sigma
+    bars: flat at zero when the lens model is enough."""
+    figure, axes = plt.subplots(figsize=(6, 3))
+    figure.subplots_adjust(left=0.15, right=0.97, bottom=0.17, top=0.9)
+    axes.axhline(0.0, color="0.5", linewidth=0.8)
+    axes.errorbar(radius_px, mean_px, yerr=2 * np.asarray(error_px), fmt="o-", color="tab:blue" if adequate else "tab:red", capsize=3)
+    axes.set_xlabel("distance from the principal point (px)")
+    axes.set_ylabel("mean radial residual (px)")
+    axes.set_title("the lens model is enough" if adequate else "the lens model is not enough: a radial pattern remains", fontsize=9)
+    return png(figure)
+
+
 def image_figure(image_size: tuple[int, int]) -> tuple[Figure, plt.Axes, plt.Axes]:
     """(figure, image axes of the image's aspect, colorbar axes beside it)."""
     left_in, bottom_in, top_in, right_in = 0.7, 0.45, 0.4, 1.35

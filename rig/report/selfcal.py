@@ -76,6 +76,11 @@ def build_selfcal_report(session: SessionDirectory, record: SessionRecord) -> Pa
     pictures: dict[str, bytes] = {}
     pictures["residual vectors"], _ = figures.residual_vectors(names, frame_of, observed, residual, size)
     pictures["residual histogram"] = figures.residual_histogram(residual)
+    if result.lens_check is not None and result.lens_check.radius_px:
+        check = result.lens_check
+        pictures["residual against radius"] = figures.residual_against_radius(
+            np.array(check.radius_px), np.array(check.radial_mean_px), np.array(check.radial_error_px), check.adequate
+        )
     pictures["feature coverage"] = figures.coverage(observed, size)
     pictures["projection uncertainty"] = figures.uncertainty_map(grid, sigma, size)
     if record.plan is not None:
