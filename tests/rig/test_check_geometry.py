@@ -51,19 +51,26 @@ def rig_files(tmp_path):
     return files_for(tmp_path, board_world())
 
 
-def test_check_geometry_recovers_an_injected_squareness_and_scale_within_its_sigma(rig_files, tmp_path):
-    config, intrinsics = rig_files
+def check_geometry(tmp_path, config, intrinsics):
+    """``rig stage check-geometry`` as a user runs it: its output, and the measured geometry,
+    its 1-sigma and what was injected (squareness in degrees, then scale in percent)."""
+    import tomllib
+
     out = tmp_path / "geometry.toml"
     arguments = ["stage", "check-geometry", "--board", "9x6", "--square-mm", "30", "--intrinsics", str(intrinsics)]
     arguments += ["--travel-mm", "80", "--home", "--centre", "-150,-150,-150", "--out", str(out), "--dry-run", "--config", str(config)]
     result = runner.invoke(app, arguments)
     assert result.exit_code == 0, result.output
-    import tomllib
-
     section = tomllib.loads(out.read_text())["stage"]["geometry"]
     measured = np.array([*section["squareness_deg"], *section["scale_error_percent"]])
     sigma = np.array([*section["squareness_sigma_deg"], *section["scale_sigma_percent"]])
     injected = np.array([*INJECTED["squareness_deg"], *INJECTED["scale_error_percent"]])
+    return result, out, measured, sigma, injected
+
+
+def test_check_geometry_recovers_an_injected_squareness_and_scale_within_its_sigma(rig_files, tmp_path):
+    config, intrinsics = rig_files
+    result, out, measured, sigma, injected = check_geometry(tmp_path, config, intrinsics)
     assert np.all(sigma > 0) and np.all(sigma < [0.02, 0.02, 0.02, 0.02, 0.02, 0.02]), sigma
     # One seeded scene (deterministic): issue 11 asks for the injected values within the check's own 1-sigma.
     assert np.all(np.abs(measured - injected) < sigma), (measured, injected, sigma)
@@ -91,16 +98,5 @@ def test_check_geometry_honours_the_cameras_skew(tmp_path):
     """OpenCV's pose solvers ignore K[0, 1]: with a skew of 0.2 px they measured the 0.1 degree
     squareness as 0.1126 +- 0.0014 degrees. Solved through the calibration's camera model,
     the measurement is within 2 sigma of what was injected."""
-    import tomllib
-
-    config, intrinsics = files_for(tmp_path, board_world(skew=0.2))
-    out = tmp_path / "geometry.toml"
-    arguments = ["stage", "check-geometry", "--board", "9x6", "--square-mm", "30", "--intrinsics", str(intrinsics)]
-    arguments += ["--travel-mm", "80", "--home", "--centre", "-150,-150,-150", "--out", str(out), "--dry-run", "--config", str(config)]
-    result = runner.invoke(app, arguments)
-    assert result.exit_code == 0, result.output
-    section = tomllib.loads(out.read_text())["stage"]["geometry"]
-    measured = np.array([*section["squareness_deg"], *section["scale_error_percent"]])
-    sigma = np.array([*section["squareness_sigma_deg"], *section["scale_sigma_percent"]])
-    injected = np.array([*INJECTED["squareness_deg"], *INJECTED["scale_error_percent"]])
+    _, _, measured, sigma, injected = check_geometry(tmp_path, *files_for(tmp_path, board_world(skew=0.2)))
     assert np.all(np.abs(measured - injected) < 2 * sigma), (measured, injected, sigma)
