@@ -172,13 +172,10 @@ class ScriptSource(StageSource):
         self.session = session
 
     def resume(self, directory: SessionDirectory) -> int:
-        data = check_resumable(directory, "selfcal", self.config)
+        data = check_resumable(directory, "selfcal", self.config, self.dry_run)
         if data.plan is not None:
             raise SessionError(f"{directory.root} is a plan's session; resume it with 'rig acquire --resume --out {directory.root}'")
-        if self.dry_run and not data.dry_run:
-            raise SessionError(f"{directory.root} was acquired with the configured hardware; resume it without a dry run")
         self.dry_run = self.session.dry_run = data.dry_run  # a session goes on as it began
-        self.session.script = data.script
         self.session._retrace = keep_recorded_frames(directory)
         return len(self.session._retrace)
 

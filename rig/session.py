@@ -83,29 +83,33 @@ def create_session(
     return session
 
 
-def open_for_resume(root: str | Path, config: RigConfig) -> tuple[SessionDirectory, Plan, list[FrameRecord]]:
-    """Check that an interrupted plan session can go on: status, config, every recorded
-    frame's sha256. Returns the session, its plan and its records."""
-    session = SessionDirectory(root)
-    data = check_resumable(session, "selfcal", config)
+def open_for_resume(session: SessionDirectory, config: RigConfig, dry_run: bool) -> tuple[SessionRecord, Plan, list[FrameRecord]]:
+    """Check that an interrupted plan session can go on: status, config, dry run, every
+    recorded frame's sha256. Returns its record, its plan and its frames."""
+    data = check_resumable(session, "selfcal", config, dry_run)
     if data.plan is None:
         raise SessionError(f"{session.root} is a scripted session; resume it with 'rig run --resume --out {session.root}'")
     try:  # the plan in session.json is checked again, as a new plan would be
         check_plan(data.plan, config.stage.axes)
     except PlanError as error:
         raise SessionError(f"{session.session_json}: its plan cannot be run: {error}") from None
-    return session, data.plan, keep_recorded_frames(session)
+    return data, data.plan, keep_recorded_frames(session)
 
 
-def check_resumable(session: SessionDirectory, kind: Literal["selfcal", "wand"], config: RigConfig | None) -> SessionRecord:
+def check_resumable(session: SessionDirectory, kind: Literal["selfcal", "wand"], config: RigConfig | None, dry_run: bool) -> SessionRecord:
     """session.json of a session of ``kind`` that may go on (interrupted, failed, or cut off
-    while running) with the hardware of ``config`` (None: a wand session, which records none)."""
+    while running) with the hardware of ``config`` (None: a wand session, which records none),
+    asked for as a ``dry_run`` or not. A session goes on as it began: a dry run on the
+    simulators, a real one on the hardware (never the simulators), so the caller takes the
+    record's ``dry_run``."""
     data = session.read()
     if data.kind != kind:
         again = "rig wand acquire --resume" if data.kind == "wand" else "rig acquire --resume' or 'rig run --resume"
         raise SessionError(f"{session.root} is a {data.kind} session; resume it with '{again}'")
     if data.status not in RESUMABLE:
         raise SessionError(f"{session.root} is {data.status}; only an interrupted or failed session can be resumed")
+    if dry_run and not data.dry_run:
+        raise SessionError(f"{session.root} was acquired with the configured hardware; resume it without --dry-run")
     if config is not None and data.hardware_digest != hardware_digest(config):
         raise SessionError(
             f"{session.root}: the stage, camera or simulated world in the config differ from those the session started"

@@ -29,7 +29,8 @@ class PlanSource(StageSource):
         self.plan, self.rig = plan, rig
 
     def resume(self, session: SessionDirectory) -> int:
-        _, self.plan, records = open_for_resume(session.root, self.config)
+        data, self.plan, records = open_for_resume(session, self.config, self.dry_run)
+        self.dry_run = data.dry_run
         return len(records)
 
     def connect(self) -> AbstractContextManager[Rig]:

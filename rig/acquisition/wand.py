@@ -61,9 +61,7 @@ class WandSource:
         self.first_frame = 0
 
     def resume(self, session: SessionDirectory) -> int:
-        data = check_resumable(session, "wand", None)
-        if self.dry_run and not data.dry_run:
-            raise SessionError(f"{session.root} recorded the configured cameras; resume it without --dry-run")
+        data = check_resumable(session, "wand", None, self.dry_run)
         self.frames, self.seed, self.dry_run = data.frames_planned or self.frames, data.seed or 0, data.dry_run
         records = session.wand_frames()
         images = [(view.image, view.sha256, f"camera {camera} frame {r.index}") for r in records for camera, view in enumerate(r.views)]

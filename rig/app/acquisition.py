@@ -10,7 +10,7 @@ from calib.progress import ProgressCallback
 from rig.app.errors import Failure
 from rig.config import RigConfig
 from rig.plan import Plan, PlanStep, load_plan
-from rig.records import SessionDirectory, SessionError
+from rig.records import SessionDirectory
 
 # (frames done, frames in all, what is being taken): the CLI's progress bar.
 FrameProgress = Callable[[int, int, str], None]
@@ -35,18 +35,15 @@ def acquire_plan(
         raise Failure("give the plan to acquire (made by 'rig plan selfcal'), or --resume an existing session")
     if resume:
         session = SessionDirectory(out)
-        # A clear "is not a session" before anything else; and a session goes on as it began:
-        # a dry run on the simulators, a real one on the hardware.
-        recorded = session.read()
-        if dry_run and not recorded.dry_run:
-            raise SessionError(f"{out} was acquired with the configured hardware; resume it without --dry-run")
-        dry_run = recorded.dry_run
-    elif resume_hint is None:
-        session = create_session(out, config, plan, dry_run)
+        total = session.read().frames_planned or 0  # and a clear "is not a session" before anything else
     else:
-        session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
+        assert plan is not None
+        if resume_hint is None:
+            session = create_session(out, config, plan, dry_run)
+        else:
+            session = create_session(out, config, plan, dry_run, resume_hint=resume_hint)
+        total = len(plan.steps())
     source = PlanSource(config, plan, dry_run, use_served)
-    total = len(plan.steps()) if plan is not None else (session.read().frames_planned or 0)
     progress(session.frame_count() if resume else 0, total, "")
 
     def on_step(done: int, total: int, step: PlanStep) -> None:
