@@ -29,7 +29,9 @@ does, so that no process timed here compiles them.
    8 groups). ``rig calibrate SESSION`` until it has printed the calibration, against its
    floor: a process that only imports numpy and OpenCV and reads the session's PNGs, plus the
    session's self-calibration in memory (its frames decoded beforehand); like for like, what
-   any Python calibration from those files must do. Medians of 3 runs. Target: within 1.3x.
+   any Python calibration from those files must do. Five rounds, each one rig calibrate
+   process and both parts of its floor in turn; the ratio is the median of the rounds' ratios
+   (the others are medians of 3 runs). Target: within 1.3x.
    (It prints its numbers before the zero-skew refit, the files and the report, which follow.)
    ``rig export SESSION --format opencv`` (the calibration the session holds, written) against
    ``rig calibrate SESSION --out F --export opencv`` (the same file, calibrated again). Target:
@@ -54,6 +56,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
@@ -208,25 +211,50 @@ def process_seconds(command: list[str]) -> float:
 PROCESS_RUNS = 3
 
 
-def calibrate_process_seconds(session: Path) -> tuple[float, float]:
-    """(until ``rig calibrate`` printed the calibration, until it exited), medians."""
-    printed, exited = [], []
-    for _ in range(PROCESS_RUNS):
-        start = time.perf_counter()
-        printed_at = None
-        with subprocess.Popen(
-            [*RIG_COMMAND, "calibrate", str(session)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
-        ) as process:
-            assert process.stdout is not None
-            for line in process.stdout:  # the table's title is its first line
-                if printed_at is None and "Calibration of" in line:
-                    printed_at = time.perf_counter() - start
-            assert process.wait(timeout=1800) == 0, "rig calibrate failed"
-        exited.append(time.perf_counter() - start)
-        assert printed_at is not None, "rig calibrate printed no calibration table"
-        printed.append(printed_at)
+def rig_calibrate_seconds(session: Path) -> tuple[float, float]:
+    """(until one ``rig calibrate`` process printed the calibration, until it exited)."""
+    start = time.perf_counter()
+    printed_at = None
+    with subprocess.Popen(
+        [*RIG_COMMAND, "calibrate", str(session)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    ) as process:
+        assert process.stdout is not None
+        for line in process.stdout:  # the table's title is its first line
+            if printed_at is None and "Calibration of" in line:
+                printed_at = time.perf_counter() - start
+        assert process.wait(timeout=1800) == 0, "rig calibrate failed"
+    assert printed_at is not None, "rig calibrate printed no calibration table"
+    return printed_at, time.perf_counter() - start
+
+
+# "Printed against its floor" is measured in this many rounds, each a rig calibrate process and
+# both parts of its floor taken in turn, the ratio the median of the rounds' ratios: on this
+# shared machine the same rig calibrate took 2.0 s and 3.4 s within a quarter of an hour, so
+# parts timed minutes apart measured the machine, not the command.
+FLOOR_ROUNDS = 5
+
+
+@dataclass(frozen=True)
+class AgainstFloor:
+    printed_s: float  # medians of the rounds
+    exited_s: float
+    read_only_s: float
+    in_memory_s: float
+    ratio: float  # the median of the rounds' printed / (read-only + in memory)
+
+
+def calibrate_against_floor(folder: Path, session: Path) -> AgainstFloor:
+    script = folder / "read-only.py"
+    script.write_text(READ_ONLY_PROCESS)
+    session_in_memory_seconds(session)  # this process's first calibration of real frames, untimed
+    rounds = []
+    for _ in range(FLOOR_ROUNDS):
+        read_only = process_seconds([sys.executable, str(script), str(session / "images")])
+        in_memory = session_in_memory_seconds(session)
+        printed, exited = rig_calibrate_seconds(session)
+        rounds.append((printed, exited, read_only, in_memory, printed / (read_only + in_memory)))
     assert json.loads((session / "calibration.json").read_text()), "rig calibrate wrote no calibration"
-    return statistics.median(printed), statistics.median(exited)
+    return AgainstFloor(*(statistics.median(values) for values in zip(*rounds, strict=True)))
 
 
 def export_process_seconds(session: Path, folder: Path) -> tuple[float, float]:
@@ -262,12 +290,6 @@ def checkerboard_process_seconds(folder: Path, images: list[np.ndarray]) -> floa
     script.write_text(CHECKERBOARD_PROCESS)
     command = [sys.executable, str(script), str(views), str(PATTERN[0]), str(PATTERN[1]), str(BOARD.square_mm)]
     return statistics.median(process_seconds(command) for _ in range(PROCESS_RUNS))
-
-
-def read_only_process_seconds(folder: Path, images: Path) -> float:
-    script = folder / "read-only.py"
-    script.write_text(READ_ONLY_PROCESS)
-    return statistics.median(process_seconds([sys.executable, str(script), str(images)]) for _ in range(PROCESS_RUNS))
 
 
 def session_in_memory_seconds(session: Path) -> float:
@@ -323,10 +345,14 @@ def main() -> int:
         config_2048 = fake_rig(folder, CAMERA_2048)
         acquisition_2048_s, bound_2048_s, _ = acquisition(config_2048, folder, 8)
         texture_s = texture_build_seconds()
-        printed_s, calibrate_process_s = calibrate_process_seconds(session_1024)
+        floor = calibrate_against_floor(folder, session_1024)
+        printed_s, calibrate_process_s, read_only_s, session_memory_s = (
+            floor.printed_s,
+            floor.exited_s,
+            floor.read_only_s,
+            floor.in_memory_s,
+        )
         board_process_s = checkerboard_process_seconds(folder, boards)
-        read_only_s = read_only_process_seconds(folder, session_1024 / "images")
-        session_memory_s = statistics.median(session_in_memory_seconds(session_1024) for _ in range(PROCESS_RUNS))
         export_s, calibrate_export_s = export_process_seconds(session_1024, folder)
         _, _, session_96 = acquisition(config_2048, folder, 32)
         peak_mib = calibrate_peak_mib(session_96)
@@ -337,7 +363,7 @@ def main() -> int:
         "acquisition": acquisition_s / bound_s,
         "acquisition_2048": acquisition_2048_s / bound_2048_s,
         "process": calibrate_process_s / board_process_s,
-        "printed": printed_s / (read_only_s + session_memory_s),
+        "printed": floor.ratio,
         "export": calibrate_export_s / export_s,
     }
     rows = [
@@ -350,7 +376,7 @@ def main() -> int:
         ("self-calibration, 96 frames / 24 frames", f"{ratios['growth']:.2f}x", "4x"),
         (
             "rig calibrate until it has printed the calibration / its floor, 24 x 1024^2",
-            f"{ratios['printed']:.2f}x ({printed_s:.2f} s / {read_only_s + session_memory_s:.2f} s)",
+            f"{ratios['printed']:.2f}x (medians {printed_s:.2f} s / {read_only_s + session_memory_s:.2f} s)",
             "1.3x",
         ),
         ("  floor: a process that imports numpy and OpenCV and reads the session's PNGs (s)", f"{read_only_s:.2f}", ""),

@@ -13,7 +13,7 @@ from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
 from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
 from calib.selfcal.stage_geometry import StageGeometry
-from rig.decoding import DecodedFrames
+from rig.decoding import DecodedFrames, is_calibration_frame
 from rig.devices.models import StageGeometryConfig
 from rig.memory import return_freed_memory
 from rig.plan import Plan
@@ -66,8 +66,8 @@ def load_frames(
     records = session.frames()
     for number, record in enumerate(records):
         progress("reading frames", number, len(records))
-        if record.role == "extra" or record.group is None:
-            continue  # frames a script grabbed outside self-calibration groups
+        if not is_calibration_frame(record.group, record.role):
+            continue
         path = session.verify_image(record.image, record.sha256, f"frame {record.index}")
         frames.append(
             SessionFrame(

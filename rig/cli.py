@@ -259,9 +259,10 @@ def calibrate(
 
     chosen = _method(SelfcalMethod, method)
     _check_output_folder(out)
+    decoded = application.start_decoding(session)  # before the checks that import the records
     request = application.export_request(chosen, out, export_format, keep_skew)
     with _stages() as progress:
-        result, sequence = application.calibrate(session, chosen, split, config, progress)
+        result, sequence = application.calibrate(session, chosen, split, config, progress, decoded)
     if not as_json:  # the numbers first; the zero-skew refit and the files they do not need follow
         _print_calibration(session, chosen.value, result)
     with _stages() as progress:

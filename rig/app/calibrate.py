@@ -9,14 +9,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from calib import SelfcalMethod
-from calib.progress import ProgressCallback
+from calib.methods import SelfcalMethod
 from rig.app.errors import Failure, explain, is_user_error
-from rig.config import load_config
-from rig.records import SelfcalResult, SessionDirectory, WandResult
 
+# The records, the config and the solvers are imported where they are used: ``rig calibrate``
+# starts decoding the session's frames (start_decoding) before it imports them, so that the
+# second core decodes while the main thread imports.
 if TYPE_CHECKING:
     from calib import SequenceCalibration
+    from calib.progress import ProgressCallback
+    from rig.decoding import DecodedFrames
+    from rig.records import SelfcalResult, WandResult
 
 
 @dataclass(frozen=True)
@@ -42,22 +45,31 @@ def export_request(method: SelfcalMethod, out: Path | None, export_format: str, 
     return ExportRequest(out, export_format, keep_skew)
 
 
-def calibrate(
-    session: Path, method: SelfcalMethod, split: bool, config: Path | None, progress: ProgressCallback
-) -> tuple[SelfcalResult, SequenceCalibration]:
-    """The numbers ``rig calibrate`` prints: the session's calibration and its error budget,
-    before anything the numbers do not need (``complete`` follows); with its sequence."""
+def start_decoding(session: Path) -> DecodedFrames:
+    """The session's frames, decoding on a thread of its own from now on: the first thing
+    ``rig calibrate`` does, before the second thread of the process (the progress display's)
+    and before the imports the decoding overlaps (0.6 s of decoding for a 24-frame session at
+    1024^2, beside 0.6 s of importing pydantic, the records and scipy)."""
     from rig.decoding import DecodedFrames
     from rig.memory import share_one_allocator_arena
 
-    geometry = load_config(config).stage.geometry if config is not None else None
-    share_one_allocator_arena()  # before the progress display's thread takes an arena of its own
-    # The frames start decoding while the solvers are imported (a quarter of a second each
-    # for a 24-frame session at 1024^2, and the decoding runs outside Python's lock).
-    directory = SessionDirectory(session)
-    directory.read_complete("selfcal")
+    share_one_allocator_arena()  # before any thread of the process takes an arena of its own
     decoded = DecodedFrames()
-    decoded.prefetch([directory.root / r.image for r in directory.frames() if r.group is not None and r.role != "extra"])
+    decoded.prefetch_session(session)
+    return decoded
+
+
+def calibrate(
+    session: Path, method: SelfcalMethod, split: bool, config: Path | None, progress: ProgressCallback, decoded: DecodedFrames
+) -> tuple[SelfcalResult, SequenceCalibration]:
+    """The numbers ``rig calibrate`` prints: the session's calibration and its error budget,
+    before anything the numbers do not need (``complete`` follows); with its sequence.
+    ``decoded``: start_decoding's."""
+    from rig.config import load_config
+    from rig.records import SessionDirectory
+
+    geometry = load_config(config).stage.geometry if config is not None else None
+    SessionDirectory(session).read_complete("selfcal")
     from rig.calibration import calibration_numbers
 
     # The move predictor's solver is first needed after two groups are tracked; its import
@@ -93,6 +105,7 @@ def write_report(session: Path, sequence: SequenceCalibration, progress: Progres
 def export_result(result: SelfcalResult | WandResult, fmt: str, out: Path, keep_skew: bool = False) -> tuple[str, list[Path]]:
     """Write a calibration for another tool; the line describing what was written, and the files."""
     from rig.export import export, export_pair
+    from rig.records import WandResult
 
     if isinstance(result, WandResult):
         if keep_skew:
@@ -104,6 +117,8 @@ def export_result(result: SelfcalResult | WandResult, fmt: str, out: Path, keep_
 
 def existing_calibration(session: Path) -> SelfcalResult | WandResult:
     """The calibration a session holds: a wand session's pair or a self-calibration's camera."""
+    from rig.records import SelfcalResult, SessionDirectory, WandResult
+
     directory = SessionDirectory(session)
     kind = directory.read().kind
     name = "wand_calibration.json" if kind == "wand" else "calibration.json"

@@ -47,3 +47,30 @@ def test_a_prefetch_decodes_within_the_budget_and_leaves_a_damaged_file_to_its_r
     assert not thread.is_alive() and fresh.reads == 0  # it stopped at the damaged file, quietly
     with pytest.raises(SessionError, match="cannot be read as an image"):
         fresh.image(damaged)
+
+
+def test_a_session_prefetch_decodes_its_calibration_frames_and_nothing_of_a_session_it_cannot_read(noise_free_session, tmp_path):
+    import json
+    import shutil
+
+    from rig.decoding import DecodedFrames
+
+    _, _, reference = noise_free_session
+    copy = tmp_path / "session"
+    shutil.copytree(reference, copy)
+    lines = (copy / "frames.jsonl").read_text().splitlines()
+    extra = json.loads(lines[-1]) | {"role": "extra", "group": None}  # a frame a script grabbed outside the groups
+    (copy / "frames.jsonl").write_text("\n".join([*lines[:-1], json.dumps(extra)]) + "\n")
+    wanted = [frame._path for frame in calibration.load_frames(SessionDirectory(copy))]
+    assert len(wanted) == len(lines) - 1
+    decoded = DecodedFrames(budget_bytes=10**9)
+    decoded.prefetch_session(copy).join(timeout=60)
+    assert decoded.reads == len(wanted)
+    for path in wanted:
+        decoded.image(path)
+    assert decoded.reads == len(wanted)  # the calibration finds every frame it reads decoded
+    (copy / "frames.jsonl").write_text("{not json\n")
+    unreadable = DecodedFrames()
+    thread = unreadable.prefetch_session(copy)
+    thread.join(timeout=60)
+    assert not thread.is_alive() and unreadable.reads == 0  # left for the calibration to report
