@@ -77,6 +77,7 @@ def _coefficients(distortion: Sequence[float] | np.ndarray | None) -> tuple[floa
 # How many coefficients the ``opencv`` lens model takes: k1 k2 p1 p2, k3, the rational k4-k6,
 # the thin prism s1-s4 (OpenCV's 14, a tilted sensor, is not among them).
 OPENCV_COEFFICIENT_COUNTS = (4, 5, 8, 12)
+OPENCV_COEFFICIENT_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4")
 LENS_MODELS = ("opencv", "fisheye")
 
 
@@ -124,21 +125,40 @@ def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | N
 
 def distortion_jacobian(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2, 2) derivative of ``distort`` with respect to the ideal coordinates, and
-    (N, 2, 4) with respect to (k1, k2, p1, p2), returned as (d_point, d_coefficients)."""
-    k1, k2, p1, p2, k3 = _coefficients(distortion)
+    (N, 2, C) with respect to the coefficients, returned as (d_point, d_coefficients): C = 4
+    (k1 k2 p1 p2) for up to four coefficients, else the coefficients' own count, 5 (k3) or 8
+    (the rational k4 k5 k6), in OpenCV's order."""
+    values = np.zeros(4) if distortion is None else np.asarray(distortion, float).ravel()
+    count = max(4, len(values))
+    if count not in (4, 5, 8):
+        raise ValueError(f"the lens model's derivatives are for 4, 5 or 8 coefficients (k1 k2 p1 p2 k3 k4 k5 k6), got {len(values)}")
+    k1, k2, p1, p2, k3, k4, k5, k6 = np.concatenate([values, np.zeros(8 - len(values))])
     normalised = np.asarray(normalised, float).reshape(-1, 2)
     x, y = normalised[:, 0], normalised[:, 1]
     r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    slope = 2.0 * (k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2))  # d radial / d r2, times 2
+    r4, r6 = r2 * r2, r2 * r2 * r2
+    numerator = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    inverse_denominator = 1.0 / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    radial = numerator * inverse_denominator
+    # d radial / d r2, times 2 (the quotient rule; the denominator is 1 without k4-k6)
+    slope = 2.0 * (k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2) - radial * (k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2))) * inverse_denominator
     d_point = np.empty((len(x), 2, 2))
     d_point[:, 0, 0] = radial + slope * x * x + 2.0 * p1 * y + 6.0 * p2 * x
     d_point[:, 0, 1] = slope * x * y + 2.0 * p1 * x + 2.0 * p2 * y
     d_point[:, 1, 0] = d_point[:, 0, 1]
     d_point[:, 1, 1] = radial + slope * y * y + 6.0 * p1 * y + 2.0 * p2 * x
-    d_coefficients = np.empty((len(x), 2, 4))
-    d_coefficients[:, 0] = np.column_stack([x * r2, x * r2 * r2, 2.0 * x * y, r2 + 2.0 * x * x])
-    d_coefficients[:, 1] = np.column_stack([y * r2, y * r2 * r2, r2 + 2.0 * y * y, 2.0 * x * y])
+    # radial's derivative with respect to each of k1 k2 k3 (over the denominator) and k4 k5 k6
+    powers = np.column_stack([r2, r4, r6])
+    d_radial = np.column_stack([powers * inverse_denominator[:, None], -powers * (radial * inverse_denominator)[:, None]])
+    columns = [d_radial[:, 0], d_radial[:, 1], None, None, d_radial[:, 2], d_radial[:, 3], d_radial[:, 4], d_radial[:, 5]]
+    d_coefficients = np.empty((len(x), 2, count))
+    for index in range(count):
+        if index == 2:  # p1
+            d_coefficients[:, 0, index], d_coefficients[:, 1, index] = 2.0 * x * y, r2 + 2.0 * y * y
+        elif index == 3:  # p2
+            d_coefficients[:, 0, index], d_coefficients[:, 1, index] = r2 + 2.0 * x * x, 2.0 * x * y
+        else:
+            d_coefficients[:, 0, index], d_coefficients[:, 1, index] = x * columns[index], y * columns[index]
     return d_point, d_coefficients
 
 

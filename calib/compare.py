@@ -15,7 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.camera import PARAMETER_NAMES, CameraModel, camera_matrix, ideal_coordinates, intrinsic_parameters, project
+from calib.camera import (
+    OPENCV_COEFFICIENT_NAMES,
+    PARAMETER_NAMES,
+    CameraModel,
+    camera_matrix,
+    ideal_coordinates,
+    intrinsic_parameters,
+    project,
+)
 from calib.errors import IncomparableModelsError
 
 CONSISTENT_SIGMAS = 3.0
@@ -43,7 +51,7 @@ def _with_parameters(model: CameraModel, values: np.ndarray) -> tuple[np.ndarray
     named = dict(zip(model.parameter_names, values, strict=True))
     K = camera_matrix(named["fu"], named["fv"], named["skew"], named["u0"], named["v0"])
     distortion = np.array(model.distortion, float).copy()
-    for index, name in enumerate(("k1", "k2", "p1", "p2")):
+    for index, name in enumerate(OPENCV_COEFFICIENT_NAMES[: len(distortion)]):
         if name in named:
             distortion[index] = named[name]
     return K, distortion
@@ -52,7 +60,7 @@ def _with_parameters(model: CameraModel, values: np.ndarray) -> tuple[np.ndarray
 def _parameter_values(model: CameraModel) -> np.ndarray:
     d = np.asarray(model.distortion, float)
     known = dict(zip(PARAMETER_NAMES, intrinsic_parameters(model.K), strict=True))
-    known.update({name: d[i] for i, name in enumerate(("k1", "k2", "p1", "p2")) if i < len(d)})
+    known.update(zip(OPENCV_COEFFICIENT_NAMES, d, strict=False))
     return np.array([known[name] for name in model.parameter_names], float)
 
 

@@ -6,22 +6,31 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
-from calib.selfcal.refine import DISTORTION_NAMES, RefinedSolution
+from calib.selfcal.refine import LENS_COEFFICIENT_NAMES, RefinedSolution
 from calib.selfcal.stage_geometry import StageGeometry
+from rig.config import LENS_MODEL_CHOICES, CalibrationConfig
 from rig.decoding import DecodedFrames, is_calibration_frame
 from rig.devices.models import StageGeometryConfig
 from rig.memory import return_freed_memory
 from rig.plan import Plan
-from rig.records import ErrorBudgetRecord, HalfCalibration, LensCheck, SelfcalResult, SessionDirectory, SplitCheck, ZeroSkewModel
+from rig.records import (
+    ErrorBudgetRecord,
+    HalfCalibration,
+    LensCheck,
+    SelfcalResult,
+    SessionDirectory,
+    SessionError,
+    SplitCheck,
+    ZeroSkewModel,
+)
 from rig.stage_geometry import recorded_geometry, stage_geometry, stage_uncertainty
 
-# Real lenses distort: the rig always estimates k1 k2 p1 p2 beside the five intrinsics.
-ESTIMATE_DISTORTION = True
 # The linear estimate is written beside the refined one, never over it.
 RESULT_FILES = {SelfcalMethod.REFINED: "calibration.json", SelfcalMethod.LINEAR: "calibration_linear.json"}
 
@@ -108,17 +117,20 @@ def calibration_numbers(
     split: bool = False,
     geometry: StageGeometryConfig | None = None,
     decoded: DecodedFrames | None = None,
+    lens_model: str | None = None,
 ) -> tuple[SelfcalResult, SequenceCalibration]:
     """What ``rig calibrate`` prints: the calibration of a complete session with its error
     budget (and ``split``'s two halves), before the zero-skew refit and the files
-    (``complete_calibration``); ``decoded`` the frames' decoding, if it has begun."""
+    (``complete_calibration``); ``decoded`` the frames' decoding, if it has begun;
+    ``lens_model`` as ``[calibration] lens_model`` says it (the session's own by default)."""
     method = parse_method(SelfcalMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("selfcal")
     geometry = geometry or recorded_geometry(data.config)
     axis_map = stage_geometry(geometry)
     frames = load_frames(session, progress, axis_map, decoded)
-    sequence = calibrate_sequence(frames, with_distortion=ESTIMATE_DISTORTION, progress=progress)
+    lens = LENS_MODEL_CHOICES[lens_model or recorded_lens_model(data.config)]
+    sequence = calibrate_sequence(frames, with_distortion=lens, progress=progress)
     budget = None
     if method is SelfcalMethod.REFINED:
         progress("error budget", 0, 1)
@@ -262,7 +274,20 @@ def lens_check_record(sequence: SequenceCalibration) -> LensCheck | None:
         dof=check.dof,
         p_value=check.p_value,
         adequate=check.adequate,
+        lens_model=f"opencv{sequence.with_distortion:d}" if sequence.with_distortion else "pinhole",
+        chosen_because=sequence.lens_choice,
     )
+
+
+def recorded_lens_model(config_snapshot: dict[str, Any] | None) -> str:
+    """``[calibration] lens_model`` of a session's config snapshot; "auto" when it has none."""
+    section = (config_snapshot or {}).get("calibration") or {}
+    try:
+        return CalibrationConfig.model_validate(section).lens_model
+    except ValidationError as error:
+        raise SessionError(
+            f"the session's calibration.lens_model is invalid ({error.errors()[0]['msg']}); give it with --config rig.toml"
+        ) from None
 
 
 def zero_skew_record(sequence: SequenceCalibration, zero_skew: RefinedSolution) -> ZeroSkewModel:
@@ -298,7 +323,7 @@ def split_check(sequence: SequenceCalibration) -> SplitCheck:
 
 
 def _distortion(solution: RefinedSolution) -> dict[str, float]:
-    return dict(zip(DISTORTION_NAMES, map(float, solution.distortion), strict=True))
+    return dict(zip(LENS_COEFFICIENT_NAMES, map(float, solution.distortion), strict=False))
 
 
 def _estimate(solution: Intrinsics) -> dict[str, Any]:

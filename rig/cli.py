@@ -247,7 +247,7 @@ def calibrate(
     ),
     split: bool = typer.Option(False, "--split", help="Also calibrate two disjoint halves of the groups and compare them."),
     config: Path | None = typer.Option(
-        None, "--config", help="rig.toml whose [stage.geometry] to use (default: the one the session recorded)."
+        None, "--config", help="rig.toml whose [stage.geometry] and [calibration] to use (default: the session's own)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:

@@ -80,6 +80,21 @@ class WandConfig(StrictModel):
         return self
 
 
+# What [calibration] lens_model may say: "auto" chooses among the opencv models by the data;
+# the others fix the coefficients estimated (mrcal's names: LENSMODEL_OPENCV4, 5, 8).
+LENS_MODEL_CHOICES: dict[str, int | Literal["auto"]] = {"auto": "auto", "opencv4": 4, "opencv5": 5, "opencv8": 8}
+
+
+class CalibrationConfig(StrictModel):
+    """How ``rig calibrate`` models the camera."""
+
+    lens_model: Literal["auto", "opencv4", "opencv5", "opencv8"] = Field(
+        "auto",
+        description="auto: k1 k2 p1 p2, grown to k3 and then the rational k4-k6 while the residuals need them and the"
+        " added coefficients are significant; opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and k4 k5 k6): that model",
+    )
+
+
 class RigConfig(StrictModel):
     """The whole rig. The stage and camera sections are unions over the device registry's
     kinds, chosen by their ``driver`` key (the fake rig's when the key is left out)."""
@@ -90,6 +105,7 @@ class RigConfig(StrictModel):
     plan: PlanDefaults = Field(default_factory=PlanDefaults)
     fake: FakeRigConfig = Field(default_factory=FakeRigConfig)
     wand: WandConfig | None = None
+    calibration: CalibrationConfig = Field(default_factory=CalibrationConfig)
 
     @model_validator(mode="after")
     def _trigger_wiring(self) -> RigConfig:

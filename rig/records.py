@@ -419,9 +419,11 @@ class SessionDirectory:
 
 
 def opencv_coefficients(distortion: dict[str, float] | None) -> np.ndarray:
-    """(5,) k1 k2 p1 p2 k3 as OpenCV takes them, from a record's distortion (k3 is not estimated: 0)."""
+    """k1 k2 p1 p2 k3 as OpenCV takes them (5), and k4 k5 k6 (8) when the record has the
+    rational terms, from a record's distortion (a coefficient not estimated is 0)."""
     d = distortion or {}
-    return np.array([d.get("k1", 0.0), d.get("k2", 0.0), d.get("p1", 0.0), d.get("p2", 0.0), 0.0])
+    names = ("k1", "k2", "p1", "p2", "k3", *(("k4", "k5", "k6") if any(n in d for n in ("k4", "k5", "k6")) else ()))
+    return np.array([d.get(name, 0.0) for name in names])
 
 
 class Estimate(Record):
@@ -447,7 +449,7 @@ class ZeroSkewModel(Estimate):
 
     std: dict[str, float]
     covariance: SquareMatrix
-    distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2 (OpenCV's model)")
+    distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2, and k3 or k3-k6 when estimated (OpenCV's model)")
     rms_reprojection_px: float
     rms_increase_px: float
 
@@ -483,6 +485,8 @@ class LensCheck(Record):
     dof: int
     p_value: float
     adequate: bool
+    lens_model: str | None = Field(None, description="the model refined: opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and k4-k6)")
+    chosen_because: str | None = Field(None, description="with [calibration] lens_model = 'auto': which model and why")
 
 
 class ErrorBudgetRecord(Record):
@@ -521,7 +525,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     )
     parameter_names: list[str]
     covariance: SquareMatrix | None
-    distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2 (OpenCV's model)")
+    distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2, and k3 or k3-k6 when estimated (OpenCV's model)")
     rms_reprojection_px: float | None
     frame_rms_px: dict[str, float]
     frames_used: int
@@ -564,7 +568,8 @@ class SelfcalResult(VersionedRecord, Estimate):
         """The calibrated camera as ``calib.compare`` takes it (with its covariance if refined)."""
         covariance = np.asarray(self.covariance, float) if self.covariance is not None else None
         names = tuple(self.parameter_names) if covariance is not None else ()
-        return CameraModel(self.camera_matrix, self.distortion_coefficients[:4], self.image_size, covariance, names)
+        estimated = max(4, len(self.distortion or {}))  # the coefficients the covariance has rows for
+        return CameraModel(self.camera_matrix, self.distortion_coefficients[:estimated], self.image_size, covariance, names)
 
 
 class WandCamera(Record):

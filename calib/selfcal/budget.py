@@ -64,7 +64,7 @@ class ErrorBudget:
 def error_budget(
     groups: Sequence[TranslationGroup],
     solution: RefinedSolution,
-    with_distortion: bool,
+    with_distortion: bool | int,
     uncertainty: StageUncertainty,
     reported_moves_mm: Sequence[np.ndarray] | None = None,
 ) -> ErrorBudget:

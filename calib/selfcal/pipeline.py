@@ -21,7 +21,7 @@ def calibrate_translation_groups(
     groups: Sequence[TranslationGroup],
     image_size: tuple[float, float],
     image_center: tuple[float, float] | None = None,
-    with_distortion: bool = False,
+    with_distortion: bool | int = False,
     robust: bool = False,
 ) -> TranslationCalibration:
     """Homographies per moved frame, the linear solve on them, then the refinement.

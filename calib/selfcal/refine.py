@@ -23,6 +23,7 @@ import scipy.linalg
 import scipy.sparse
 
 from calib.camera import (
+    OPENCV_COEFFICIENT_NAMES,
     PARAMETER_NAMES,
     CameraModel,
     Intrinsics,
@@ -38,7 +39,33 @@ from calib.geometry.homography import fit_homography
 from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_from_minors
 from calib.selfcal.schur import BlockStructure, BlockSystem, levenberg_marquardt
 
-DISTORTION_NAMES = ("k1", "k2", "p1", "p2")
+# The lens coefficients the refinement can estimate, in OpenCV's order: k1 k2 p1 p2 (the
+# default), with k3 (OpenCV's 5) or with the rational k4 k5 k6 (OpenCV's 8).
+LENS_COEFFICIENT_NAMES = OPENCV_COEFFICIENT_NAMES[:8]
+DISTORTION_NAMES = LENS_COEFFICIENT_NAMES[:4]
+ESTIMATED_COEFFICIENT_COUNTS = (4, 5, 8)
+
+
+def distortion_terms(with_distortion: bool | int) -> int:
+    """How many lens coefficients a refinement estimates: 0 for a pinhole (False), 4 for
+    k1 k2 p1 p2 (True), else the count given (4, 5 or 8)."""
+    if isinstance(with_distortion, bool):
+        return 4 if with_distortion else 0
+    if with_distortion not in (0, *ESTIMATED_COEFFICIENT_COUNTS):
+        raise ValueError(f"the refinement estimates 4, 5 or 8 lens coefficients (k1 k2 p1 p2 k3 k4 k5 k6), not {with_distortion}")
+    return int(with_distortion)
+
+
+def distortion_names(with_distortion: bool | int) -> tuple[str, ...]:
+    return LENS_COEFFICIENT_NAMES[: distortion_terms(with_distortion)]
+
+
+def _resized(coefficients: np.ndarray, terms: int) -> np.ndarray:
+    """Coefficients of a smaller or larger model of the same family (zeros for terms added)."""
+    values = np.asarray(coefficients, float).ravel()[:terms]
+    return np.concatenate([values, np.zeros(terms - len(values))])
+
+
 _SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
 _GLOBAL_INTRINSIC = len(PARAMETER_NAMES)
 # The solver stops after a step that moved the unknowns by under this share of their 1-sigma
@@ -79,9 +106,10 @@ class Observations:
 class RefinedSolution(Intrinsics):
     """The refined intrinsics with their 1-sigma standard deviations.
 
-    ``std`` maps each of fu, fv, skew, u0, v0 (and k1..p2 when estimated) to its standard
-    deviation from the Jacobian at the solution, scaled by the residual variance.
-    ``distortion`` is (k1, k2, p1, p2) (zeros when not estimated); ``stage_to_camera`` the
+    ``std`` maps each of fu, fv, skew, u0, v0 (and the lens coefficients estimated) to its
+    standard deviation from the Jacobian at the solution, scaled by the residual variance.
+    ``distortion`` is (k1, k2, p1, p2), with k3 or k3-k6 when those were estimated (zeros
+    when none was); ``stage_to_camera`` the
     (3, 3) rotation; ``planes`` (G, 3) holds n / d of each group's plane (n^T X = d, base
     camera frame); ``frame_rms_px`` per group, the RMS reprojection error of the base frame
     then each moved frame; ``covariance`` is that of the intrinsic parameters, in the
@@ -116,9 +144,10 @@ class RefinedSolution(Intrinsics):
 class _Layout:
     """Where each unknown sits in the parameter vector and which residuals it touches."""
 
-    def __init__(self, groups: Sequence[Observations], with_distortion: bool) -> None:
-        self.with_distortion = with_distortion
-        self.distortion_slice = slice(_GLOBAL_INTRINSIC, _GLOBAL_INTRINSIC + (4 if with_distortion else 0))
+    def __init__(self, groups: Sequence[Observations], with_distortion: bool | int) -> None:
+        self.terms = distortion_terms(with_distortion)
+        self.with_distortion = self.terms > 0
+        self.distortion_slice = slice(_GLOBAL_INTRINSIC, _GLOBAL_INTRINSIC + self.terms)
         self.rotation_slice = slice(self.distortion_slice.stop, self.distortion_slice.stop + 3)
         self.global_count = self.rotation_slice.stop
         self.plane_start = self.global_count
@@ -319,7 +348,7 @@ def fit_group_homographies(groups: Sequence[TranslationGroup], robust: bool = Fa
 
 
 def initial_parameters(
-    groups: Sequence[Observations], homographies: list[list[np.ndarray]], K: np.ndarray, with_distortion: bool
+    groups: Sequence[Observations], homographies: list[list[np.ndarray]], K: np.ndarray, with_distortion: bool | int
 ) -> np.ndarray:
     """Seed vector: K, zero distortion, R by Kabsch on the FOE directions (sign fixed by the
     plane being in front of the camera), each plane from its homographies, points from the
@@ -356,23 +385,20 @@ def initial_parameters(
     for g in groups:
         base_h = np.column_stack([g.base_points, np.ones(len(g.base_points))]) @ K_inverse.T
         points.append(base_h[:, :2] / base_h[:, 2:3])
-    parts = [intrinsic_parameters(K)]
-    if with_distortion:
-        parts.append(np.zeros(4))
+    parts = [intrinsic_parameters(K), np.zeros(distortion_terms(with_distortion))]
     parts.append(cv2.Rodrigues(R)[0].ravel())
     parts.append(np.concatenate(planes))
     parts.append(np.concatenate(points).ravel())
     return np.concatenate(parts)
 
 
-def _parameters_from_solution(groups: Sequence[Observations], solution: RefinedSolution, with_distortion: bool) -> np.ndarray:
-    """Seed vector continuing from an earlier refinement of the same groups."""
-    parts = [intrinsic_parameters(solution.K)]
-    if with_distortion:
-        parts.append(np.asarray(solution.distortion, float))
+def _parameters_from_solution(groups: Sequence[Observations], solution: RefinedSolution, with_distortion: bool | int) -> np.ndarray:
+    """Seed vector continuing from an earlier refinement of the same groups (its lens model
+    grown or shrunk to the one asked for)."""
+    parts = [intrinsic_parameters(solution.K), _resized(solution.distortion, distortion_terms(with_distortion))]
     parts.append(cv2.Rodrigues(solution.stage_to_camera)[0].ravel())
     parts.append(np.ravel(solution.planes))
-    distortion = solution.distortion if with_distortion else np.zeros(4)
+    distortion = solution.distortion if distortion_terms(with_distortion) else np.zeros(4)
     parts.append(np.concatenate([ideal_coordinates(g.base_points, solution.K, distortion) for g in groups]).ravel())
     return np.concatenate(parts)
 
@@ -424,7 +450,7 @@ def frame_rms(residuals: np.ndarray, layout: _Layout, group_count: int) -> list[
 def refine(
     groups: Sequence[TranslationGroup],
     seed: Intrinsics | np.ndarray | None = None,
-    with_distortion: bool = False,
+    with_distortion: bool | int = False,
     image_size: tuple[float, float] | None = None,
     image_center: tuple[float, float] | None = None,
     homographies: list[list[np.ndarray]] | None = None,
@@ -439,6 +465,7 @@ def refine(
     homographies already fitted, one list per group. ``fixed_skew`` holds the skew at that
     value (for consumers that cannot apply skew: the model refitted with skew 0, not the skew
     dropped); its std is then 0 and the covariance's skew row and column are zero.
+    ``with_distortion``: see ``distortion_terms``.
     """
     observations = _as_observations(groups)
     if homographies is None:
@@ -479,7 +506,7 @@ def refine(
         converged_step_sigmas=CONVERGED_STEP_SIGMAS,
     )
     K, distortion, R, _, planes, _ = _unpack(full(result.x), layout)
-    names = PARAMETER_NAMES + (DISTORTION_NAMES if with_distortion else ())
+    names = PARAMETER_NAMES + distortion_names(with_distortion)
     dof = max(len(result.residuals) - len(result.x), 1)
     free_names = int(free[: len(names)].sum())
     result.system.factor_with(0.0)
@@ -530,7 +557,7 @@ class InputSensitivities:
     rotation: list[np.ndarray]
 
 
-def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSolution, with_distortion: bool) -> InputSensitivities:
+def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSolution, with_distortion: bool | int) -> InputSensitivities:
     """The refinement's sensitivity to its inputs at ``solution`` (a refinement of ``groups``
     without fixed skew): (J^T J)^-1 J^T D, D the pixels' derivative with respect to the input."""
     observations = _as_observations(groups)
@@ -551,7 +578,7 @@ def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSol
     column_block = frame_start[layout.group] + layout.frame
     blocks = int(sum(frame_count))
     system, jacobian_blocks = _undamped_system(x, layout, len(observations))
-    count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
+    count = len(PARAMETER_NAMES) + layout.terms
     per_input = {}
     for name, derivative in (("move", d_move), ("rotation", d_rotation)):
         influence = system.influence(jacobian_blocks, derivative, column_block, blocks, count)
@@ -616,14 +643,13 @@ def cramer_rao_covariance(
     coordinates x / z of each point in the base frame; ``groups`` supply the stage moves and
     which pixels are observed (their values are not used). Independent pixel noise of
     ``noise_std_px`` per coordinate. Returns the covariance bound of fu, fv, skew, u0, v0
-    (then k1, k2, p1, p2 when ``distortion`` is given), in the order of ``RefinedSolution``.
+    (then the lens coefficients when ``distortion`` is given: 4, 5 or 8 of them), in the order
+    of ``RefinedSolution``.
     """
     observations = _as_observations(groups)
-    with_distortion = distortion is not None
-    layout = _Layout(observations, with_distortion)
-    parts = [intrinsic_parameters(K)]
-    if with_distortion:
-        parts.append(np.asarray(distortion, float))
+    coefficients = np.zeros(0) if distortion is None else np.asarray(distortion, float).ravel()
+    layout = _Layout(observations, len(coefficients))
+    parts = [intrinsic_parameters(K), coefficients]
     parts += [cv2.Rodrigues(np.asarray(stage_to_camera, float))[0].ravel(), np.ravel(planes), np.concatenate(points).ravel()]
-    count = len(PARAMETER_NAMES) + (len(DISTORTION_NAMES) if with_distortion else 0)
+    count = len(PARAMETER_NAMES) + layout.terms
     return _undamped_system(np.concatenate(parts), layout, len(observations))[0].covariance(noise_std_px**2, count)

@@ -24,12 +24,22 @@ from calib.geometry.homography import transfer
 from calib.geometry.normalization import normalizing_transform
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
+from calib.selfcal.adequacy import SIGNIFICANCE as ADEQUACY_SIGNIFICANCE
 from calib.selfcal.adequacy import LensAdequacy, lens_adequacy
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.motion_map import MotionModel
 from calib.selfcal.pipeline import TranslationCalibration
 from calib.selfcal.prediction import MovePredictor, ReferenceGroup
-from calib.selfcal.refine import DISTORTION_NAMES, Observations, RefinedSolution, implied_rotation, refine
+from calib.selfcal.refine import (
+    ESTIMATED_COEFFICIENT_COUNTS,
+    LENS_COEFFICIENT_NAMES,
+    Observations,
+    RefinedSolution,
+    distortion_names,
+    distortion_terms,
+    implied_rotation,
+    refine,
+)
 from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, thumbnail, thumbnail_similarity
 
 MIN_TRACKS = 30
@@ -127,9 +137,10 @@ class SequenceCalibration(TranslationCalibration):
     groups_used: list[int] = field(default_factory=list)
     image_size: tuple[int, int] = (0, 0)
     observations: list[Observations] = field(default_factory=list)  # the tracks the refinement used
-    with_distortion: bool = False
+    with_distortion: bool | int = False  # the lens coefficients estimated (refine.distortion_terms)
     frame_names: list[list[str]] = field(default_factory=list)  # per refined group: its base frame, then its moves
     lens_adequacy: LensAdequacy | None = None  # whether the lens model is enough, from the residuals' radial pattern
+    lens_choice: str | None = None  # with_distortion="auto": which model and why
 
     def observation_names(self) -> list[str]:
         """The frame name of every observation of ``refined`` (its ``observed_px`` rows)."""
@@ -205,17 +216,24 @@ def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
 
 def calibrate_sequence(
     frames: Sequence[CapturedFrame],
-    with_distortion: bool = False,
+    with_distortion: bool | int | Literal["auto"] = False,
     max_tracks_per_group: int = 800,
     progress: ProgressCallback = no_progress,
 ) -> SequenceCalibration:
-    """Track, check, solve linearly and refine; see the module docstring.
+    """Track, check, solve linearly and refine; see the module docstring. ``with_distortion``:
+    the lens coefficients to estimate (``refine.distortion_terms``), or ``"auto"``: k1 k2 p1 p2,
+    grown to k3 and then k3-k6 while the residuals show a radial pattern and the added
+    coefficients are significant (``_grown_lens_model``).
 
     Raises ValueError for a malformed sequence (the message names the group), and
     DegenerateMotionError when too few usable groups remain (naming what was rejected).
     """
     if not frames:
         raise SequenceError("the sequence has no frames")
+    auto = isinstance(with_distortion, str)
+    if auto and with_distortion != "auto":
+        raise ValueError(f"with_distortion is False, True, 4, 5, 8 or 'auto', not {with_distortion!r}")
+    terms = DEFAULT_LENS_TERMS if isinstance(with_distortion, str) else distortion_terms(with_distortion)
     groups = _groups(frames)
     reports, image_size = _screen_frames(frames)
     accepted: dict[int, _GroupTracks] = {}
@@ -264,19 +282,113 @@ def calibrate_sequence(
             raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
         observations = [t.observations() for t in accepted.values()]
         progress("refining", 0, 1)
-        refined = refine(
-            observations, seed=linear, with_distortion=with_distortion, homographies=[t.homographies for t in accepted.values()]
-        )
+        refined = refine(observations, seed=linear, with_distortion=terms, homographies=[t.homographies for t in accepted.values()])
         if not _reject_inconsistent_frames(refined, accepted, reports, outliers):
             break
     _name_outlier_causes(refined, accepted, reports, outliers)
-    # Track again through each refined model until the refinement stops moving. Tracking
-    # through a homography bends where the lens does (measured on the realistic benchmark
-    # camera: fu off by 4e-5 of f), and Lucas-Kanade on the warped frame overstates the
-    # model's remaining error by about a quarter (measured on the demo's rendered scenes: fu
-    # -0.015 px after the first pass, +0.004 after one retrack, 0.7 sigma on every scene
-    # alike), so one retrack leaves a bias; at the fixed point the model and the tracks agree
-    # and that bias is gone.
+    refined = _retrack_until_still(refined, accepted, terms, image_size, progress)
+    adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
+    lens_choice = None
+    if auto:
+        refined, adequacy, terms, lens_choice = _grown_lens_model(refined, adequacy, accepted, image_size, progress)
+    progress("refining", 1, 1)
+    for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
+        for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
+            reports[name].residual_rms_px = float(rms)
+    if rejected:
+        messages.insert(0, _rejection_summary(reports))  # the reasons as completed by _name_outlier_causes
+        messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
+    if lens_choice is not None:
+        messages.append(lens_choice)
+    warning = adequacy.warning(lens_model_words(terms))
+    if warning is not None:
+        messages.append(warning)
+    return SequenceCalibration(
+        linear=linear,
+        refined=refined,
+        observations=[t.observations() for t in accepted.values()],
+        with_distortion=terms,
+        frame_names=[[t.base_name, *t.names] for t in accepted.values()],
+        frames=list(reports.values()),
+        messages=messages,
+        groups_used=list(accepted),
+        image_size=image_size,
+        lens_adequacy=adequacy,
+        lens_choice=lens_choice,
+    )
+
+
+DEFAULT_LENS_TERMS = 4  # k1 k2 p1 p2, where "auto" starts
+# A larger lens model is taken when its added coefficients are this unlikely to be zero (a
+# Wald test on their covariance), the adequacy check's own threshold.
+LARGER_MODEL_SIGNIFICANCE = ADEQUACY_SIGNIFICANCE
+
+
+def lens_model_words(terms: int) -> str:
+    return " ".join(distortion_names(terms)) if terms else "a distortion-free pinhole"
+
+
+def _grown_lens_model(
+    refined: RefinedSolution,
+    adequacy: LensAdequacy,
+    accepted: dict[int, _GroupTracks],
+    image_size: tuple[int, int],
+    progress: ProgressCallback,
+) -> tuple[RefinedSolution, LensAdequacy, int, str]:
+    """``"auto"``'s choice: the smallest of k1 k2 p1 p2, with k3, with k3-k6 whose residuals
+    show no radial pattern (``adequacy``), a larger one taken only when its added
+    coefficients are significant (so a narrow lens keeps four); the refinement, its adequacy,
+    the coefficient count and a line saying which model and why."""
+    terms = len(refined.distortion)
+    observations = [t.observations() for t in accepted.values()]
+    homographies = [t.homographies for t in accepted.values()]
+    for larger in (n for n in ESTIMATED_COEFFICIENT_COUNTS if n > terms):
+        if adequacy.adequate:
+            break
+        progress(f"trying the lens model {lens_model_words(larger)}", 0, 1)
+        candidate = refine(observations, seed=refined, with_distortion=larger, homographies=homographies)
+        added = slice(len(PARAMETER_NAMES) + terms, len(PARAMETER_NAMES) + larger)
+        values = np.asarray(candidate.distortion, float)[terms:larger]
+        chi2 = float(values @ np.linalg.solve(candidate.covariance[added, added], values))
+        from scipy.special import chdtrc
+
+        p_value = float(chdtrc(larger - terms, chi2))
+        odds = f"p = {p_value:.2g}" if p_value >= 1e-12 else "p < 1e-12"
+        names = " ".join(distortion_names(larger)[terms:])
+        if p_value >= LARGER_MODEL_SIGNIFICANCE:
+            return (
+                refined,
+                adequacy,
+                terms,
+                (
+                    f"lens model {lens_model_words(terms)}: the residuals' radial pattern remains, but {names} added to it"
+                    f" are not significant (chi-squared {chi2:.1f} for {larger - terms}, {odds})"
+                ),
+            )
+        refined = _retrack_until_still(candidate, accepted, larger, image_size, progress)
+        adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
+        terms, reason = larger, f"{names} significant (chi-squared {chi2:.0f} for {larger - terms}, {odds})"
+        if adequacy.adequate:
+            return refined, adequacy, terms, f"lens model {lens_model_words(terms)} chosen: {reason}, and no radial pattern left"
+    if terms == DEFAULT_LENS_TERMS:
+        return refined, adequacy, terms, f"lens model {lens_model_words(terms)}: the residuals show no radial pattern"
+    return refined, adequacy, terms, f"lens model {lens_model_words(terms)}, the largest this refinement estimates"
+
+
+def _retrack_until_still(
+    refined: RefinedSolution,
+    accepted: dict[int, _GroupTracks],
+    with_distortion: bool | int,
+    image_size: tuple[int, int],
+    progress: ProgressCallback,
+) -> RefinedSolution:
+    """Track again through each refined model until the refinement stops moving. Tracking
+    through a homography bends where the lens does (measured on the realistic benchmark
+    camera: fu off by 4e-5 of f), and Lucas-Kanade on the warped frame overstates the
+    model's remaining error by about a quarter (measured on the demo's rendered scenes: fu
+    -0.015 px after the first pass, +0.004 after one retrack, 0.7 sigma on every scene
+    alike), so one retrack leaves a bias; at the fixed point the model and the tracks agree
+    and that bias is gone."""
     shifts: list[float] = []
     for retrack in range(1, MAX_RETRACK_PASSES + 1):
         with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
@@ -299,29 +411,7 @@ def calibrate_sequence(
         if retrack > 1 and (shift < RETRACK_CONVERGED_SIGMAS or _shift_to_come(shifts[1:], shift) < RETRACK_CONVERGED_SIGMAS):
             break
         shifts.append(shift)
-    progress("refining", 1, 1)
-    for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
-        for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
-            reports[name].residual_rms_px = float(rms)
-    if rejected:
-        messages.insert(0, _rejection_summary(reports))  # the reasons as completed by _name_outlier_causes
-        messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
-    adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
-    warning = adequacy.warning("k1 k2 p1 p2" if with_distortion else "a distortion-free pinhole")
-    if warning is not None:
-        messages.append(warning)
-    return SequenceCalibration(
-        linear=linear,
-        refined=refined,
-        observations=[t.observations() for t in accepted.values()],
-        with_distortion=with_distortion,
-        frame_names=[[t.base_name, *t.names] for t in accepted.values()],
-        frames=list(reports.values()),
-        messages=messages,
-        groups_used=list(accepted),
-        image_size=image_size,
-        lens_adequacy=adequacy,
-    )
+    return refined
 
 
 @dataclass
@@ -589,7 +679,7 @@ def _shift_in_sigmas(previous: RefinedSolution, current: RefinedSolution) -> flo
     """The largest change of an estimated parameter between two refinements, in its 1-sigma."""
     before = np.concatenate([previous.parameters(), previous.distortion])
     after = np.concatenate([current.parameters(), current.distortion])
-    sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *DISTORTION_NAMES)])
+    sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *LENS_COEFFICIENT_NAMES[: len(current.distortion)])])
     estimated = sigma > 0
     return float(np.max(np.abs(after - before)[estimated] / sigma[estimated])) if estimated.any() else 0.0
 

@@ -68,7 +68,7 @@ def calibrate(
     from rig.config import load_config
     from rig.records import SessionDirectory
 
-    geometry = load_config(config).stage.geometry if config is not None else None
+    chosen = load_config(config) if config is not None else None
     SessionDirectory(session).read_complete("selfcal")
     from rig.calibration import calibration_numbers
 
@@ -76,7 +76,8 @@ def calibrate(
     # (0.15 s) runs meanwhile, beside the tracking's OpenCV work, once every module the main
     # thread imports is in place (so the two threads never import one module at once).
     threading.Thread(target=importlib.import_module, args=("scipy.optimize",), name="solver-import", daemon=True).start()
-    return calibration_numbers(session, method, progress, split=split, geometry=geometry, decoded=decoded)
+    geometry, lens_model = (chosen.stage.geometry, chosen.calibration.lens_model) if chosen is not None else (None, None)
+    return calibration_numbers(session, method, progress, split=split, geometry=geometry, decoded=decoded, lens_model=lens_model)
 
 
 def complete(

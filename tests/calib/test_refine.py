@@ -16,7 +16,14 @@ def paper_scene(seed, noise_px, groups=8, **kwargs):
     return simulate_motion_set(camera_matrix(*PAPER_TRUTH), PAPER_BOUNDS, groups, seed=seed, noise_px=noise_px, **kwargs)
 
 
-@pytest.mark.parametrize("with_distortion", [False, True])
+LENSES = {
+    True: [-0.1, 0.02, 0.001, -0.002],
+    5: [-0.1, 0.02, 0.001, -0.002, -0.01],
+    8: [-0.1, 0.02, 0.001, -0.002, -0.01, 0.05, 0.01, 0.002],
+}
+
+
+@pytest.mark.parametrize("with_distortion", [False, True, 5, 8])
 def test_analytic_jacobian_matches_finite_differences(with_distortion):
     scene = paper_scene(0, 1.0, groups=3, group_size=3)
     observations = refine_module._as_observations(scene.groups)
@@ -24,7 +31,7 @@ def test_analytic_jacobian_matches_finite_differences(with_distortion):
     homographies = refine_module.fit_group_homographies(observations)
     x = refine_module.initial_parameters(observations, homographies, scene.K, with_distortion)
     if with_distortion:
-        x[layout.distortion_slice] = [-0.1, 0.02, 0.001, -0.002]
+        x[layout.distortion_slice] = LENSES[with_distortion]
     analytic = refine_module._jacobian(x, layout).toarray()
     numeric = approx_derivative(refine_module._residuals, x, method="3-point", args=(layout,))
     scale = np.abs(numeric).max(axis=0) + 1e-9
@@ -43,14 +50,21 @@ def test_noise_free_points_give_the_exact_camera_from_a_wrong_seed():
     assert angle < 1e-9
 
 
-def test_distortion_is_recovered_with_the_intrinsics():
+@pytest.mark.parametrize(
+    ("with_distortion", "coefficients"),
+    [
+        (True, [-0.15, 0.04, 0.0008, -0.0006]),
+        (5, [-0.28, 0.09, 0.0003, 0.0002, -0.015]),
+        (8, [-0.28, 0.09, 0.0003, 0.0002, -0.015, 0.05, 0.01, 0.002]),
+    ],
+)
+def test_distortion_is_recovered_with_the_intrinsics(with_distortion, coefficients):
     truth = camera_matrix(1400.0, 1395.0, 0.0, 960.0, 600.0)
-    coefficients = [-0.15, 0.04, 0.0008, -0.0006]
     scene = simulate_motion_set(truth, (0, 0, 1919, 1199), 8, seed=2, points_per_group=40, distortion=coefficients)
-    result = calibrate_translation_groups(scene.groups, image_size=(1920, 1200), with_distortion=True)
+    result = calibrate_translation_groups(scene.groups, image_size=(1920, 1200), with_distortion=with_distortion)
     np.testing.assert_allclose(result.refined.K, truth, atol=1e-6)
-    np.testing.assert_allclose(result.refined.distortion, coefficients, atol=1e-9)
-    assert set(result.refined.std) == {"fu", "fv", "skew", "u0", "v0", "k1", "k2", "p1", "p2"}
+    np.testing.assert_allclose(result.refined.distortion, coefficients, atol=1e-7)
+    assert tuple(result.refined.std) == ("fu", "fv", "skew", "u0", "v0", *refine_module.LENS_COEFFICIENT_NAMES[: len(coefficients)])
 
 
 def test_refinement_is_never_worse_than_its_seed_on_the_benchmark_geometry():

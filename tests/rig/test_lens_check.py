@@ -1,7 +1,8 @@
 """A lens the model cannot represent is named, not hidden behind a healthy RMS: a wide lens
 with an r^6 term, calibrated with k1 k2 p1 p2, biases the focal length many sigma while the
 RMS stays near the noise; the residuals' radial pattern gives it away, and the calibration
-says so (the report draws it). The same rig with a lens the model holds stays silent."""
+says so (the report draws it). With ``[calibration] lens_model = "auto"`` (the default) the
+same pattern grows the model to k3, which removes the bias; a narrow lens keeps four."""
 
 import json
 
@@ -13,15 +14,18 @@ from rig.cli import app
 from rig.storage import write_model_atomic
 
 runner = CliRunner()
+NARROW = (-0.05, 0.01, 0.0, 0.0, 0.0)
+WIDE = (-0.28, 0.09, 0.0003, 0.0002, -0.015)  # k3 = -0.015
 
 
-def calibrated(tmp_path, distortion):
+def calibrated(tmp_path, distortion, lens_model=None):
     world = default_world(5)
     world.camera = WorldCamera(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5, distortion=distortion)
     world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
     write_model_atomic(tmp_path / "world.json", world)
     config = tmp_path / "rig.toml"
-    config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n')
+    chosen = "" if lens_model is None else f'\n[calibration]\nlens_model = "{lens_model}"\n'
+    config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n{chosen}')
     plan, out = tmp_path / "plan.json", tmp_path / "session"
     assert runner.invoke(app, ["plan", "selfcal", "--out", str(plan), "--config", str(config), "--seed", "2"]).exit_code == 0
     assert runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(config), "--dry-run"]).exit_code == 0
@@ -31,12 +35,40 @@ def calibrated(tmp_path, distortion):
 
 
 @pytest.mark.parametrize(
-    ("lens", "distortion", "adequate"),
-    [("narrow", (-0.05, 0.01, 0.0, 0.0, 0.0), True), ("wide, with an r^6 term", (-0.28, 0.09, 0.0003, 0.0002, -0.015), False)],
+    ("lens", "distortion", "lens_model", "refined_with", "adequate"),
+    [
+        ("narrow, chosen", NARROW, None, "opencv4", True),
+        ("wide with an r^6 term, chosen", WIDE, None, "opencv5", True),
+        ("wide with an r^6 term, held at k1 k2 p1 p2", WIDE, "opencv4", "opencv4", False),
+    ],
 )
-def test_the_calibration_says_when_its_lens_model_is_not_enough(tmp_path, lens, distortion, adequate):
-    said, result, out = calibrated(tmp_path, distortion)
-    assert result["lens_check"]["adequate"] is adequate and result["lens_check"]["dof"] == 8
+def test_the_lens_model_is_chosen_by_the_data_and_named_when_it_is_not_enough(
+    tmp_path, lens, distortion, lens_model, refined_with, adequate
+):
+    said, result, out = calibrated(tmp_path, distortion, lens_model)
+    check = result["lens_check"]
+    assert check["adequate"] is adequate and check["dof"] == 8
+    assert check["lens_model"] == refined_with
+    assert len(result["distortion"]) == {"opencv4": 4, "opencv5": 5}[refined_with]
     warned = "the lens needs more than k1 k2 p1 p2: the residuals' radial component varies with the radius" in said
     assert warned is not adequate, said
+    if lens_model is None:  # chosen: the line says which model and why
+        assert check["chosen_because"] in said
+        because = "k3 significant" if refined_with == "opencv5" else "the residuals show no radial pattern"
+        assert because in check["chosen_because"]
+        z = (result["fu"] - 640.0) / result["std_statistical"]["fu"]
+        assert abs(z) <= 3, f"fu {result['fu']:.4f}, {z:.1f} sigma from the truth"
+    else:
+        assert check["chosen_because"] is None
     assert (out / "report" / "residual_against_radius.png").exists()
+    if refined_with == "opencv5":  # an export carries k3, or is refused by a format that cannot
+        import cv2
+
+        written = runner.invoke(app, ["export", str(out), "--format", "opencv", "--out", str(tmp_path / "camera.yaml")])
+        assert written.exit_code == 0, written.output
+        storage = cv2.FileStorage(str(tmp_path / "camera.yaml"), cv2.FILE_STORAGE_READ)
+        coefficients = storage.getNode("distortion_coefficients").mat().ravel()
+        assert len(coefficients) == 5 and abs(coefficients[4] - result["zero_skew"]["distortion"]["k3"]) < 1e-12
+        refused = runner.invoke(app, ["export", str(out), "--format", "kalibr", "--out", str(tmp_path / "camchain.yaml")])
+        assert refused.exit_code != 0 and "kalibr cannot carry k1 k2 p1 p2 k3; export this camera as opencv" in refused.output
+        assert not (tmp_path / "camchain.yaml").exists()
