@@ -26,6 +26,7 @@ from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
 from calib.selfcal.adequacy import SIGNIFICANCE as ADEQUACY_SIGNIFICANCE
 from calib.selfcal.adequacy import LensAdequacy, lens_adequacy
+from calib.selfcal.flat_field import SensorField, TrackedGroup, measure_sensor_field
 from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
 from calib.selfcal.motion_map import MotionModel
 from calib.selfcal.pipeline import TranslationCalibration
@@ -141,6 +142,7 @@ class SequenceCalibration(TranslationCalibration):
     frame_names: list[list[str]] = field(default_factory=list)  # per refined group: its base frame, then its moves
     lens_adequacy: LensAdequacy | None = None  # whether the lens model is enough, from the residuals' radial pattern
     lens_choice: str | None = None  # with_distortion="auto": which model and why
+    sensor_field: SensorField | None = None  # the vignetting the tracks measured (divided out when ``applied``)
 
     def observation_names(self) -> list[str]:
         """The frame name of every observation of ``refined`` (its ``observed_px`` rows)."""
@@ -286,11 +288,16 @@ def calibrate_sequence(
         if not _reject_inconsistent_frames(refined, accepted, reports, outliers):
             break
     _name_outlier_causes(refined, accepted, reports, outliers)
-    refined = _retrack_until_still(refined, accepted, terms, image_size, progress)
+    sensor = _measured_field(accepted, image_size)
+    field = None
+    if sensor is not None and sensor.applied:
+        field = sensor.at_size(*image_size)
+        messages.append(sensor.message())
+    refined = _retrack_until_still(refined, accepted, terms, image_size, progress, field)
     adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
     lens_choice = None
     if auto:
-        refined, adequacy, terms, lens_choice = _grown_lens_model(refined, adequacy, accepted, image_size, progress)
+        refined, adequacy, terms, lens_choice = _grown_lens_model(refined, adequacy, accepted, image_size, progress, field)
     progress("refining", 1, 1)
     for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
         for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
@@ -298,7 +305,7 @@ def calibrate_sequence(
     if rejected:
         messages.insert(0, _rejection_summary(reports))  # the reasons as completed by _name_outlier_causes
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
-    if lens_choice is not None:
+    if lens_choice is not None and terms != DEFAULT_LENS_TERMS:  # the default needs no line; calibration.json says why
         messages.append(lens_choice)
     warning = adequacy.warning(lens_model_words(terms))
     if warning is not None:
@@ -315,6 +322,7 @@ def calibrate_sequence(
         image_size=image_size,
         lens_adequacy=adequacy,
         lens_choice=lens_choice,
+        sensor_field=sensor,
     )
 
 
@@ -334,6 +342,7 @@ def _grown_lens_model(
     accepted: dict[int, _GroupTracks],
     image_size: tuple[int, int],
     progress: ProgressCallback,
+    field: np.ndarray | None,
 ) -> tuple[RefinedSolution, LensAdequacy, int, str]:
     """``"auto"``'s choice: the smallest of k1 k2 p1 p2, with k3, with k3-k6 whose residuals
     show no radial pattern (``adequacy``), a larger one taken only when its added
@@ -365,7 +374,7 @@ def _grown_lens_model(
                     f" are not significant (chi-squared {chi2:.1f} for {larger - terms}, {odds})"
                 ),
             )
-        refined = _retrack_until_still(candidate, accepted, larger, image_size, progress)
+        refined = _retrack_until_still(candidate, accepted, larger, image_size, progress, field)
         adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
         terms, reason = larger, f"{names} significant (chi-squared {chi2:.0f} for {larger - terms}, {odds})"
         if adequacy.adequate:
@@ -381,6 +390,7 @@ def _retrack_until_still(
     with_distortion: bool | int,
     image_size: tuple[int, int],
     progress: ProgressCallback,
+    field: np.ndarray | None,
 ) -> RefinedSolution:
     """Track again through each refined model until the refinement stops moving. Tracking
     through a homography bends where the lens does (measured on the realistic benchmark
@@ -388,14 +398,15 @@ def _retrack_until_still(
     model's remaining error by about a quarter (measured on the demo's rendered scenes: fu
     -0.015 px after the first pass, +0.004 after one retrack, 0.7 sigma on every scene
     alike), so one retrack leaves a bias; at the fixed point the model and the tracks agree
-    and that bias is gone."""
+    and that bias is gone. ``field``: the sensor's brightness field the frames are divided
+    by (``calib.selfcal.flat_field``), if one is."""
     shifts: list[float] = []
     for retrack in range(1, MAX_RETRACK_PASSES + 1):
         with ThreadPoolExecutor(max_workers=TRACKING_THREADS, thread_name_prefix="tracking") as pool:
             step = RETRACK_FIRST_STEP if retrack == 1 else 1.0
             model = MotionModel(refined, image_size)
             recheck = retrack <= RECHECKED_RETRACK_PASSES
-            retracked = pool.map(functools.partial(_retrack_group, model, step, recheck), enumerate(accepted.values()))
+            retracked = pool.map(functools.partial(_retrack_group, model, step, recheck, field), enumerate(accepted.values()))
             for index, _ in enumerate(retracked):
                 progress(f"tracking through the refined model (pass {retrack})", index + 1, len(accepted))
         progress(f"refining (pass {retrack})", 0, 1)
@@ -445,12 +456,15 @@ class _GroupTracks:
     def reference(self) -> ReferenceGroup:
         return ReferenceGroup(self.base_mm, self.moves_mm, self.homographies)
 
-    def retrack(self, model: MotionModel, group_index: int, step: float = 1.0, recheck: bool = True) -> None:
+    def retrack(
+        self, model: MotionModel, group_index: int, step: float = 1.0, recheck: bool = True, field: np.ndarray | None = None
+    ) -> None:
         """Replace the tracks by ones measured through the refined model of each move; without
         ``recheck``, only the tracks kept by the last pass are measured again, forward only
-        (``RECHECKED_RETRACK_PASSES``)."""
+        (``RECHECKED_RETRACK_PASSES``); ``field`` the sensor's brightness field to divide the
+        frames by, if any."""
         for frame, move in enumerate(self.moves_mm):
-            warped = model.warp_back(self.moved_features[frame].gray, group_index, move)
+            warped = model.warp_back(tracking.flattened(self.moved_features[frame].gray, field), group_index, move)
             self.moved_points[frame] = tracking.track_through_map(
                 self.base_features,
                 self.base_points,
@@ -458,6 +472,7 @@ class _GroupTracks:
                 functools.partial(model.transfer, group_index, move_mm=move),
                 step=step,
                 checked=None if recheck else np.all(np.isfinite(self.moved_points[frame]), axis=1),
+                field=field,
             )
 
     def observations(self) -> Observations:
@@ -465,9 +480,16 @@ class _GroupTracks:
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
 
 
-def _retrack_group(model: MotionModel, step: float, recheck: bool, indexed: tuple[int, _GroupTracks]) -> None:
+def _retrack_group(model: MotionModel, step: float, recheck: bool, field: np.ndarray | None, indexed: tuple[int, _GroupTracks]) -> None:
     index, tracks = indexed
-    tracks.retrack(model, index, step, recheck)
+    tracks.retrack(model, index, step, recheck, field)
+
+
+def _measured_field(accepted: dict[int, _GroupTracks], image_size: tuple[int, int]) -> SensorField | None:
+    groups = [
+        TrackedGroup(t.base_features.pixels, t.base_points, [f.pixels for f in t.moved_features], t.moved_points) for t in accepted.values()
+    ]
+    return measure_sensor_field(groups, image_size)
 
 
 def _rejection_summary(reports: dict[str, FrameReport]) -> str:

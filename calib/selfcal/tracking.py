@@ -71,6 +71,15 @@ def to_gray8(image: np.ndarray) -> np.ndarray:
     return cv2.normalize(image.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
 
 
+def flattened(gray: np.ndarray, field: np.ndarray | None) -> np.ndarray:
+    """The 8-bit frame divided by the sensor's brightness field (``calib.selfcal.flat_field``,
+    mean 1, at the frame's size), so that a point moving across the sensor keeps its
+    brightness, as Lucas-Kanade assumes; the frame itself without a field."""
+    if field is None:
+        return gray
+    return np.clip(gray.astype(np.float32) / field + 0.5, 0, 255).astype(np.uint8)
+
+
 PixelSource = Callable[[], np.ndarray]
 
 
@@ -235,6 +244,7 @@ def track_through_map(
     max_residual_px: float = 1.0,
     step: float = 1.0,
     checked: np.ndarray | None = None,
+    field: np.ndarray | None = None,
 ) -> np.ndarray:
     """Re-track base ``corners`` through a dense model of the motion.
 
@@ -247,10 +257,11 @@ def track_through_map(
     ``checked`` (N,) marks corners that passed the forward-backward check through a model
     that differs from this one by a small share of a pixel: only those are tracked, forward
     only, since the check measures the texture around a corner rather than the model (see
-    ``calib.selfcal.sequence``). Returns (N, 2) moved pixels, NaN where tracking failed or the
-    residual exceeds ``max_residual_px``.
+    ``calib.selfcal.sequence``). ``field``: the sensor's brightness field to divide the base
+    frame by (``flattened``; ``warped`` is divided by it already). Returns (N, 2) moved pixels,
+    NaN where tracking failed or the residual exceeds ``max_residual_px``.
     """
-    base_gray = base.gray
+    base_gray = flattened(base.gray, field)
     chosen = np.arange(len(corners)) if checked is None else np.flatnonzero(checked)
     start = corners[chosen].astype(np.float32).reshape(-1, 1, 2)
     moved_points = np.full((len(corners), 2), np.nan)

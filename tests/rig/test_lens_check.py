@@ -52,8 +52,8 @@ def test_the_lens_model_is_chosen_by_the_data_and_named_when_it_is_not_enough(
     assert len(result["distortion"]) == {"opencv4": 4, "opencv5": 5}[refined_with]
     warned = "the lens needs more than k1 k2 p1 p2: the residuals' radial component varies with the radius" in said
     assert warned is not adequate, said
-    if lens_model is None:  # chosen: the line says which model and why
-        assert check["chosen_because"] in said
+    if lens_model is None:  # chosen: calibration.json says which model and why, and a grown one is said
+        assert (check["chosen_because"] in said) is (refined_with != "opencv4")
         because = "k3 significant" if refined_with == "opencv5" else "the residuals show no radial pattern"
         assert because in check["chosen_because"]
         z = (result["fu"] - 640.0) / result["std_statistical"]["fu"]
