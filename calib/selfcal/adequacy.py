@@ -33,6 +33,13 @@ class LensAdequacy:
     rms_px: float
 
     @property
+    def significant(self) -> bool:
+        """Whether the rings show a pattern noise alone is unlikely to draw, however small:
+        what ``lens_model = "auto"`` grows the model on (a smaller pattern than the warning's
+        biased fu 5 sigma on a rendered rational lens fitted with k1 k2 p1 p2 k3)."""
+        return self.p_value < SIGNIFICANCE
+
+    @property
     def adequate(self) -> bool:
         pattern = float(np.max(np.abs(self.radial_mean_px))) if len(self.radial_mean_px) else 0.0
         return not (self.p_value < SIGNIFICANCE and pattern >= SMALLEST_PATTERN_OF_RMS * self.rms_px)

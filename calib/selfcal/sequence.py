@@ -9,6 +9,7 @@ enough groups remain and says what it left out.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 from collections.abc import Sequence
@@ -20,7 +21,7 @@ import numpy as np
 
 from calib.camera import PARAMETER_NAMES
 from calib.errors import CalibrationError, DegenerateMotionError, SequenceError
-from calib.geometry.homography import transfer
+from calib.geometry.homography import fit_homography, transfer
 from calib.geometry.normalization import normalizing_transform
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal import tracking
@@ -345,25 +346,33 @@ def _grown_lens_model(
     field: np.ndarray | None,
 ) -> tuple[RefinedSolution, LensAdequacy, int, str]:
     """``"auto"``'s choice: the smallest of k1 k2 p1 p2, with k3, with k3-k6 whose residuals
-    show no radial pattern (``adequacy``), a larger one taken only when its added
-    coefficients are significant (so a narrow lens keeps four); the refinement, its adequacy,
-    the coefficient count and a line saying which model and why."""
+    show no significant radial pattern (``adequacy``, however small: the warning also asks
+    that it be a tenth of the RMS), a larger one taken only when its added coefficients are
+    significant (so a narrow lens keeps four); the refinement, its adequacy, the coefficient
+    count and a line saying which model and why."""
     terms = len(refined.distortion)
     observations = [t.observations() for t in accepted.values()]
     homographies = [t.homographies for t in accepted.values()]
     for larger in (n for n in ESTIMATED_COEFFICIENT_COUNTS if n > terms):
-        if adequacy.adequate:
+        if not adequacy.significant:
             break
         progress(f"trying the lens model {lens_model_words(larger)}", 0, 1)
-        candidate = refine(observations, seed=refined, with_distortion=larger, homographies=homographies)
+        names = " ".join(distortion_names(larger)[terms:])
+        undetermined = (
+            f"lens model {lens_model_words(terms)}: the residuals' radial pattern remains, but {names} cannot be"
+            " told apart from the other coefficients by these moves (the refinement with them is rank deficient)"
+        )
         added = slice(len(PARAMETER_NAMES) + terms, len(PARAMETER_NAMES) + larger)
-        values = np.asarray(candidate.distortion, float)[terms:larger]
-        chi2 = float(values @ np.linalg.solve(candidate.covariance[added, added], values))
+        try:
+            candidate = refine(observations, seed=refined, with_distortion=larger, homographies=homographies)
+            values = np.asarray(candidate.distortion, float)[terms:larger]
+            chi2 = float(values @ np.linalg.solve(candidate.covariance[added, added], values))
+        except (CalibrationError, np.linalg.LinAlgError):
+            return refined, adequacy, terms, undetermined
         from scipy.special import chdtrc
 
         p_value = float(chdtrc(larger - terms, chi2))
         odds = f"p = {p_value:.2g}" if p_value >= 1e-12 else "p < 1e-12"
-        names = " ".join(distortion_names(larger)[terms:])
         if p_value >= LARGER_MODEL_SIGNIFICANCE:
             return (
                 refined,
@@ -374,10 +383,17 @@ def _grown_lens_model(
                     f" are not significant (chi-squared {chi2:.1f} for {larger - terms}, {odds})"
                 ),
             )
-        refined = _retrack_until_still(candidate, accepted, larger, image_size, progress, field)
+        try:
+            grown = _retrack_until_still(candidate, accepted, larger, image_size, progress, field)
+        except CalibrationError:
+            # The tracks were measured again through the larger model: measure them through the
+            # one kept, so that the result and its tracks agree.
+            refined = _retrack_until_still(refined, accepted, terms, image_size, progress, field)
+            return refined, lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2]), terms, undetermined
+        refined = grown
         adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
         terms, reason = larger, f"{names} significant (chi-squared {chi2:.0f} for {larger - terms}, {odds})"
-        if adequacy.adequate:
+        if not adequacy.significant:
             return refined, adequacy, terms, f"lens model {lens_model_words(terms)} chosen: {reason}, and no radial pattern left"
     if terms == DEFAULT_LENS_TERMS:
         return refined, adequacy, terms, f"lens model {lens_model_words(terms)}: the residuals show no radial pattern"
@@ -579,6 +595,9 @@ def _track_group(
         report.tentative_matches, report.tracked = tracked.tentative_matches, tracked.tracked
         report.homography_rms_px = tracked.rms_px
         report.non_translation = non_translation(tracked.homography, image_size)
+        if report.non_translation > MAX_NON_TRANSLATION:
+            tracked = _checked_at_the_centre(tracked, corners, image_size)
+            report.non_translation = non_translation(tracked.homography, image_size)
         if tracked.tracked < MIN_TRACKS:
             _reject(report, f"too few tracked points ({tracked.tracked}, at least {MIN_TRACKS} needed)")
         elif report.non_translation > MAX_NON_TRANSLATION:
@@ -602,6 +621,31 @@ def _track_group(
         [t.homography for _, t, _ in kept],
         [f for _, _, f in kept],
     )
+
+
+# A strong lens bends a whole frame's homography away from a translation's (the rotation
+# residual of a wide lens, k1 -0.28 at f = 1000 on 1024^2, reached 0.27-0.49 against the 0.25
+# limit); its bending grows as the radius cubed, so a frame that fails the check is checked
+# again on the tracks within this share of the half-diagonal of the centre, where it is an
+# eighth as large, and the linear start uses that homography.
+CENTRE_SHARE = 0.5
+CENTRE_MIN_TRACKS = 30
+
+
+def _checked_at_the_centre(tracked: tracking.FrameTracks, corners: np.ndarray, image_size: tuple[int, int]) -> tracking.FrameTracks:
+    """The tracks with their homography fitted to the central ones (``CENTRE_SHARE``), or as
+    they were when too few are there."""
+    width, height = image_size
+    centre = np.array([(width - 1) / 2, (height - 1) / 2])
+    reach = CENTRE_SHARE * float(np.hypot(width, height)) / 2
+    moved = tracked.moved_points
+    seen = np.all(np.isfinite(moved), axis=1)
+    central = seen.copy()
+    central[seen] = (np.linalg.norm(corners[seen] - centre, axis=1) < reach) & (np.linalg.norm(moved[seen] - centre, axis=1) < reach)
+    if central.sum() < CENTRE_MIN_TRACKS:
+        return tracked
+    fit = fit_homography(corners[central], moved[central], robust=True, inlier_threshold_px=3.0)
+    return dataclasses.replace(tracked, homography=fit.H)
 
 
 def _predicted_tracks(

@@ -1,0 +1,174 @@
+#!/usr/bin/env python
+"""Lens models chosen by the data: does ``lens_model = "auto"`` pick the lens's own family?
+
+The default world (seeded), 8 groups (24 frames) rendered at 1024x1024, f = 1000, skew 0.2,
+8-bit with shot and read noise (1 %), through four lenses of OpenCV's model:
+
+- narrow: k1 -0.05, k2 0.01 (the four coefficients hold it);
+- wide: k1 -0.28, k2 0.09, p1 0.0003, p2 0.0002, k3 -0.015 (needs k3);
+- rational: the wide lens over the rational denominator 1 + k4 r^2, k4 0.1 (needs k4-k6: fitted
+  with k3 it leaves fu 5 sigma off at a ring pattern under a tenth of the RMS);
+- fisheye (150 degrees): not estimated by the refinement yet; left out, and said so.
+
+For each lens and seed the sequence is calibrated with ``with_distortion="auto"`` (what
+``[calibration] lens_model = "auto"`` runs), then with the model one smaller than the lens's
+own (the adequacy check must warn) and with the lens's own (it must stay silent). Targets:
+auto picks the generating family in at least 95 % of the runs and never a larger one on the
+narrow lens; fu and fv within 0.02 % of the truth and |error| / statistical 1-sigma <= 3 for
+every intrinsic; the adequacy check warns one model too small and is silent on the right one.
+
+Run: python benchmarks/lens_models.py [--seeds 6] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import sys
+import time
+
+import _common  # first of the imports: it sets single-threaded BLAS before numpy loads
+import numpy as np
+
+from calib import PARAMETER_NAMES, CalibrationError, calibrate_sequence
+from fakes.sequences import random_translation_groups, render_sequence
+from fakes.world import Photometry, WorldCamera, default_world
+
+GROUPS = 8
+PHOTOMETRY = Photometry(bit_depth=8, read_noise=0.01, shot_noise=True, full_well_e=20000.0)
+WIDE = (-0.28, 0.09, 0.0003, 0.0002, -0.015)
+LENSES = {
+    "narrow": ((-0.05, 0.01, 0.0, 0.0), 4),
+    "wide": (WIDE, 5),
+    "rational": ((*WIDE, 0.1, 0.0, 0.0), 8),
+}
+SMALLER = {5: 4, 8: 5}
+FAMILY = {4: "opencv4", 5: "opencv5", 8: "opencv8"}
+LIMIT_PERCENT = 0.02
+LIMIT_Z = 3.0
+
+
+def camera(distortion: tuple[float, ...]) -> WorldCamera:
+    return WorldCamera(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5, distortion=distortion)
+
+
+def adequacy_warns(frames: list, terms: int) -> bool | None:
+    """Whether the adequacy check warns with the lens model held at ``terms``; None when the
+    calibration with it fails (a strong lens's rational terms from the start can)."""
+    try:
+        return not calibrate_sequence(frames, with_distortion=terms).lens_adequacy.adequate
+    except CalibrationError:
+        return None
+
+
+def one_run(task: tuple[str, int]) -> dict:
+    lens, seed = task
+    distortion, own = LENSES[lens]
+    world = default_world(seed)
+    world.camera, world.photometry = camera(distortion), PHOTOMETRY
+    frames = render_sequence(world, random_translation_groups(GROUPS, seed=np.random.default_rng(seed)))
+    run: dict = {"lens": lens, "seed": seed, "chosen": None, "failure": None, "own_warns": None, "smaller_warns": None}
+    try:
+        chosen = calibrate_sequence(frames, with_distortion="auto")
+    except CalibrationError as error:
+        run["failure"] = str(error).split(" (")[0]
+        return run
+    truth = np.array([getattr(world.camera, n) for n in PARAMETER_NAMES])
+    refined = chosen.refined
+    error = refined.parameters() - truth
+    sigma = np.array([refined.std[n] for n in PARAMETER_NAMES])
+    run.update(chosen=int(chosen.with_distortion), percent=100 * error[:2] / truth[:2], z=error / sigma, rms=refined.rms_px)
+    run["own_warns"] = not chosen.lens_adequacy.adequate if run["chosen"] == own else adequacy_warns(frames, own)
+    if own in SMALLER:
+        run["smaller_warns"] = adequacy_warns(frames, SMALLER[own])
+    return run
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=6)
+    parser.add_argument("--workers", type=int, default=2)
+    arguments, docs = _common.start(parser, "Lens models chosen by the data: the family auto picks, and the error beside it.")
+    print(f"versions: {_common.versions()}")
+    print(f"the default world, {GROUPS} groups, 1024x1024, f = 1000, skew 0.2, 8-bit, 1 % read noise and shot noise")
+    started = time.perf_counter()
+    tasks = [(lens, seed) for lens in LENSES for seed in range(arguments.seeds)]
+    with multiprocessing.get_context("spawn").Pool(arguments.workers) as pool:
+        runs = pool.map(one_run, tasks)
+    header = [
+        "lens",
+        "runs",
+        "auto picked (4 / 5 / 8 / failed)",
+        "own family",
+        "max fu, fv error (%)",
+        "max z (sigma)",
+        "RMS px",
+        "warns one smaller",
+        "silent on own",
+    ]
+    rows = []
+    picked_own = larger_on_narrow = 0
+    accurate = covered = warned = silent = True
+    for lens, (_, own) in LENSES.items():
+        mine = [r for r in runs if r["lens"] == lens]
+        done = [r for r in mine if r["chosen"] is not None]
+        counts = [sum(r["chosen"] == n for r in mine) for n in (4, 5, 8)] + [len(mine) - len(done)]
+        own_share = counts[(4, 5, 8).index(own)] / len(mine)
+        picked_own += counts[(4, 5, 8).index(own)]
+        if lens == "narrow":
+            larger_on_narrow = counts[1] + counts[2]
+        worst_percent = max((float(np.max(np.abs(r["percent"]))) for r in done), default=float("nan"))
+        worst_z = max((float(np.max(np.abs(r["z"]))) for r in done), default=float("nan"))
+        accurate &= bool(worst_percent <= LIMIT_PERCENT) and len(done) == len(mine)
+        covered &= bool(worst_z <= LIMIT_Z) and len(done) == len(mine)
+        smaller = [r["smaller_warns"] for r in done] if own in SMALLER else []
+        warned &= all(w is True for w in smaller)
+        silent &= all(r["own_warns"] is False for r in done) and len(done) == len(mine)
+        rows.append(
+            [
+                lens,
+                str(len(mine)),
+                " / ".join(map(str, counts)),
+                f"{100 * own_share:.0f} %",
+                f"{worst_percent:.4f}",
+                f"{worst_z:.1f}",
+                f"{np.median([r['rms'] for r in done]):.3f}" if done else "-",
+                f"{sum(w is True for w in smaller)} of {len(smaller)}"
+                + (f" ({sum(w is None for w in smaller)} failed)" if None in smaller else "")
+                if smaller
+                else "-",
+                f"{sum(r['own_warns'] is False for r in done)} of {len(mine)}",
+            ]
+        )
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    print("\n" + "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
+    for row in rows:
+        print("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)))
+    for run in runs:
+        if run["chosen"] is None:
+            print(f"  {run['lens']:<9} seed {run['seed']}: auto failed: {run['failure']}")
+            continue
+        print(
+            f"  {run['lens']:<9} seed {run['seed']}: auto {FAMILY[run['chosen']]}, fu fv {run['percent'][0]:+.4f} {run['percent'][1]:+.4f} %,"
+            " z " + " ".join(f"{v:+.1f}" for v in run["z"]) + f", RMS {run['rms']:.3f} px,"
+            f" warns on its own model {run['own_warns']}, one smaller {run['smaller_warns']}"
+        )
+    print("\nfisheye (150 degrees): not estimated by the refinement yet (calib.camera, the renderer and the exports have it)")
+    print(f"{time.perf_counter() - started:.0f} s on {arguments.workers} workers")
+    docs.table(header, rows)
+    docs.note("The fisheye lens (150 degrees) is not estimated by the refinement yet and is not in the table.")
+    total = len(runs)
+    return docs.report_targets(
+        [
+            (f"auto picks the generating family in {100 * picked_own / total:.0f} % >= 95 % of the runs", picked_own >= 0.95 * total),
+            (f"never a larger model on the narrow lens ({larger_on_narrow} runs)", larger_on_narrow == 0),
+            (f"fu and fv within {LIMIT_PERCENT} % of the truth", accurate),
+            (f"every intrinsic within {LIMIT_Z:.0f} statistical sigma", covered),
+            ("the adequacy check warns on the model one smaller than the lens", warned),
+            ("the adequacy check is silent on the lens's own model", silent),
+        ]
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
