@@ -27,6 +27,7 @@ from rig.records import (
     SessionDirectory,
     SessionError,
     SplitCheck,
+    VignettingRecord,
     ZeroSkewModel,
 )
 from rig.stage_geometry import recorded_geometry, stage_geometry, stage_uncertainty
@@ -255,6 +256,7 @@ def selfcal_result(
             "zero_skew": None if zero_skew is None else zero_skew_record(sequence, zero_skew),
             "budget": budget,
             "lens_check": lens_check_record(sequence) if is_refined else None,
+            "vignetting": vignetting_record(sequence) if is_refined else None,
             "stage_to_camera": refined.stage_to_camera.tolist(),
             "plan": plan,
             "script": script,
@@ -277,6 +279,13 @@ def lens_check_record(sequence: SequenceCalibration) -> LensCheck | None:
         lens_model=f"opencv{sequence.with_distortion:d}" if sequence.with_distortion else "pinhole",
         chosen_because=sequence.lens_choice,
     )
+
+
+def vignetting_record(sequence: SequenceCalibration) -> VignettingRecord | None:
+    field = sequence.sensor_field
+    if field is None:
+        return None
+    return VignettingRecord(darkest_share=field.darkest_share, divided_out=field.applied, tracks_used=field.tracks_used)
 
 
 def recorded_lens_model(config_snapshot: dict[str, Any] | None) -> str:

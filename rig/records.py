@@ -489,6 +489,14 @@ class LensCheck(Record):
     chosen_because: str | None = Field(None, description="with [calibration] lens_model = 'auto': which model and why")
 
 
+class VignettingRecord(Record):
+    """The sensor's brightness field the tracks measured (``calib.selfcal.flat_field``)."""
+
+    darkest_share: float = Field(description="the field's darkest point over its brightest (1: none)")
+    divided_out: bool = Field(description="whether the frames were tracked with it divided out (darker than 80 %)")
+    tracks_used: int
+
+
 class ErrorBudgetRecord(Record):
     """What the estimate's 1-sigma is made of: per parameter the statistical part (the
     refinement's covariance), each systematic term propagated from the stage's stated
@@ -537,6 +545,7 @@ class SelfcalResult(VersionedRecord, Estimate):
     split: SplitCheck | None = Field(None, description="the split-halves check, when asked for (--split)")
     budget: ErrorBudgetRecord | None = Field(None, description="statistical and systematic 1-sigma (refined only)")
     lens_check: LensCheck | None = Field(None, description="whether the lens model is enough (refined only)")
+    vignetting: VignettingRecord | None = Field(None, description="the vignetting the tracks measured (refined only)")
     stage_to_camera: Matrix3x3
     plan: Plan | None = None
     script: dict[str, Any] | None = None
