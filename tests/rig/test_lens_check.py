@@ -4,14 +4,12 @@ RMS stays near the noise; the residuals' radial pattern gives it away, and the c
 says so (the report draws it). With ``[calibration] lens_model = "auto"`` (the default) the
 same pattern grows the model to k3, which removes the bias; a narrow lens keeps four."""
 
-import json
-
 import pytest
 from typer.testing import CliRunner
 
 from fakes.world import WorldCamera, default_world
 from rig.cli import app
-from rig.storage import write_model_atomic
+from tests.rig.small_sessions import calibrated_session
 
 runner = CliRunner()
 NARROW = (-0.05, 0.01, 0.0, 0.0, 0.0)
@@ -21,17 +19,8 @@ WIDE = (-0.28, 0.09, 0.0003, 0.0002, -0.015)  # k3 = -0.015
 def calibrated(tmp_path, distortion, lens_model=None):
     world = default_world(5)
     world.camera = WorldCamera(width_px=640, height_px=512, fu=640.0, fv=640.0, skew=0.2, u0=319.5, v0=255.5, distortion=distortion)
-    world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
-    write_model_atomic(tmp_path / "world.json", world)
-    config = tmp_path / "rig.toml"
     chosen = "" if lens_model is None else f'\n[calibration]\nlens_model = "{lens_model}"\n'
-    config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n{chosen}')
-    plan, out = tmp_path / "plan.json", tmp_path / "session"
-    assert runner.invoke(app, ["plan", "selfcal", "--out", str(plan), "--config", str(config), "--seed", "2"]).exit_code == 0
-    assert runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(config), "--dry-run"]).exit_code == 0
-    result = runner.invoke(app, ["calibrate", str(out)])
-    assert result.exit_code == 0, result.output
-    return " ".join(result.stdout.split()), json.loads((out / "calibration.json").read_text()), out
+    return calibrated_session(tmp_path, world, chosen)
 
 
 @pytest.mark.parametrize(

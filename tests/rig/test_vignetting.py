@@ -1,34 +1,19 @@
 """A vignetted camera's session: rig calibrate measures the field from the tracks, says it
 divided it out, and records it in calibration.json; a camera without one records that too."""
 
-import json
-
 import pytest
-from typer.testing import CliRunner
 
 from fakes.world import Photometry, WorldCamera, default_world
-from rig.cli import app
-from rig.storage import write_model_atomic
-
-runner = CliRunner()
+from tests.rig.small_sessions import calibrated_session
 
 
 @pytest.mark.parametrize("vignetting", [0.0, 1.0])
 def test_rig_calibrate_records_the_vignetting_it_measured(tmp_path, vignetting):
     world = default_world(3)
     world.camera = WorldCamera(width_px=640, height_px=512, fu=600.0, fv=600.0, skew=0.2, u0=319.5, v0=255.5)
-    world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
     world.photometry = Photometry(read_noise=0.01, vignetting=vignetting)
-    write_model_atomic(tmp_path / "world.json", world)
-    config = tmp_path / "rig.toml"
-    config.write_text(f'[fake]\nworld = "{tmp_path / "world.json"}"\n\n[plan]\ngroups = 6\n')
-    plan, out = tmp_path / "plan.json", tmp_path / "session"
-    assert runner.invoke(app, ["plan", "selfcal", "--out", str(plan), "--config", str(config), "--seed", "2"]).exit_code == 0
-    assert runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(config), "--dry-run"]).exit_code == 0
-    result = runner.invoke(app, ["calibrate", str(out)])
-    assert result.exit_code == 0, result.output
-    said = " ".join(result.stdout.split())
-    recorded = json.loads((out / "calibration.json").read_text())["vignetting"]
+    said, result, _ = calibrated_session(tmp_path, world)
+    recorded = result["vignetting"]
     corner = 1.0 / (1.0 + (319.5**2 + 255.5**2) / 600.0**2) ** 2  # cos^4 at the corner: 0.57 of the centre
     if vignetting:
         assert recorded["divided_out"] is True and abs(recorded["darkest_share"] - corner) < 0.04, recorded
