@@ -27,7 +27,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from calib import PARAMETER_NAMES, SelfcalMethod, WandMethod
-from calib.camera import CameraModel
+from calib.camera import OPENCV_COEFFICIENT_NAMES, CameraModel
 from rig.devices.models import StageGeometryConfig
 from rig.errors import RigError
 from rig.plan import Plan
@@ -422,7 +422,8 @@ def opencv_coefficients(distortion: dict[str, float] | None) -> np.ndarray:
     """k1 k2 p1 p2 k3 as OpenCV takes them (5), and k4 k5 k6 (8) when the record has the
     rational terms, from a record's distortion (a coefficient not estimated is 0)."""
     d = distortion or {}
-    names = ("k1", "k2", "p1", "p2", "k3", *(("k4", "k5", "k6") if any(n in d for n in ("k4", "k5", "k6")) else ()))
+    rational = OPENCV_COEFFICIENT_NAMES[5:8]
+    names = OPENCV_COEFFICIENT_NAMES[:5] + (rational if any(n in d for n in rational) else ())
     return np.array([d.get(name, 0.0) for name in names])
 
 

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from calib.selfcal.tracking import to_gray8
+
 FIELD_DEGREE = 4  # of the polynomial in x and y that is log V
 # The brightness a track is compared by: the frame's local mean at this scale (pixels,
 # 1-sigma). At 3 px the fit found a field of 11-16 % on frames rendered without any (the
@@ -82,12 +84,6 @@ class SensorField:
         )
 
 
-def _gray(image: np.ndarray) -> np.ndarray:
-    from calib.selfcal.tracking import to_gray8
-
-    return to_gray8(image)
-
-
 def _local_means(gray: np.ndarray, points: np.ndarray) -> np.ndarray:
     """The frame's local mean brightness at ``points`` (N, 2), on a shrunk copy."""
     # Shrunk in the frame's own type: a float copy of a 2048^2 frame is 16 MiB and most of the cost.
@@ -111,11 +107,11 @@ def measure_sensor_field(groups: Sequence[TrackedGroup], image_size: tuple[int, 
     rows, ratios, frames = [], [], []
     frame = 0
     for group in groups:
-        base_values = _local_means(_gray(group.base_pixels()), group.base_points)
+        base_values = _local_means(to_gray8(group.base_pixels()), group.base_points)
         base_terms = _terms(group.base_points, width, height)
         for pixels, moved in zip(group.moved_pixels, group.moved_points, strict=True):
             seen = np.flatnonzero(np.all(np.isfinite(moved), axis=1))
-            moved_values = _local_means(_gray(pixels()), moved[seen])
+            moved_values = _local_means(to_gray8(pixels()), moved[seen])
             bright = (moved_values > 5.0) & (base_values[seen] > 5.0)  # far from black, where the ratio is noise
             kept = seen[bright]
             rows.append(_terms(moved[kept], width, height) - base_terms[kept])

@@ -295,7 +295,7 @@ def calibrate_sequence(
         field = sensor.at_size(*image_size)
         messages.append(sensor.message())
     refined = _retrack_until_still(refined, accepted, terms, image_size, progress, field)
-    adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
+    adequacy = _adequacy(refined)
     lens_choice = None
     if auto:
         refined, adequacy, terms, lens_choice = _grown_lens_model(refined, adequacy, accepted, image_size, progress, field)
@@ -331,6 +331,10 @@ DEFAULT_LENS_TERMS = 4  # k1 k2 p1 p2, where "auto" starts
 # A larger lens model is taken when its added coefficients are this unlikely to be zero (a
 # Wald test on their covariance), the adequacy check's own threshold.
 LARGER_MODEL_SIGNIFICANCE = ADEQUACY_SIGNIFICANCE
+
+
+def _adequacy(refined: RefinedSolution) -> LensAdequacy:
+    return lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
 
 
 def lens_model_words(terms: int) -> str:
@@ -389,9 +393,9 @@ def _grown_lens_model(
             # The tracks were measured again through the larger model: measure them through the
             # one kept, so that the result and its tracks agree.
             refined = _retrack_until_still(refined, accepted, terms, image_size, progress, field)
-            return refined, lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2]), terms, undetermined
+            return refined, _adequacy(refined), terms, undetermined
         refined = grown
-        adequacy = lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
+        adequacy = _adequacy(refined)
         terms, reason = larger, f"{names} significant (chi-squared {chi2:.0f} for {larger - terms}, {odds})"
         if not adequacy.significant:
             return refined, adequacy, terms, f"lens model {lens_model_words(terms)} chosen: {reason}, and no radial pattern left"

@@ -66,11 +66,9 @@ def calibrate(
     before anything the numbers do not need (``complete`` follows); with its sequence.
     ``decoded``: start_decoding's."""
     from rig.config import load_config
-    from rig.records import SessionDirectory
 
     chosen = load_config(config) if config is not None else None
-    SessionDirectory(session).read_complete("selfcal")
-    from rig.calibration import calibration_numbers
+    from rig.calibration import calibration_numbers  # which checks the session is a complete self-calibration first
 
     # The move predictor's solver is first needed after two groups are tracked; its import
     # (0.15 s) runs meanwhile, beside the tracking's OpenCV work, once every module the main
