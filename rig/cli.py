@@ -561,6 +561,41 @@ def report_command(session: Path = typer.Argument(..., help="A calibrated sessio
     console.print(f"report: {build_report(session)}", markup=False)
 
 
+@app.command("validate")
+def validate_command(
+    session: Path = typer.Argument(..., help="A complete session whose frames see planes (walls, a box)."),
+    calibration: Path | None = typer.Option(
+        None,
+        "--calibration",
+        help="The calibration to rebuild with: a calibrated session or its calibration.json (default: SESSION's own).",
+    ),
+    known: list[str] = typer.Option([], "--known", help="What you know of the scene, repeatable: angle=DEG, angleIJ=DEG, distanceN=MM."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Rebuild the session's scene in 3-D from the stage's moves and a calibration, find its
+    planes, and measure the angles between them and their distances, with their 1-sigma,
+    against a simulated world's truth or --known values (paper 000, section 5.3.2). Writes
+    validation.json into the session; exits 1 when a check is more than 3 sigma off."""
+    from rig.app.validate import parse_known, validate_session
+    from rig.printing import validation_tables
+
+    wanted = parse_known(known)
+    with _stages() as progress:
+        record = validate_session(session, calibration, wanted, progress)
+    if as_json:
+        typer.echo(record.model_dump_json(indent=2))
+    else:
+        for table in validation_tables(record):
+            console.print(table)
+        for message in record.messages:
+            _print(message)
+        if record.checks:
+            failed = [c.name for c in record.checks if not c.consistent]
+            _print(f"not consistent: {', '.join(failed)} (more than 3 sigma off)" if failed else "every check within 3 sigma")
+    if not record.consistent:
+        raise typer.Exit(code=1)
+
+
 @app.command("compare")
 def compare_command(
     first: Path = typer.Argument(..., help="A calibrated session, a calibration JSON, or an export of one (any format)."),

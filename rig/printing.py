@@ -13,7 +13,7 @@ from calib import PARAMETER_NAMES
 if TYPE_CHECKING:
     from rig.devices import Discovery
     from rig.geometry_check import GeometryCheck
-    from rig.records import ErrorBudgetRecord, SelfcalResult, SplitCheck
+    from rig.records import ErrorBudgetRecord, SelfcalResult, SplitCheck, ValidationResult
 
 
 def intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] | None = None) -> Table:
@@ -79,3 +79,50 @@ def discovery_table(found: Discovery) -> Table:
     for device in found.devices:
         table.add_row(*device.values())
     return table
+
+
+def _longest_word(column: str) -> int:
+    return max(len(word) for word in column.split())
+
+
+def validation_tables(record: ValidationResult) -> list[Table]:
+    """``rig validate``: the rebuilt planes, the angles between them, and the checks."""
+    planes = Table(
+        title=f"Planes rebuilt from {record.point_pairs} point pairs",
+        caption="normal: unit, stage axes, facing the camera; distance: mm, from the camera at stage zero; 1-sigma: total,"
+        " the statistical (the groups' spread) and the calibration's in quadrature",
+        box=box.SIMPLE_HEAD,
+    )
+    for column in ("plane", "normal", "distance", "1-sigma", "statistical", "calibration"):
+        planes.add_column(column, justify="right", no_wrap=column.startswith("normal"), min_width=_longest_word(column))
+    for plane in record.planes:
+        d = plane.distance_mm
+        values = (d.value, d.std_total, d.std_statistical, d.std_calibration)
+        planes.add_row(str(plane.number), ",".join(f"{c:+.3f}" for c in plane.normal), *(f"{v:.3f}" for v in values))
+    tables = [planes]
+    if record.angles:
+        angles = Table(title="Angles between the planes (their normals, both facing the camera)", box=box.SIMPLE_HEAD)
+        for column in ("planes", "angle deg", "1-sigma", "statistical", "calibration"):
+            angles.add_column(column, justify="right")
+        for angle in record.angles:
+            a = angle.angle_deg
+            row = (f"{a.value:.4f}", f"{a.std_total:.4f}", f"{a.std_statistical:.4f}", f"{a.std_calibration:.4f}")
+            angles.add_row(f"{angle.planes[0]} and {angle.planes[1]}", *row)
+        tables.append(angles)
+    if record.checks:
+        checks = Table(title="Checks (1-sigma total)", box=box.SIMPLE_HEAD)
+        for column in ("quantity", "measured", "1-sigma", "expected", "from", "sigmas", "verdict"):
+            checks.add_column(column, justify="right", min_width=_longest_word(column))
+        for check in record.checks:
+            digits = 4 if check.name.startswith("angle") else 3
+            checks.add_row(
+                check.name,
+                f"{check.measured:.{digits}f}",
+                f"{check.std_total:.{digits}f}",
+                f"{check.expected:.{digits}f}",
+                "world" if check.source == "world" else "--known",
+                f"{check.sigmas:.2f}",
+                "consistent" if check.consistent else "INCONSISTENT",
+            )
+        tables.append(checks)
+    return tables

@@ -635,7 +635,67 @@ class WandResult(VersionedRecord):
         }
 
 
-ALL_RECORDS: tuple[type[Record], ...] = (SessionRecord, FrameRecord, WandFrameRecord, SelfcalResult, WandResult)
+class MeasuredValue(Record):
+    """A quantity ``rig validate`` measured, with its 1-sigma: ``std_statistical`` (the spread
+    of the groups' own reconstructions over sqrt(groups)), ``std_calibration`` (the
+    calibration's total covariance and the stage's stated geometry uncertainty, drawn), and
+    their total."""
+
+    value: float
+    std_statistical: float
+    std_calibration: float
+    std_total: float
+
+
+class RebuiltPlane(Record):
+    """A plane of the rebuilt scene (planes numbered from 1, most points first)."""
+
+    number: int
+    normal: tuple[float, float, float] = Field(description="unit normal in the stage's axes, facing the camera")
+    distance_mm: MeasuredValue = Field(description="from the camera centre with the stage at zero")
+    points: int
+    groups: int = Field(description="groups that saw it (each rebuilds it alone)")
+    rms_mm: float = Field(description="the points' RMS distance from it")
+
+
+class PlaneAngle(Record):
+    planes: tuple[int, int]
+    angle_deg: MeasuredValue = Field(description="between the normals, both facing the camera: 90 for perpendicular walls")
+
+
+class ValidationCheck(Record):
+    """A measured value against what it should be: a world file's truth (a simulated
+    session) or a user's ``--known``."""
+
+    name: str = Field(description="angle12, distance1, ...")
+    measured: float
+    expected: float
+    source: Literal["world", "known"]
+    std_total: float
+    sigmas: float = Field(description="|measured - expected| / std_total")
+    consistent: bool = Field(description="within VALIDATION_SIGMAS")
+
+
+VALIDATION_SIGMAS = 3.0
+
+
+class ValidationResult(VersionedRecord):
+    """``validation.json``: ``rig validate``'s reconstruction of a session's scene."""
+
+    kind: Literal["validation"] = "validation"
+    calibration: str = Field(description="the calibration.json the scene was rebuilt with")
+    point_pairs: int
+    planes: list[RebuiltPlane]
+    angles: list[PlaneAngle]
+    checks: list[ValidationCheck]
+    messages: list[str]
+
+    @property
+    def consistent(self) -> bool:
+        return all(check.consistent for check in self.checks)
+
+
+ALL_RECORDS: tuple[type[Record], ...] = (SessionRecord, FrameRecord, WandFrameRecord, SelfcalResult, WandResult, ValidationResult)
 
 
 def write_schemas(directory: str | os.PathLike[str]) -> list[Path]:
