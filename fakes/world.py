@@ -146,18 +146,40 @@ class Plane(_Model):
 
 
 class Photometry(_Model):
-    """How light becomes counts. Signal is albedo x exposure x vignetting (fraction of full
-    scale); shot noise (Poisson, approximated as Gaussian) from ``full_well_e``; read noise
-    as a fraction of full scale; optional Gaussian defocus blur (pixels, 1-sigma);
-    vignetting as cos^4 falloff scaled by ``vignetting`` (0 = none, 1 = natural)."""
+    """How light becomes counts, in the order a real camera applies it:
 
-    bit_depth: Literal[8, 16] = 8
+    - the scene's albedo times ``exposure``, changed per frame by ``flicker`` (1-sigma, a
+      share: mains-powered lamps and auto-exposure);
+    - defocus: ``defocus_px`` a uniform Gaussian blur (1-sigma, pixels), and with
+      ``focus_mm`` set a blur that follows depth, a blur circle ``blur_px_per_dioptre`` x
+      |1000 / depth - 1000 / focus_mm| pixels across (depths in mm, so dioptres);
+    - vignetting: cos^4 falloff scaled by ``vignetting`` (0 = none, 1 = natural), times a
+      mechanical roll-off that darkens by ``roll_off`` at the image corners, starting at
+      ``roll_off_start`` of the half-diagonal;
+    - sensor dust: ``dust_spots`` soft dark blobs fixed to the sensor (the world's seed
+      places them), each darkening its centre by up to ``dust_depth``;
+    - shot noise (Poisson, approximated as Gaussian) from ``full_well_e``, read noise as a
+      fraction of full scale, ``hot_pixels`` (a share of pixels stuck at full scale);
+    - quantisation to ``bit_depth`` bits (10 and 12 stored in 16-bit images, MSB-aligned, as
+      cameras deliver them); with ``jpeg_quality`` the frame is then delivered as MJPEG, 8-bit
+      (a USB camera's compressed stream of its sensor's counts)."""
+
+    bit_depth: Literal[8, 10, 12, 16] = 8
     exposure: float = Field(1.0, gt=0)
+    flicker: float = Field(0.0, ge=0, le=0.5)
     read_noise: float = Field(0.01, ge=0)
     shot_noise: bool = True
     full_well_e: float = Field(20000.0, gt=0)
     defocus_px: float = Field(0.0, ge=0)
+    focus_mm: float | None = Field(None, gt=0)
+    blur_px_per_dioptre: float = Field(0.0, ge=0)
     vignetting: float = Field(0.0, ge=0, le=1)
+    roll_off: float = Field(0.0, ge=0, le=1)
+    roll_off_start: float = Field(0.6, ge=0, lt=1)
+    dust_spots: int = Field(0, ge=0)
+    dust_depth: float = Field(0.3, ge=0, le=1)
+    hot_pixels: float = Field(0.0, ge=0, le=0.01)
+    jpeg_quality: int | None = Field(None, ge=1, le=100)
     background: float = Field(0.03, ge=0, le=1)
 
 

@@ -125,6 +125,7 @@ class FrameReport:
     sharpness: float = 0.0
     tentative_matches: int = 0  # SIFT matches to the base; 0 when the coarse map was predicted
     tracked: int = 0
+    static_tracks: int = 0  # tracks left out for staying put on the sensor while the scene moved
     homography_rms_px: float = float("nan")
     non_translation: float = float("nan")
     residual_rms_px: float = float("nan")  # reprojection RMS in the final refinement (used frames)
@@ -306,6 +307,13 @@ def calibrate_sequence(
     if rejected:
         messages.insert(0, _rejection_summary(reports))  # the reasons as completed by _name_outlier_causes
         messages.append(f"calibrated from {len(accepted)} of {len(groups)} groups")
+    static = [(r.name, r.static_tracks) for r in reports.values() if r.static_tracks]
+    if static:
+        frames_named = ", ".join(f"{name}: {count}" for name, count in static)
+        messages.append(
+            f"{sum(c for _, c in static)} tracks left out for staying where they were on the sensor while the scene moved"
+            f" (dust, a hot pixel or a mark on the window, not the scene): {frames_named}"
+        )
     if lens_choice is not None and terms != DEFAULT_LENS_TERMS:  # the default needs no line; calibration.json says why
         messages.append(lens_choice)
     warning = adequacy.warning(lens_model_words(terms))
@@ -596,7 +604,7 @@ def _track_group(
         except CalibrationError as error:
             _reject(report, f"not matched to base frame {base.name}: {error}")
             continue
-        report.tentative_matches, report.tracked = tracked.tentative_matches, tracked.tracked
+        report.tentative_matches, report.tracked, report.static_tracks = tracked.tentative_matches, tracked.tracked, tracked.static
         report.homography_rms_px = tracked.rms_px
         report.non_translation = non_translation(tracked.homography, image_size)
         if report.non_translation > MAX_NON_TRANSLATION:

@@ -80,6 +80,34 @@ def flattened(gray: np.ndarray, field: np.ndarray | None) -> np.ndarray:
     return np.clip(gray.astype(np.float32) / field + 0.5, 0, 255).astype(np.uint8)
 
 
+# A moved frame's brightness is matched to its base frame's when its gain is further than this
+# from 1: on a steady exposure the ratio comes out within 0.3 % of 1, and the frame is tracked
+# as it is. (A gain and an offset fitted by least squares read 1.01-1.04 and -1 to -5 grey
+# levels on a steady exposure: the resampled frame has less contrast than the base, as
+# interpolation smooths it, which is no change of exposure.)
+MATCHED_GAIN = 0.005
+_BRIGHTNESS_SAMPLE_STEP = 3  # every third row and column: 1/9 of the pixels give one number
+
+
+def matched_brightness(warped: np.ndarray, base_gray: np.ndarray) -> np.ndarray:
+    """``warped`` (a moved frame resampled onto the base frame's pixels through the motion
+    model, 8-bit) scaled so that its brightness matches the base frame's: Lucas-Kanade assumes
+    brightness constancy, and a frame whose exposure changed (a lamp flickering on the mains,
+    auto-exposure, a light switched on) breaks it over the whole frame. The warp has put the
+    two pixel on pixel, so the gain is the ratio of their sums over every pixel both see
+    unsaturated."""
+    base = base_gray[::_BRIGHTNESS_SAMPLE_STEP, ::_BRIGHTNESS_SAMPLE_STEP]
+    moved = warped[::_BRIGHTNESS_SAMPLE_STEP, ::_BRIGHTNESS_SAMPLE_STEP]
+    usable = (moved > 2) & (moved < 253) & (base > 2) & (base < 253)
+    if usable.sum() < 1000:
+        return warped
+    gain = float(np.sum(base[usable], dtype=np.float64) / np.sum(moved[usable], dtype=np.float64))
+    if abs(gain - 1.0) <= MATCHED_GAIN:
+        return warped
+    matched = warped.astype(np.float32) * np.float32(gain) + np.float32(0.5)
+    return np.clip(matched, 0, 255).astype(np.uint8)
+
+
 PixelSource = Callable[[], np.ndarray]
 
 
@@ -196,6 +224,22 @@ class FrameTracks:
     coarse_inliers: int
     tracked: int
     rms_px: float
+    static: int = 0  # tracks that stayed where they were on the sensor while the scene moved
+
+
+# A track is static when it moved under this (pixels) while its frame's homography moves it
+# by more than STATIC_EXPECTED_PX: dust, a hot pixel or a mark on the window, fixed to the
+# sensor, not to the scene.
+STATIC_PX = 0.5
+STATIC_EXPECTED_PX = 3.0
+
+
+def count_static(corners: np.ndarray, moved_points: np.ndarray, H: np.ndarray) -> int:
+    """How many of the tracks stayed put on the sensor where the homography moves the scene."""
+    seen = np.all(np.isfinite(moved_points), axis=1)
+    stayed = np.linalg.norm(moved_points[seen] - corners[seen], axis=1) < STATIC_PX
+    expected = np.linalg.norm(transfer(H, corners[seen]) - corners[seen], axis=1) > STATIC_EXPECTED_PX
+    return int(np.sum(stayed & expected))
 
 
 def track(
@@ -230,9 +274,10 @@ def track(
         moved_points[good] = transfer(H, forward.reshape(-1, 2)[good].astype(np.float64))
         fit = fit_homography(corners[good], moved_points[good], robust=True, inlier_threshold_px=outlier_px)
         H = fit.H
+    static = count_static(corners, moved_points, H)
     rejected = np.flatnonzero(good)[~fit.inliers]
     moved_points[rejected] = np.nan
-    return FrameTracks(moved_points, H, tentative, coarse_inliers, int(fit.inlier_count), fit.rms_px)
+    return FrameTracks(moved_points, H, tentative, coarse_inliers, int(fit.inlier_count), fit.rms_px, static)
 
 
 def track_through_map(
@@ -262,6 +307,7 @@ def track_through_map(
     NaN where tracking failed or the residual exceeds ``max_residual_px``.
     """
     base_gray = flattened(base.gray, field)
+    warped = matched_brightness(warped, base_gray)
     chosen = np.arange(len(corners)) if checked is None else np.flatnonzero(checked)
     start = corners[chosen].astype(np.float32).reshape(-1, 1, 2)
     moved_points = np.full((len(corners), 2), np.nan)

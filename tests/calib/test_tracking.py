@@ -52,3 +52,27 @@ def test_retracking_checked_corners_measures_them_forward_only_and_drops_the_res
     forward_only = tracking.track_through_map(base, corners, warped, plus_ten, checked=checked)
     np.testing.assert_array_equal(forward_only[checked], checked_both_ways[checked])
     assert np.isnan(forward_only[~checked]).all()
+
+
+def test_a_frame_whose_exposure_changed_is_matched_to_its_base_brightness():
+    from calib.selfcal.tracking import matched_brightness
+
+    rng = np.random.default_rng(4)
+    base = np.clip(rng.normal(120, 40, (200, 240)), 0, 255).astype(np.uint8)
+    brighter = np.clip(base.astype(float) * 1.12, 0, 255).astype(np.uint8)
+    matched = matched_brightness(brighter, base)
+    assert np.sqrt(np.mean((matched.astype(float) - base) ** 2)) < 1.0 < np.sqrt(np.mean((brighter.astype(float) - base) ** 2))
+    # A frame whose brightness already matches is tracked as it is, not requantised.
+    assert matched_brightness(base, base) is base
+
+
+def test_tracks_that_stay_put_on_the_sensor_while_the_scene_moves_are_counted():
+    from calib.selfcal.tracking import count_static
+
+    corners = np.array([[100.0, 100.0], [200.0, 150.0], [300.0, 80.0], [50.0, 60.0]])
+    H = np.array([[1.0, 0.0, 12.0], [0.0, 1.0, -5.0], [0.0, 0.0, 1.0]])  # the scene moves 13 px
+    moved = corners + np.array([12.0, -5.0])
+    moved[1] = corners[1] + 0.2  # a dust spot: where it was
+    moved[3] = np.nan  # not tracked
+    assert count_static(corners, moved, H) == 1
+    assert count_static(corners, moved, np.eye(3)) == 0  # no motion expected: nothing to tell apart
