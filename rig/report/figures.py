@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from calib.compare import CONSISTENT_SIGMAS, Comparison
+from calib.camera import CameraModel, pixels_from_normalised
+from calib.compare import CONSISTENT_SIGMAS, Comparison, image_grid
 
 # The figures are laid out by hand, in inches: matplotlib's automatic layouts (bbox_inches
 # "tight", constrained layout) draw or measure every artist once more, which was a third of
@@ -190,6 +191,29 @@ def uncertainty_map(grid: np.ndarray, sigma: np.ndarray, image_size: tuple[int, 
     axes.clabel(lines, fmt="%.3f", fontsize=7)
     image_axes(axes, image_size)
     axes.set_title("projection uncertainty from the covariance", fontsize=10)
+    return png(figure)
+
+
+def distortion_field(camera: CameraModel, image_size: tuple[int, int]) -> bytes:
+    """How far the lens moves each pixel from where a pinhole camera with the same K would put
+    its ray (px): the distortion the calibration estimated, as a map with arrows."""
+    grid = image_grid(image_size, 32)
+    rays = camera.rays(grid)
+    pinhole = pixels_from_normalised(camera.K, rays)
+    shift = grid - pinhole
+    magnitude = np.linalg.norm(shift, axis=-1)
+    figure, axes, colorbar_axes = image_figure(image_size)
+    image = axes.pcolormesh(grid[..., 0], grid[..., 1], magnitude, shading="gouraud", cmap="cividis")
+    figure.colorbar(image, cax=colorbar_axes, label="lens displacement (px)")
+    if magnitude.max() > 0:
+        lines = axes.contour(grid[..., 0], grid[..., 1], magnitude, levels=5, colors="white", linewidths=0.7)
+        axes.clabel(lines, fmt="%.1f", fontsize=7)
+        step = slice(None, None, 4)
+        # Each arrow ends at a pixel and starts where the pinhole would have put its ray.
+        at, arrow = grid[step, step], shift[step, step]
+        axes.quiver(at[..., 0], at[..., 1], arrow[..., 0], arrow[..., 1], color="white", angles="xy", pivot="tip", width=0.004)
+    image_axes(axes, image_size)
+    axes.set_title("lens distortion: where the lens moves each pixel from the pinhole's", fontsize=9)
     return png(figure)
 
 

@@ -81,6 +81,8 @@ def build_selfcal_report(session: SessionDirectory, record: SessionRecord) -> Pa
         pictures["residual against radius"] = figures.residual_against_radius(
             np.array(check.radius_px), np.array(check.radial_mean_px), np.array(check.radial_error_px), check.adequate
         )
+    if result.distortion and any(result.distortion.values()):
+        pictures["lens distortion"] = figures.distortion_field(result.camera_model(), size)
     pictures["feature coverage"] = figures.coverage(observed, size)
     pictures["projection uncertainty"] = figures.uncertainty_map(grid, sigma, size)
     if record.plan is not None:

@@ -23,6 +23,7 @@ def test_the_demo_report_opens_in_a_browser_with_every_figure_and_the_verdict(tm
     page = out / "report.html"
     assert page.exists() and sorted(p.name for p in (out / "report").iterdir()) == [
         "feature_coverage.png",
+        "lens_distortion.png",
         "motion_plan.png",
         "projection_uncertainty.png",
         "residual_against_radius.png",
@@ -30,7 +31,7 @@ def test_the_demo_report_opens_in_a_browser_with_every_figure_and_the_verdict(tm
         "residual_vectors.png",
     ]
     figures, loaded, verdict = open_in_browser(page)
-    assert figures == loaded == 6  # every figure decoded in the browser
+    assert figures == loaded == 7  # every figure decoded in the browser
     match = re.match(
         r"RMS 0\.0\d\d px over 24 frames; fu known to \+/-(\d\.\d+) px total \((0\.0\d+) statistical, the rest the stage's", verdict
     )
