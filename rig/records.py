@@ -477,7 +477,8 @@ class SplitCheck(Record):
 
 class LensCheck(Record):
     """Whether the lens model is enough (``calib.selfcal.adequacy``): the refinement's radial
-    residual per ring around the principal point, inner to outer, and its chi-squared."""
+    residual per ring around the principal point, inner to outer, and its chi-squared; and
+    the residual per sector of direction, beyond a third of the largest radius."""
 
     radius_px: list[float]
     radial_mean_px: list[float]
@@ -486,6 +487,12 @@ class LensCheck(Record):
     dof: int
     p_value: float
     adequate: bool
+    azimuth_deg: list[float] | None = Field(None, description="sector centres around the principal point (from +u towards +v)")
+    azimuth_mean_px: list[tuple[float, float]] | None = Field(None, description="per sector, the mean (radial, tangential) residual")
+    azimuth_error_px: list[tuple[float, float]] | None = None
+    azimuth_chi2: float | None = None
+    azimuth_dof: int | None = None
+    azimuth_p_value: float | None = Field(None, description="the chance noise alone turns with the direction so much")
     lens_model: str | None = Field(None, description="the model refined: opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and k4-k6)")
     chosen_because: str | None = Field(None, description="with [calibration] lens_model = 'auto': which model and why")
 
