@@ -28,6 +28,10 @@ EXAMPLES = {"grbl": 1000, "zaber": 700, "cia402": 300}
 # Machine space of each simulator (mm); random limits fall inside it, targets beyond it too.
 SPACE = {"grbl": (-300.0, 0.0), "zaber": (0.0, 190.0), "cia402": (-200.0, 200.0)}
 FLOAT_SLACK_MM = 1e-9  # a command's value times the unit, in floating point
+# The drivers' reply, write and SDO timeouts here: what is checked is the envelope, not how
+# fast a simulator answers, and on a loaded 2-core machine a simulator thread was once kept
+# from reading its pseudo-terminal for the drivers' default second (a "Write timeout").
+LOADED_MACHINE_TIMEOUT_S = 10.0
 TARGET_POSITION = 0x607A
 
 
@@ -51,7 +55,7 @@ def grbl_targets(line: str) -> list[tuple[int, float]]:
 @pytest.fixture(scope="module")
 def grbl():
     with GrblSimulator(instant=True, max_travel_mm=(300.0, 300.0, 300.0)) as simulator:
-        stage = GrblStage(simulator.port, settle_s=0.0, poll_interval_s=0.0, reply_timeout_s=1.0)
+        stage = GrblStage(simulator.port, settle_s=0.0, poll_interval_s=0.0, reply_timeout_s=LOADED_MACHINE_TIMEOUT_S)
         stage.home()
 
         class FromLines(Received):
@@ -70,7 +74,7 @@ def zaber():
     microstep = 0.0001
     axes = [ZaberAxis(n, d, 1, microstep, 0.0, 190.0, 1e6, 1e9) for n, d in (("x", 1), ("y", 2), ("z", 3))]
     with ZaberSimulator(speed=1e12, acceleration=1e15, limit_max=1_900_001) as simulator:
-        stage = ZaberStage(simulator.port, axes, settle_s=0.0, poll_interval_s=0.0)
+        stage = ZaberStage(simulator.port, axes, settle_s=0.0, poll_interval_s=0.0, reply_timeout_s=LOADED_MACHINE_TIMEOUT_S)
         stage.home()
 
         class FromLines(Received):
@@ -97,7 +101,9 @@ def cia402():
     with Cia402Simulator(channel, instant=True) as simulator:
         # Heartbeat loss has its own tests; here a slow heartbeat keeps a loaded machine's pauses
         # from reading as a lost drive while the envelope is what is checked.
-        stage = Cia402Stage({"interface": "virtual", "channel": channel}, axes, settle_s=0.0, heartbeat_ms=500)
+        stage = Cia402Stage(
+            {"interface": "virtual", "channel": channel}, axes, settle_s=0.0, heartbeat_ms=500, sdo_timeout_s=LOADED_MACHINE_TIMEOUT_S
+        )
         stage.home()
 
         class FromDrives(Received):
