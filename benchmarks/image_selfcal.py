@@ -10,12 +10,14 @@ mount rotated up to 5 degrees; 24 frames. Checkerboard: the same camera and phot
 24 frames of an 11x8-corner board (30 mm squares) filling about 60% of the image width,
 tilted 20-45 degrees about random axes, placed over the image; corners by
 findChessboardCorners + cornerSubPix, then calibrateCamera. Both estimate k1, k2, p1, p2.
-Noise: read noise 1% of full scale plus shot noise (full well 20000 e-), 8-bit.
+Photometry: a lab camera's (fakes.world.REALISTIC_PHOTOMETRY: vignetting 47 % darker in the
+corners, defocus that follows depth, dust on the sensor, shot and read noise), 8-bit.
 
 Targets (exit code 1 when missed), medians over the seeds (default 20):
   paper camera: refined |fu|, |fv| errors <= 0.1% and |u0|, |v0| errors <= 1 px;
   realistic camera: refined error <= 2x the checkerboard's, for fu, fv, u0 and v0;
-  render of a 1024x1024 frame <= 60 ms on one core (median of 20).
+  render of a 1024x1024 frame <= 60 ms on one core (median of 20), the plain camera (the
+  realistic one's time printed beside it).
 
 Run: python benchmarks/image_selfcal.py [--seeds 20] [--workers 2]
 """
@@ -36,7 +38,7 @@ from calib.selfcal.sequence import calibrate_sequence
 from fakes.point_scene import project
 from fakes.render import Renderer
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import CheckerboardTexture, Mount, Photometry, Plane, World, WorldCamera, default_world
+from fakes.world import CheckerboardTexture, Mount, Photometry, Plane, World, WorldCamera, default_world, realistic_photometry
 
 CAMERAS = {
     "paper": WorldCamera(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5),
@@ -51,7 +53,10 @@ CAMERAS = {
         distortion=(-0.06, 0.015, 0.0004, -0.0003, 0.0),
     ),
 }
-PHOTOMETRY = Photometry(bit_depth=8, read_noise=0.01, shot_noise=True, full_well_e=20000.0)
+PHOTOMETRY = realistic_photometry()  # fakes.world.REALISTIC_PHOTOMETRY: what a lab camera adds
+# The render-time target is the renderer's own: the plain camera (shot and read noise); the
+# realistic one's defocus that follows depth adds blurs blended per pixel, printed beside it.
+PLAIN_PHOTOMETRY = Photometry(bit_depth=8, read_noise=0.01, shot_noise=True, full_well_e=20000.0)
 BOARD = CheckerboardTexture(square_mm=30.0, columns=12, rows=9)
 PATTERN = (BOARD.columns - 1, BOARD.rows - 1)
 NAMES = ("fu", "fv", "skew", "u0", "v0")
@@ -143,10 +148,10 @@ def job(arguments):
     return camera_name, seed, self_calibration(camera_name, seed), checkerboard_calibration(camera_name, seed)
 
 
-def render_speed() -> float:
+def render_speed(photometry: Photometry) -> float:
     cv2.setNumThreads(1)
     world = default_world(0)
-    world.photometry = PHOTOMETRY
+    world.photometry = photometry
     renderer = Renderer(world)
     times = []
     for step in range(21):
@@ -221,8 +226,8 @@ def main() -> int:
             chosen = [0, 1, 3, 4]
             targets.append(("realistic camera: refined <= 2x checkerboard (fu, fv, u0, v0)", bool(np.all(ratio[chosen] <= 2.0))))
     docs.table([f"camera ({arguments.seeds} seeds)", "median absolute error, px", *NAMES], table_rows)
-    speed = render_speed()
-    print(f"\nrender, 1024x1024 default world, one core: median {speed:.1f} ms")
+    speed, realistic_speed = render_speed(PLAIN_PHOTOMETRY), render_speed(PHOTOMETRY)
+    print(f"\nrender, 1024x1024 default world, one core: median {speed:.1f} ms (with the realistic photometry {realistic_speed:.1f} ms)")
     targets.append((f"render 1024x1024, median {speed:.1f} ms <= 60 ms on one core", speed <= 60.0))
     return docs.report_targets(targets, f"Targets ({elapsed:.0f} s on {arguments.workers} workers)")
 

@@ -2,7 +2,8 @@
 """Lens models chosen by the data: does ``lens_model = "auto"`` pick the lens's own family?
 
 The default world (seeded), 8 groups (24 frames) rendered at 1024x1024, f = 1000, skew 0.2,
-8-bit with shot and read noise (1 %), through four lenses of OpenCV's model:
+8-bit with a lab camera's photometry (fakes.world.REALISTIC_PHOTOMETRY: vignetting, defocus
+that follows depth, dust, shot and read noise), through four lenses of OpenCV's model:
 
 - narrow: k1 -0.05, k2 0.01 (the four coefficients hold it);
 - wide: k1 -0.28, k2 0.09, p1 0.0003, p2 0.0002, k3 -0.015 (needs k3);
@@ -32,10 +33,10 @@ import numpy as np
 
 from calib import PARAMETER_NAMES, CalibrationError, calibrate_sequence
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import Photometry, WorldCamera, default_world
+from fakes.world import WorldCamera, default_world, realistic_photometry
 
 GROUPS = 8
-PHOTOMETRY = Photometry(bit_depth=8, read_noise=0.01, shot_noise=True, full_well_e=20000.0)
+PHOTOMETRY = realistic_photometry()  # fakes.world.REALISTIC_PHOTOMETRY: what a lab camera adds
 WIDE = (-0.28, 0.09, 0.0003, 0.0002, -0.015)
 LENSES = {
     "narrow": ((-0.05, 0.01, 0.0, 0.0), 4),
@@ -90,7 +91,7 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     arguments, docs = _common.start(parser, "Lens models chosen by the data: the family auto picks, and the error beside it.")
     print(f"versions: {_common.versions()}")
-    print(f"the default world, {GROUPS} groups, 1024x1024, f = 1000, skew 0.2, 8-bit, 1 % read noise and shot noise")
+    print(f"the default world, {GROUPS} groups, 1024x1024, f = 1000, skew 0.2, 8-bit, fakes.world.REALISTIC_PHOTOMETRY")
     started = time.perf_counter()
     tasks = [(lens, seed) for lens in LENSES for seed in range(arguments.seeds)]
     with multiprocessing.get_context("spawn").Pool(arguments.workers) as pool:

@@ -39,19 +39,25 @@ from calib import PARAMETER_NAMES, CalibrationError, calibrate_sequence
 from calib.selfcal.sequence import CapturedFrame
 from fakes.camera import FakeCamera
 from fakes.sequences import random_translation_groups
-from fakes.world import Photometry, World, WorldCamera, default_world
+from fakes.world import REALISTIC_PHOTOMETRY, Photometry, World, WorldCamera, default_world
 
 GROUPS = 8
 NARROW = (-0.05, 0.0, 0.0, 0.0, 0.0)
 WIDE = (-0.28, 0.09, 0.0003, 0.0002, -0.015)
-SENSOR = {"read_noise": 0.01, "shot_noise": True, "full_well_e": 20000.0}
-DEFOCUS = {"focus_mm": 2000.0, "blur_px_per_dioptre": 1.7}
+
+
+def _realistic(*names: str) -> dict:
+    return {name: REALISTIC_PHOTOMETRY[name] for name in names}
+
+
+SENSOR = _realistic("read_noise", "shot_noise", "full_well_e")
+DEFOCUS = _realistic("focus_mm", "blur_px_per_dioptre")
 NOISE = {"hot_pixels": 1e-4, "bit_depth": 10, "jpeg_quality": 85}
-DUST = {"dust_spots": 15, "dust_depth": 0.3}
+DUST = _realistic("dust_spots", "dust_depth")
 FLICKER = {"flicker": 0.035}
-VIGNETTING = {"vignetting": 0.5, "roll_off": 0.25}
+VIGNETTING = _realistic("vignetting", "roll_off")
 LAMP_EXPOSURE = 1.25  # of the exposure
-EXPOSURE = 0.9  # headroom, as a user sets it: the brightest texture at 0.95 of full scale saturates under flicker
+EXPOSURE = float(REALISTIC_PHOTOMETRY["exposure"])  # headroom, as a user sets it: the brightest texture saturates under flicker
 # effect: (photometry beyond the sensor's, lens, lamp on one base frame, the reference effect
 # for the RMS: the same sessions without the photometric field)
 EFFECTS: dict[str, tuple[dict, tuple[float, ...], bool, str]] = {

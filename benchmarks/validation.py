@@ -3,7 +3,7 @@
 degrees, and the walls at their distances, within the 1-sigma it reports?
 
 For each seed: a camera calibrated on the default world (8 groups, 24 frames, 1024x1024,
-f = 1000, skew 0.2, 8-bit with 1 % read noise and shot noise; ``lens_model = "auto"``), then
+f = 1000, skew 0.2, 8-bit with a lab camera's photometry, ``fakes.world.REALISTIC_PHOTOMETRY``; ``lens_model = "auto"``), then
 the shipped corner (``examples/worlds/corner.json``: two textured walls meeting at 90 degrees
 1 m ahead, the same camera and mount; the mount's offset set to 0 here, as the plans move
 about the stage's zero) seen through another 8 seeded groups and rebuilt with that
@@ -36,14 +36,14 @@ import numpy as np
 from calib import CameraModel, calibrate_sequence
 from calib.selfcal.validation import validate
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import Photometry, StageImperfection, World, default_world
+from fakes.world import StageImperfection, World, default_world, realistic_photometry
 from rig.calibration import budget_record
 from rig.devices.models import StageGeometryConfig
 from rig.stage_geometry import stage_geometry, stage_uncertainty
 
 GROUPS = 8
 CORNER = Path(__file__).resolve().parent.parent / "examples" / "worlds" / "corner.json"
-PHOTOMETRY = Photometry(bit_depth=8, read_noise=0.01, shot_noise=True, full_well_e=20000.0)
+PHOTOMETRY = realistic_photometry()  # fakes.world.REALISTIC_PHOTOMETRY: what a lab camera adds
 STAGES = {
     "stated (default)": StageGeometryConfig(),
     "measured": StageGeometryConfig(squareness_sigma_deg=(0.002, 0.002, 0.002), scale_sigma_percent=(0.002, 0.002, 0.002)),

@@ -183,6 +183,30 @@ class Photometry(_Model):
     background: float = Field(0.03, ge=0, le=1)
 
 
+# What a lab camera adds, at the strength benchmarks/real_optics.py measures each effect:
+# vignetting (cos^4 at half strength and a 25 % mechanical roll-off: 47 % darker in the
+# corners of the default camera), defocus that follows depth (in focus at 2 m: blur circles of
+# 0.3-2 px at 0.6-1.5 m), 15 dust spots up to 30 % deep, shot noise (20000 e-) and 1 % read
+# noise, exposed to 0.9 of full scale. The image benchmarks render with it.
+REALISTIC_PHOTOMETRY: dict[str, float | int | bool] = {
+    "exposure": 0.9,
+    "read_noise": 0.01,
+    "shot_noise": True,
+    "full_well_e": 20000.0,
+    "focus_mm": 2000.0,
+    "blur_px_per_dioptre": 1.7,
+    "vignetting": 0.5,
+    "roll_off": 0.25,
+    "dust_spots": 15,
+    "dust_depth": 0.3,
+}
+
+
+def realistic_photometry(**changes: float | int | bool | None) -> Photometry:
+    """``REALISTIC_PHOTOMETRY``, with ``changes``."""
+    return Photometry.model_validate({**REALISTIC_PHOTOMETRY, **changes})
+
+
 class StageImperfection(_Model):
     """How the simulated stage differs from the ideal stage it reports: its axis map
     (squareness XY, XZ, YZ in degrees, deviation from 90, and per-axis scale errors in percent;
