@@ -37,8 +37,7 @@ import numpy as np
 
 from calib import PARAMETER_NAMES, CalibrationError, calibrate_sequence
 from calib.selfcal.sequence import CapturedFrame
-from fakes.camera import FakeCamera
-from fakes.sequences import random_translation_groups
+from fakes.sequences import random_translation_groups, render_sequence
 from fakes.world import REALISTIC_PHOTOMETRY, Photometry, World, WorldCamera, default_world
 
 GROUPS = 8
@@ -80,17 +79,11 @@ LIMIT_RMS_RATIO = 1.5
 def render(world: World, seed: int, lamp: bool) -> list[CapturedFrame]:
     """The seed's groups rendered by the fake camera; with ``lamp`` the second group's base
     frame under a lamp."""
-    camera = FakeCamera(world)
-    frames, index = [], 0
-    for group, plan in enumerate(random_translation_groups(GROUPS, seed=np.random.default_rng(seed)), start=1):
-        for step, position in enumerate([plan.base_mm] + [plan.base_mm + move for move in plan.moves_mm]):
-            world.move_stage(position)
-            camera.exposure = EXPOSURE * (LAMP_EXPOSURE if lamp and group == 2 and step == 0 else 1.0)
-            grabbed = camera.grab()
-            role = "base" if step == 0 else "move"
-            frames.append(CapturedFrame(grabbed.image, np.asarray(grabbed.metadata["stage_position_mm"]), group, role, f"frame {index}"))
-            index += 1
-    return frames
+
+    def exposure(group: int, step: int) -> float:
+        return EXPOSURE * (LAMP_EXPOSURE if lamp and group == 2 and step == 0 else 1.0)
+
+    return render_sequence(world, random_translation_groups(GROUPS, seed=np.random.default_rng(seed)), exposure=exposure)
 
 
 def one_run(task: tuple[str, int]) -> dict:

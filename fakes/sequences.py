@@ -3,6 +3,7 @@ camera. A stand-in for the planner and acquisition sessions in tests, benchmarks
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,8 +46,14 @@ def random_translation_groups(
     return plans
 
 
-def render_sequence(world: World, plans: list[TranslationGroupPlan], camera: FakeCamera | None = None) -> list[CapturedFrame]:
-    """Move the fake stage through every group and grab a frame at each position."""
+def render_sequence(
+    world: World,
+    plans: list[TranslationGroupPlan],
+    camera: FakeCamera | None = None,
+    exposure: Callable[[int, int], float] | None = None,
+) -> list[CapturedFrame]:
+    """Move the fake stage through every group and grab a frame at each position;
+    ``exposure(group, step)`` (groups from 1, step 0 the base) sets each frame's exposure."""
     camera = camera or FakeCamera(world)
     frames = []
     index = 0
@@ -54,6 +61,8 @@ def render_sequence(world: World, plans: list[TranslationGroupPlan], camera: Fak
         positions = [plan.base_mm] + [plan.base_mm + move for move in plan.moves_mm]
         for step, position in enumerate(positions):
             world.move_stage(position)
+            if exposure is not None:
+                camera.exposure = exposure(group, step)
             grabbed = camera.grab()
             frames.append(
                 CapturedFrame(

@@ -129,15 +129,35 @@ class FrameFeatures:
     @functools.cached_property
     def sift(self) -> tuple[np.ndarray, np.ndarray, float]:
         """(points in full-resolution pixels, descriptors, scale of the copy they came from)."""
-        gray = self.gray
-        scale = min(1.0, COARSE_SIDE_PX / max(gray.shape))
-        small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        keypoints, descriptors = cv2.SIFT.create(nfeatures=self.max_features).detectAndCompute(small, None)
-        if descriptors is None:
-            return np.empty((0, 2)), np.empty((0, 128), np.float32), scale
-        points = np.array([k.pt for k in keypoints], dtype=np.float64)
-        # Pixel centres: small x_s = (x + 0.5) s - 0.5 for INTER_AREA shrinking.
-        return (points + 0.5) / scale - 0.5, descriptors, scale
+        return sift_on_copy(self.gray, COARSE_SIDE_PX, self.max_features)
+
+
+def sift_on_copy(gray: np.ndarray, side_px: int, max_features: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """SIFT on a copy of ``gray`` shrunk to ``side_px`` at most: (points in the frame's own
+    pixels, descriptors (N, 128), the copy's scale)."""
+    scale = min(1.0, side_px / max(gray.shape))
+    small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    keypoints, descriptors = cv2.SIFT.create(nfeatures=max_features).detectAndCompute(small, None)
+    if descriptors is None:
+        return np.empty((0, 2)), np.empty((0, 128), np.float32), scale
+    points = np.array([k.pt for k in keypoints], dtype=np.float64)
+    # Pixel centres: small x_s = (x + 0.5) s - 0.5 for INTER_AREA shrinking.
+    return (points + 0.5) / scale - 0.5, descriptors, scale
+
+
+def ratio_matches(base_descriptors: np.ndarray, moved_descriptors: np.ndarray, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """(base indices, moved indices) of the matches that pass Lowe's ratio test, one to one
+    (a moved feature claimed twice keeps its closer base feature)."""
+    best: dict[int, tuple[float, int]] = {}
+    for pair in cv2.BFMatcher(cv2.NORM_L2).knnMatch(base_descriptors, moved_descriptors, k=2):
+        if len(pair) < 2 or pair[0].distance >= ratio * pair[1].distance:
+            continue
+        first = pair[0]
+        if first.trainIdx not in best or first.distance < best[first.trainIdx][0]:
+            best[first.trainIdx] = (first.distance, first.queryIdx)
+    moved_index = np.array(list(best), dtype=int)
+    base_index = np.array([query for _, query in best.values()], dtype=int)
+    return base_index, moved_index
 
 
 def describe(image: np.ndarray | PixelSource, max_features: int = 500) -> FrameFeatures:
@@ -159,21 +179,12 @@ def coarse_homography(base: FrameFeatures, moved: FrameFeatures) -> tuple[np.nda
     (base_points, base_descriptors, base_scale), (moved_points, moved_descriptors, moved_scale) = base.sift, moved.sift
     if len(base_points) < 4 or len(moved_points) < 4:
         raise CalibrationError(f"too few features ({len(base_points)} and {len(moved_points)})")
-    candidates = cv2.BFMatcher(cv2.NORM_L2).knnMatch(base_descriptors, moved_descriptors, k=2)
-    best: dict[int, tuple[float, int]] = {}
-    for pair in candidates:
-        if len(pair) < 2 or pair[0].distance >= RATIO * pair[1].distance:
-            continue
-        first = pair[0]
-        if first.trainIdx not in best or first.distance < best[first.trainIdx][0]:
-            best[first.trainIdx] = (first.distance, first.queryIdx)
-    if len(best) < 4:
-        raise CalibrationError(f"only {len(best)} features match between the frames")
-    moved_index = np.array(list(best))
-    base_index = np.array([query for _, query in best.values()])
+    base_index, moved_index = ratio_matches(base_descriptors, moved_descriptors, RATIO)
+    if len(base_index) < 4:
+        raise CalibrationError(f"only {len(base_index)} features match between the frames")
     pixel_threshold = 1.5 / min(base_scale, moved_scale)
     fit = fit_homography(base_points[base_index], moved_points[moved_index], robust=True, inlier_threshold_px=pixel_threshold)
-    return fit.H, len(best), fit.inlier_count
+    return fit.H, len(base_index), fit.inlier_count
 
 
 # goodFeaturesToTrack holds about 24 bytes a pixel while it searches (96 MiB at 2048^2, on

@@ -48,7 +48,7 @@ from calib.camera import OPENCV_COEFFICIENT_NAMES, CameraModel
 from calib.errors import CalibrationError
 from calib.selfcal.sequence import CapturedFrame
 from calib.selfcal.stage_geometry import StageGeometry
-from calib.selfcal.tracking import LK_CRITERIA, LK_WINDOW, to_gray8
+from calib.selfcal.tracking import LK_CRITERIA, LK_WINDOW, ratio_matches, sift_on_copy, to_gray8
 
 MATCH_SIDE_PX = 640  # SIFT runs on copies this size: 4x faster than full size, matches refined after
 SIFT_FEATURES = 2000
@@ -100,16 +100,9 @@ class PointPairs:
 FIELDS = ("group", "pair", "base_px", "moved_px", "base_mm", "move_mm")
 
 
-def _shrunk(gray: np.ndarray) -> tuple[np.ndarray, float]:
-    scale = min(1.0, MATCH_SIDE_PX / max(gray.shape))
-    return (gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)), scale
-
-
-def _sift(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    small, scale = _shrunk(gray)
-    keypoints, descriptors = cv2.SIFT.create(nfeatures=SIFT_FEATURES).detectAndCompute(small, None)
-    points = np.array([k.pt for k in keypoints], float).reshape(-1, 2)
-    return (points + 0.5) / scale - 0.5, descriptors
+def _sift(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    points, descriptors, _ = sift_on_copy(gray, MATCH_SIDE_PX, SIFT_FEATURES)
+    return points, descriptors
 
 
 def epipolar_distance_px(camera: CameraModel, base_px: np.ndarray, moved_px: np.ndarray, translation: np.ndarray) -> np.ndarray:
@@ -127,24 +120,18 @@ def match_pair(
     moved_gray: np.ndarray,
     camera: CameraModel,
     translation: np.ndarray,
-    base_features: tuple[np.ndarray, np.ndarray | None] | None = None,
+    base_features: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(base pixels, moved pixels) of the points matched between two frames of a camera that
     moved by ``translation`` (mm, its own axes) between them; see the module docstring."""
     base_points, base_descriptors = base_features if base_features is not None else _sift(base_gray)
     moved_points, moved_descriptors = _sift(moved_gray)
-    if base_descriptors is None or moved_descriptors is None or len(base_points) < 8 or len(moved_points) < 8:
+    if len(base_points) < 8 or len(moved_points) < 8:
         return np.empty((0, 2)), np.empty((0, 2))
-    best: dict[int, tuple[float, int]] = {}
-    for pair in cv2.BFMatcher(cv2.NORM_L2).knnMatch(base_descriptors, moved_descriptors, k=2):
-        if len(pair) == 2 and pair[0].distance < RATIO * pair[1].distance:
-            first = pair[0]
-            if first.trainIdx not in best or first.distance < best[first.trainIdx][0]:
-                best[first.trainIdx] = (first.distance, first.queryIdx)
-    if not best:
+    base_index, moved_index = ratio_matches(base_descriptors, moved_descriptors, RATIO)
+    if len(base_index) == 0:
         return np.empty((0, 2)), np.empty((0, 2))
-    moved_start = moved_points[np.array(list(best))]
-    base_start = base_points[np.array([query for _, query in best.values()])]
+    moved_start, base_start = moved_points[moved_index], base_points[base_index]
     near = epipolar_distance_px(camera, base_start, moved_start, translation) < COARSE_EPIPOLAR_PX
     base_start, moved_start = base_start[near], moved_start[near]
     if len(base_start) < 8:
@@ -500,12 +487,18 @@ def _resampled(
     values: dict[str, list[float]] = {}
     members = [np.flatnonzero(labels == i) for i in range(plane_count)]
     for _ in range(CALIBRATION_DRAWS):
-        fits = [fit_plane(points[rng.choice(m, len(m))], viewpoint) for m in members]
-        for i, (normal, offset) in enumerate(fits):
-            values.setdefault(f"d{i}", []).append(offset)
-            for j in range(i):
-                values.setdefault(f"a{j}{i}", []).append(_angle_deg(fits[j][0], normal))
+        _record(values, {i: fit_plane(points[rng.choice(m, len(m))], viewpoint) for i, m in enumerate(members)})
     return values
+
+
+def _record(values: dict[str, list[float]], fits: dict[int, tuple[np.ndarray, float]]) -> None:
+    """Append to ``values`` what one reconstruction measured of the planes it fitted (by
+    index): each plane's distance (``d<i>``) and the angle of every two (``a<j><i>``, j < i)."""
+    for i, (normal, offset) in sorted(fits.items()):
+        values.setdefault(f"d{i}", []).append(offset)
+        for j in sorted(fits):
+            if j < i:
+                values.setdefault(f"a{j}{i}", []).append(_angle_deg(fits[j][0], normal))
 
 
 def validate(
@@ -550,16 +543,8 @@ def validate(
     # The spread over the groups: each group rebuilds the scene alone.
     group_values: dict[str, list[float]] = {}
     for group in np.unique(pairs.group):
-        mine = pairs.group == group
-        counts = [int(np.sum(mine & (labels == i))) for i in range(plane_count)]
-        for i in range(plane_count):
-            if counts[i] >= MIN_PLANE_POINTS // 3:
-                n, d = fit_plane(points[mine & (labels == i)], viewpoint)
-                group_values.setdefault(f"d{i}", []).append(d)
-                for j in range(i):
-                    if counts[j] >= MIN_PLANE_POINTS // 3:
-                        other, _ = fit_plane(points[mine & (labels == j)], viewpoint)
-                        group_values.setdefault(f"a{j}{i}", []).append(_angle_deg(other, n))
+        mine = [(pairs.group == group) & (labels == i) for i in range(plane_count)]
+        _record(group_values, {i: fit_plane(points[m], viewpoint) for i, m in enumerate(mine) if m.sum() >= MIN_PLANE_POINTS // 3})
     # The calibration's and the stage's uncertainty, by drawing them.
     rng = np.random.default_rng(seed)
     cameras = _camera_draws(camera, CALIBRATION_DRAWS, rng)
@@ -570,11 +555,7 @@ def validate(
         drawn_camera = cameras[index] if cameras else camera
         drawn_geometry = geometries[index] if geometries else geometry
         drawn_points, _ = triangulate(pairs, drawn_camera, stage_to_camera, drawn_geometry)
-        drawn_normals, drawn_offsets = _measurements(drawn_points, labels, plane_count, viewpoint)
-        for i in range(plane_count):
-            drawn.setdefault(f"d{i}", []).append(drawn_offsets[i])
-            for j in range(i):
-                drawn.setdefault(f"a{j}{i}", []).append(_angle_deg(drawn_normals[j], drawn_normals[i]))
+        _record(drawn, {i: fit_plane(drawn_points[labels == i], viewpoint) for i in range(plane_count)})
 
     resampled: dict[str, list[float]] = {}
 

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from calib.progress import ProgressCallback
     from calib.selfcal.validation import Quantity, Reconstruction
     from fakes.world import World
-    from rig.records import SelfcalResult, SessionRecord, ValidationCheck, ValidationResult
+    from rig.records import MeasuredValue, PlaneAngle, RebuiltPlane, SelfcalResult, SessionRecord, ValidationCheck, ValidationResult
 
 RESULT_FILE = "validation.json"
 _KNOWN = re.compile(r"^(?P<name>angle(?P<pair>\d\d)?|distance(?P<plane>\d))=(?P<value>[-+0-9.eE]+)$")
@@ -126,23 +126,25 @@ def validate_session(
     return record
 
 
-def _value(quantity: Quantity) -> dict[str, float]:
-    return {
-        "value": quantity.value,
-        "std_statistical": quantity.std_statistical,
-        "std_calibration": quantity.std_calibration,
-        "std_total": quantity.std_total,
-    }
+def _value(quantity: Quantity) -> MeasuredValue:
+    from rig.records import MeasuredValue
+
+    return MeasuredValue(
+        value=quantity.value,
+        std_statistical=quantity.std_statistical,
+        std_calibration=quantity.std_calibration,
+        std_total=quantity.std_total,
+    )
 
 
-def _planes(rebuilt: Reconstruction) -> list:
+def _planes(rebuilt: Reconstruction) -> list[RebuiltPlane]:
     from rig.records import RebuiltPlane
 
     return [
         RebuiltPlane(
             number=i + 1,
             normal=(float(p.normal[0]), float(p.normal[1]), float(p.normal[2])),
-            distance_mm=_value(p.distance_mm),  # type: ignore[arg-type]
+            distance_mm=_value(p.distance_mm),
             points=p.points,
             groups=p.groups,
             rms_mm=p.rms_mm,
@@ -151,10 +153,10 @@ def _planes(rebuilt: Reconstruction) -> list:
     ]
 
 
-def _angles(rebuilt: Reconstruction) -> list:
+def _angles(rebuilt: Reconstruction) -> list[PlaneAngle]:
     from rig.records import PlaneAngle
 
-    return [PlaneAngle(planes=(j + 1, i + 1), angle_deg=_value(q)) for (j, i), q in sorted(rebuilt.angles_deg.items())]  # type: ignore[arg-type]
+    return [PlaneAngle(planes=(j + 1, i + 1), angle_deg=_value(q)) for (j, i), q in sorted(rebuilt.angles_deg.items())]
 
 
 def _measured(rebuilt: Reconstruction, name: str) -> Quantity | None:
