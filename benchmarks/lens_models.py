@@ -7,8 +7,10 @@ that follows depth, dust, shot and read noise), through four lenses of OpenCV's 
 
 - narrow: k1 -0.05, k2 0.01 (the four coefficients hold it);
 - wide: k1 -0.28, k2 0.09, p1 0.0003, p2 0.0002, k3 -0.015 (needs k3);
-- rational: the wide lens over the rational denominator 1 + k4 r^2, k4 0.1 (needs k4-k6: fitted
-  with k3 it leaves fu 5 sigma off at a ring pattern under a tenth of the RMS);
+- rational: (1 + k1 r^2) / (1 + k4 r^2), k1 2.0, k4 2.3, p1 0.0003, p2 0.0002 (OpenCV's 8 with
+  k2 k3 k5 k6 zero: 7 % of barrel distortion in the corners, as rational fits of lab lenses give;
+  the best k1 k2 k3 leave 0.7 px of it, fu 40 sigma off). The earlier rational lens here, the
+  wide one over 1 + 0.1 r^2, is held by k1 k2 k3 within 0.004 px: no data can ask for k4 there;
 - fisheye (150 degrees): not estimated by the refinement yet; left out, and said so.
 
 For each lens and seed the sequence is calibrated with ``with_distortion="auto"`` (what
@@ -41,10 +43,11 @@ WIDE = (-0.28, 0.09, 0.0003, 0.0002, -0.015)
 LENSES = {
     "narrow": ((-0.05, 0.01, 0.0, 0.0), 4),
     "wide": (WIDE, 5),
-    "rational": ((*WIDE, 0.1, 0.0, 0.0), 8),
+    "rational": ((2.0, 0.0, 0.0003, 0.0002, 0.0, 2.3, 0.0, 0.0), 6),
 }
-SMALLER = {5: 4, 8: 5}
-FAMILY = {4: "opencv4", 5: "opencv5", 8: "opencv8"}
+SMALLER = {5: 4, 6: 5}
+MODELS = (4, 5, 6)  # the coefficients auto estimates; 6 is opencv8 with k5 k6 held at zero
+FAMILY = {4: "opencv4", 5: "opencv5", 6: "opencv8"}
 LIMIT_PERCENT = 0.02
 LIMIT_Z = 3.0
 
@@ -99,7 +102,7 @@ def main() -> int:
     header = [
         "lens",
         "runs",
-        "auto picked (4 / 5 / 8 / failed)",
+        "auto picked (opencv4 / 5 / 8 / failed)",
         "own family",
         "max fu, fv error (%)",
         "max z (sigma)",
@@ -113,9 +116,9 @@ def main() -> int:
     for lens, (_, own) in LENSES.items():
         mine = [r for r in runs if r["lens"] == lens]
         done = [r for r in mine if r["chosen"] is not None]
-        counts = [sum(r["chosen"] == n for r in mine) for n in (4, 5, 8)] + [len(mine) - len(done)]
-        own_share = counts[(4, 5, 8).index(own)] / len(mine)
-        picked_own += counts[(4, 5, 8).index(own)]
+        counts = [sum(r["chosen"] == n for r in mine) for n in MODELS] + [len(mine) - len(done)]
+        own_share = counts[MODELS.index(own)] / len(mine)
+        picked_own += counts[MODELS.index(own)]
         if lens == "narrow":
             larger_on_narrow = counts[1] + counts[2]
         worst_percent = max((float(np.max(np.abs(r["percent"]))) for r in done), default=float("nan"))

@@ -106,8 +106,11 @@ def _rational_and_prism(normalised: np.ndarray, coefficients: np.ndarray) -> np.
     )
 
 
-def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
-    """(..., 2) ideal normalised coordinates -> (..., 2) distorted ones (OpenCV's model)."""
+def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None, lens_model: str = "opencv") -> np.ndarray:
+    """(..., 2) ideal normalised coordinates -> (..., 2) distorted ones (OpenCV's model, or the
+    fisheye with ``lens_model="fisheye"``)."""
+    if lens_model == "fisheye":
+        return distort_fisheye(normalised, np.zeros(4) if distortion is None else distortion)
     normalised = np.asarray(normalised, float)
     if distortion is not None and np.size(distortion) > 5:
         return _rational_and_prism(normalised, _opencv_coefficients(distortion))
@@ -123,15 +126,20 @@ def distort(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | N
     )
 
 
-def distortion_jacobian(normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+def distortion_jacobian(
+    normalised: np.ndarray, distortion: Sequence[float] | np.ndarray | None, lens_model: str = "opencv"
+) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2, 2) derivative of ``distort`` with respect to the ideal coordinates, and
     (N, 2, C) with respect to the coefficients, returned as (d_point, d_coefficients): C = 4
-    (k1 k2 p1 p2) for up to four coefficients, else the coefficients' own count, 5 (k3) or 8
-    (the rational k4 k5 k6), in OpenCV's order."""
+    (k1 k2 p1 p2) for up to four coefficients, else the coefficients' own count, 5 (k3), 6 (and
+    the rational k4) or 8 (and k5 k6), in OpenCV's order; the fisheye's k1..k4 (C = 4) with
+    ``lens_model="fisheye"``."""
+    if lens_model == "fisheye":
+        return fisheye_jacobian(normalised, np.zeros(4) if distortion is None else distortion)
     values = np.zeros(4) if distortion is None else np.asarray(distortion, float).ravel()
     count = max(4, len(values))
-    if count not in (4, 5, 8):
-        raise ValueError(f"the lens model's derivatives are for 4, 5 or 8 coefficients (k1 k2 p1 p2 k3 k4 k5 k6), got {len(values)}")
+    if count not in (4, 5, 6, 8):
+        raise ValueError(f"the lens model's derivatives are for 4, 5, 6 or 8 coefficients (k1 k2 p1 p2 k3 k4 k5 k6), got {len(values)}")
     k1, k2, p1, p2, k3, k4, k5, k6 = np.concatenate([values, np.zeros(8 - len(values))])
     normalised = np.asarray(normalised, float).reshape(-1, 2)
     x, y = normalised[:, 0], normalised[:, 1]
@@ -162,8 +170,10 @@ def distortion_jacobian(normalised: np.ndarray, distortion: Sequence[float] | np
     return d_point, d_coefficients
 
 
-def undistort(distorted: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+def undistort(distorted: np.ndarray, distortion: Sequence[float] | np.ndarray | None, lens_model: str = "opencv") -> np.ndarray:
     """(..., 2) distorted normalised coordinates -> ideal ones, by OpenCV's iteration to 1e-12."""
+    if lens_model == "fisheye":
+        return undistort_fisheye(distorted, np.zeros(4) if distortion is None else distortion)
     distorted = np.asarray(distorted, float)
     if distortion is None or not np.any(distortion):
         return distorted
@@ -188,6 +198,31 @@ def distort_fisheye(normalised: np.ndarray, coefficients: Sequence[float] | np.n
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(r > 1e-12, theta_d / r, 1.0)
     return normalised * scale[..., None]
+
+
+def fisheye_jacobian(normalised: np.ndarray, coefficients: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``distortion_jacobian`` of the fisheye: (N, 2, 2) with respect to the ideal coordinates and
+    (N, 2, 4) with respect to k1..k4. The distorted point is x theta_d / r; on the axis (r -> 0)
+    its limits are the identity and zero."""
+    k1, k2, k3, k4 = _fisheye_coefficients(coefficients)
+    normalised = np.asarray(normalised, float).reshape(-1, 2)
+    r = np.hypot(normalised[:, 0], normalised[:, 1])
+    on_axis = r < 1e-12
+    safe_r = np.where(on_axis, 1.0, r)
+    theta = np.arctan(r)
+    t2 = theta * theta
+    theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+    d_theta_d = (1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))) / (1.0 + r * r)
+    scale = np.where(on_axis, 1.0, theta_d / safe_r)
+    # d scale / d r, divided by r: the scale's gradient is that times the point itself.
+    slope_over_r = np.where(on_axis, 0.0, (d_theta_d - scale) / (safe_r * safe_r))
+    d_point = slope_over_r[:, None, None] * normalised[:, :, None] * normalised[:, None, :]
+    d_point[:, 0, 0] += scale
+    d_point[:, 1, 1] += scale
+    powers = theta[:, None] ** np.array([3, 5, 7, 9]) / safe_r[:, None]
+    powers[on_axis] = 0.0
+    d_coefficients = normalised[:, :, None] * powers[:, None, :]
+    return d_point, d_coefficients
 
 
 def undistort_fisheye(distorted: np.ndarray, coefficients: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -222,15 +257,19 @@ def normalised_from_pixels(K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     return np.stack([x, y], axis=-1)
 
 
-def project(K: np.ndarray, points: np.ndarray, distortion: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+def project(
+    K: np.ndarray, points: np.ndarray, distortion: Sequence[float] | np.ndarray | None = None, lens_model: str = "opencv"
+) -> np.ndarray:
     """(..., 3) camera-frame points -> (..., 2) pixels: divide by depth, distort, apply K."""
     points = np.asarray(points, float)
-    return pixels_from_normalised(K, distort(points[..., :2] / points[..., 2:3], distortion))
+    return pixels_from_normalised(K, distort(points[..., :2] / points[..., 2:3], distortion, lens_model))
 
 
-def ideal_coordinates(pixels: np.ndarray, K: np.ndarray, distortion: Sequence[float] | np.ndarray | None) -> np.ndarray:
+def ideal_coordinates(
+    pixels: np.ndarray, K: np.ndarray, distortion: Sequence[float] | np.ndarray | None, lens_model: str = "opencv"
+) -> np.ndarray:
     """(..., 2) pixels -> (..., 2) ideal normalised coordinates: K inverted, lens undone."""
-    return undistort(normalised_from_pixels(K, pixels), distortion)
+    return undistort(normalised_from_pixels(K, pixels), distortion, lens_model)
 
 
 @dataclass(frozen=True)
@@ -271,10 +310,7 @@ class CameraModel:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) points in the camera's frame -> (..., 2) pixels."""
-        if self.lens_model == "fisheye":
-            points = np.asarray(points, float)
-            return pixels_from_normalised(self.K, distort_fisheye(points[..., :2] / points[..., 2:3], self.distortion))
-        return project(self.K, points, self.distortion)
+        return project(self.K, points, self.distortion, self.lens_model)
 
     def rays(self, pixels: np.ndarray) -> np.ndarray:
         """(..., 2) pixels -> (..., 2) ideal normalised coordinates (x / z, y / z) of their rays."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calib.camera import project
+from calib.camera import ideal_coordinates, project
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,7 @@ def simulate_group(
     noise: str,
     rng: np.random.Generator,
     distortion: np.ndarray | None = None,
+    lens_model: str = "opencv",
 ) -> SimulatedGroup:
     """Draw ``points`` plane points seen in the base frame and every moved frame."""
     normal, distance = plane
@@ -113,14 +114,17 @@ def simulate_group(
     kept: list[np.ndarray] = []
     for _ in range(1000):
         pixels = rng.uniform([x0, y0], [x1, y1], size=(4 * points, 2))
-        rays = np.column_stack([pixels, np.ones(len(pixels))]) @ K_inverse.T
+        if lens_model == "fisheye":  # a pinhole's rays would leave the fisheye's wide field empty
+            rays = np.column_stack([ideal_coordinates(pixels, K, distortion, lens_model), np.ones(len(pixels))])
+        else:
+            rays = np.column_stack([pixels, np.ones(len(pixels))]) @ K_inverse.T
         depth_scale = distance / (rays @ normal)
         candidates = rays * depth_scale[:, None]
         moved = candidates[None, :, :] + translations_camera_mm[:, None, :]
         seen = (
             (depth_scale > 0)
-            & _visible(project(K, candidates, distortion), candidates[:, 2], bounds)
-            & np.all(_visible(project(K, moved, distortion), moved[..., 2], bounds), axis=0)
+            & _visible(project(K, candidates, distortion, lens_model), candidates[:, 2], bounds)
+            & np.all(_visible(project(K, moved, distortion, lens_model), moved[..., 2], bounds), axis=0)
         )
         kept.extend(candidates[seen])
         if len(kept) >= points:
@@ -128,8 +132,8 @@ def simulate_group(
     if len(kept) < points:
         raise ValueError("the plane is not visible in every frame of the group; shorten the moves")
     scene_points = np.array(kept[:points])
-    true_base = project(K, scene_points, distortion)
-    true_moved = project(K, scene_points[None, :, :] + translations_camera_mm[:, None, :], distortion)
+    true_base = project(K, scene_points, distortion, lens_model)
+    true_moved = project(K, scene_points[None, :, :] + translations_camera_mm[:, None, :], distortion, lens_model)
 
     def perturb(values: np.ndarray) -> np.ndarray:
         if noise == "uniform":
@@ -167,6 +171,7 @@ def simulate_motion_set(
     stage_to_camera: np.ndarray | None = None,
     directions_camera: list[np.ndarray] | None = None,
     distortion: np.ndarray | None = None,
+    lens_model: str = "opencv",
 ) -> SimulatedMotionSet:
     """The benchmark geometry of issue 2 (paper 000 section 5 leaves it unstated).
 
@@ -176,7 +181,8 @@ def simulate_motion_set(
     U(-noise_px, noise_px) to each coordinate, as the paper does; "gaussian" N(0, noise_px).
     ``stage_to_camera`` (3, 3) rotates stage axes into camera axes (random when omitted).
     ``directions_camera`` fixes the translation directions per group instead of drawing them.
-    ``distortion`` (k1, k2, p1, p2[, k3]) bends the projections (OpenCV convention).
+    ``distortion`` (k1, k2, p1, p2[, k3]) bends the projections (OpenCV convention), or the
+    fisheye's k1..k4 with ``lens_model="fisheye"`` (``calib.camera``).
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if stage_to_camera is None:
@@ -201,6 +207,7 @@ def simulate_motion_set(
                 noise,
                 rng,
                 distortion,
+                lens_model,
             )
         )
     return SimulatedMotionSet(

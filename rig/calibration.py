@@ -282,9 +282,17 @@ def lens_check_record(sequence: SequenceCalibration) -> LensCheck | None:
         azimuth_dof=check.azimuth_dof,
         azimuth_p_value=check.azimuth_p_value,
         adequate=check.adequate,
-        lens_model=f"opencv{sequence.with_distortion:d}" if sequence.with_distortion else "pinhole",
+        lens_model=lens_model_name(sequence.with_distortion),
         chosen_because=sequence.lens_choice,
     )
+
+
+def lens_model_name(with_distortion: bool | int) -> str:
+    """The name calibration.json gives the lens model a refinement estimated."""
+    if not with_distortion:
+        return "pinhole"
+    names = {terms: name for name, terms in LENS_MODEL_CHOICES.items() if name != "auto"}
+    return names.get(int(with_distortion), f"opencv{int(with_distortion)}")
 
 
 def vignetting_record(sequence: SequenceCalibration) -> VignettingRecord | None:

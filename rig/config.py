@@ -81,8 +81,9 @@ class WandConfig(StrictModel):
 
 
 # What [calibration] lens_model may say: "auto" chooses among the opencv models by the data;
-# the others fix the coefficients estimated (mrcal's names: LENSMODEL_OPENCV4, 5, 8).
-LENS_MODEL_CHOICES: dict[str, int | Literal["auto"]] = {"auto": "auto", "opencv4": 4, "opencv5": 5, "opencv8": 8}
+# the others fix the coefficients estimated (mrcal's names: LENSMODEL_OPENCV4, 5, 8). opencv8
+# estimates the rational k4 with k5 k6 held at zero (calib.selfcal.refine says why): six.
+LENS_MODEL_CHOICES: dict[str, int | Literal["auto"]] = {"auto": "auto", "opencv4": 4, "opencv5": 5, "opencv8": 6}
 
 
 class CalibrationConfig(StrictModel):
@@ -90,8 +91,9 @@ class CalibrationConfig(StrictModel):
 
     lens_model: Literal["auto", "opencv4", "opencv5", "opencv8"] = Field(
         "auto",
-        description="auto: k1 k2 p1 p2, grown to k3 and then the rational k4-k6 while the residuals need them and the"
-        " added coefficients are significant; opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and k4 k5 k6): that model",
+        description="auto: k1 k2 p1 p2, grown to k3 and then the rational k4 while the residuals need them and the"
+        " added coefficients are significant; opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and the rational k4, k5 k6"
+        " held at zero): that model",
     )
 
 

@@ -493,7 +493,9 @@ class LensCheck(Record):
     azimuth_chi2: float | None = None
     azimuth_dof: int | None = None
     azimuth_p_value: float | None = Field(None, description="the chance noise alone turns with the direction so much")
-    lens_model: str | None = Field(None, description="the model refined: opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and k4-k6)")
+    lens_model: str | None = Field(
+        None, description="the model refined: opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and the rational k4; k5 k6 held at zero)"
+    )
     chosen_because: str | None = Field(None, description="with [calibration] lens_model = 'auto': which model and why")
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.selfcal.refine import RefinedSolution, TranslationGroup, input_sensitivities
+from calib.selfcal.refine import LensChoice, RefinedSolution, TranslationGroup, input_sensitivities
 from calib.selfcal.stage_geometry import displacement_derivatives
 
 GEOMETRY_TERM = "stage geometry"
@@ -64,7 +64,7 @@ class ErrorBudget:
 def error_budget(
     groups: Sequence[TranslationGroup],
     solution: RefinedSolution,
-    with_distortion: bool | int,
+    with_distortion: LensChoice,
     uncertainty: StageUncertainty,
     reported_moves_mm: Sequence[np.ndarray] | None = None,
 ) -> ErrorBudget:

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from calib.selfcal.linear import LinearSolution, linear_intrinsics
-from calib.selfcal.refine import RefinedSolution, TranslationGroup, fit_group_homographies, refine
+from calib.selfcal.refine import LensChoice, RefinedSolution, TranslationGroup, fit_group_homographies, refine
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ def calibrate_translation_groups(
     groups: Sequence[TranslationGroup],
     image_size: tuple[float, float],
     image_center: tuple[float, float] | None = None,
-    with_distortion: bool | int = False,
+    with_distortion: LensChoice = False,
     robust: bool = False,
 ) -> TranslationCalibration:
     """Homographies per moved frame, the linear solve on them, then the refinement.

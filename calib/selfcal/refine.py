@@ -40,23 +40,44 @@ from calib.selfcal.linear import focus_of_expansion, linear_intrinsics, sigma_fr
 from calib.selfcal.schur import BlockStructure, BlockSystem, levenberg_marquardt
 
 # The lens coefficients the refinement can estimate, in OpenCV's order: k1 k2 p1 p2 (the
-# default), with k3 (OpenCV's 5) or with the rational k4 k5 k6 (OpenCV's 8).
+# default), with k3 (OpenCV's 5), with k3 and the rational k4 (6: OpenCV's 8 with k5 k6 held
+# at zero, as its CALIB_FIX_K5 | CALIB_FIX_K6 does) or with k4 k5 k6 (8). All three of
+# k4 k5 k6 are rank deficient on the fields this rig sees (a rendered 1024x1024 rational lens
+# at f = 1000: one seed of two), the numerator's and the denominator's series cancelling.
 LENS_COEFFICIENT_NAMES = OPENCV_COEFFICIENT_NAMES[:8]
 DISTORTION_NAMES = LENS_COEFFICIENT_NAMES[:4]
-ESTIMATED_COEFFICIENT_COUNTS = (4, 5, 8)
+ESTIMATED_COEFFICIENT_COUNTS = (4, 5, 6, 8)
 
 
-def distortion_terms(with_distortion: bool | int) -> int:
+# What a refinement is asked to estimate of the lens: False a pinhole, True k1 k2 p1 p2, a count
+# of OpenCV's coefficients (ESTIMATED_COEFFICIENT_COUNTS), or FISHEYE: Kannala-Brandt's k1..k4.
+LensChoice = bool | int | str
+FISHEYE = "fisheye"
+FISHEYE_COEFFICIENT_NAMES = ("k1", "k2", "k3", "k4")
+
+
+def lens_family(with_distortion: LensChoice) -> str:
+    """The lens model of ``calib.camera`` a choice refines: "fisheye" or "opencv"."""
+    return FISHEYE if with_distortion == FISHEYE else "opencv"
+
+
+def distortion_terms(with_distortion: LensChoice) -> int:
     """How many lens coefficients a refinement estimates: 0 for a pinhole (False), 4 for
-    k1 k2 p1 p2 (True), else the count given (4, 5 or 8)."""
+    k1 k2 p1 p2 (True) and for the fisheye's k1..k4, else the count given (4, 5, 6 or 8)."""
     if isinstance(with_distortion, bool):
         return 4 if with_distortion else 0
+    if with_distortion == FISHEYE:
+        return 4
+    if isinstance(with_distortion, str):
+        raise ValueError(f"the refinement estimates OpenCV's lens coefficients or the {FISHEYE!r} model, not {with_distortion!r}")
     if with_distortion not in (0, *ESTIMATED_COEFFICIENT_COUNTS):
-        raise ValueError(f"the refinement estimates 4, 5 or 8 lens coefficients (k1 k2 p1 p2 k3 k4 k5 k6), not {with_distortion}")
+        raise ValueError(f"the refinement estimates 4, 5, 6 or 8 lens coefficients (k1 k2 p1 p2 k3 k4 k5 k6), not {with_distortion}")
     return int(with_distortion)
 
 
-def distortion_names(with_distortion: bool | int) -> tuple[str, ...]:
+def distortion_names(with_distortion: LensChoice) -> tuple[str, ...]:
+    if with_distortion == FISHEYE:
+        return FISHEYE_COEFFICIENT_NAMES
     return LENS_COEFFICIENT_NAMES[: distortion_terms(with_distortion)]
 
 
@@ -135,17 +156,26 @@ class RefinedSolution(Intrinsics):
     # The whole solution vector (intrinsics, distortion, rotation, planes, points), for
     # ``input_sensitivities``.
     unknowns: np.ndarray = field(default_factory=lambda: np.empty(0))
+    lens_model: str = "opencv"  # calib.camera's lens model ``distortion`` is of: "opencv" or "fisheye"
 
     def camera_model(self, image_size: tuple[int, int]) -> CameraModel:
         """The refined camera with its covariance (``std`` names its parameters, in order)."""
-        return CameraModel(self.K, np.asarray(self.distortion, float), image_size, np.asarray(self.covariance, float), tuple(self.std))
+        return CameraModel(
+            self.K,
+            np.asarray(self.distortion, float),
+            image_size,
+            np.asarray(self.covariance, float),
+            tuple(self.std),
+            lens_model=self.lens_model,
+        )
 
 
 class _Layout:
     """Where each unknown sits in the parameter vector and which residuals it touches."""
 
-    def __init__(self, groups: Sequence[Observations], with_distortion: bool | int) -> None:
+    def __init__(self, groups: Sequence[Observations], with_distortion: LensChoice) -> None:
         self.terms = distortion_terms(with_distortion)
+        self.lens_model = lens_family(with_distortion)
         self.with_distortion = self.terms > 0
         self.distortion_slice = slice(_GLOBAL_INTRINSIC, _GLOBAL_INTRINSIC + self.terms)
         self.rotation_slice = slice(self.distortion_slice.stop, self.distortion_slice.stop + 3)
@@ -211,7 +241,9 @@ def _unpack(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.
 def _moved_camera_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     """(N, 3) the scene points behind base-frame pixels of ``group``, in the camera frame
     after the stage move ``move_mm``, by the refined model (lens, plane, rotation)."""
-    return _moved_ideal_points(solution, group, ideal_coordinates(base_pixels, solution.K, solution.distortion), move_mm)
+    return _moved_ideal_points(
+        solution, group, ideal_coordinates(base_pixels, solution.K, solution.distortion, solution.lens_model), move_mm
+    )
 
 
 def _moved_ideal_points(solution: RefinedSolution, group: int, ideal: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
@@ -222,13 +254,13 @@ def _moved_ideal_points(solution: RefinedSolution, group: int, ideal: np.ndarray
 def transfer_points(solution: RefinedSolution, group: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     """Where base-frame pixels of ``group`` (index into the refined groups) appear after the
     stage move ``move_mm``, by the refined model: lens, plane and stage-to-camera rotation."""
-    return transfer_ideal(solution, group, ideal_coordinates(base_pixels, solution.K, solution.distortion), move_mm)
+    return transfer_ideal(solution, group, ideal_coordinates(base_pixels, solution.K, solution.distortion, solution.lens_model), move_mm)
 
 
 def transfer_ideal(solution: RefinedSolution, group: int, ideal: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
     """``transfer_points`` of base pixels given by their (N, 2) ideal normalised coordinates
     (the lens already undone, which is most of the cost for many pixels)."""
-    return project(solution.K, _moved_ideal_points(solution, group, ideal, move_mm), solution.distortion)
+    return project(solution.K, _moved_ideal_points(solution, group, ideal, move_mm), solution.distortion, solution.lens_model)
 
 
 def _camera_points(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -254,13 +286,13 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.nd
     x_n = camera_points[:, 0] * inverse_z
     y_n = camera_points[:, 1] * inverse_z
     normalised = np.column_stack([x_n, y_n])
-    distorted = distort(normalised, distortion)
+    distorted = distort(normalised, distortion, layout.lens_model)
     pixels = pixels_from_normalised(K, distorted)
     if not with_jacobian:
         return pixels, None
     count = len(layout.point)
     x_d, y_d = distorted[:, 0], distorted[:, 1]
-    d_point3, d_coefficients = _pixel_derivatives(K, distortion, camera_points)
+    d_point3, d_coefficients = _pixel_derivatives(K, distortion, camera_points, layout.lens_model)
     d_pixel = np.array([[K[0, 0], K[0, 1]], [0.0, K[1, 1]]])
     # X = r / (q . r): derivatives of the scene point w.r.t. the point's (x, y) and the plane q.
     d_depth = -(depth**2)[:, None] * rays
@@ -286,12 +318,14 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.nd
     return pixels, (global_block, plane_block, point_block)
 
 
-def _pixel_derivatives(K: np.ndarray, distortion: np.ndarray, camera_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _pixel_derivatives(
+    K: np.ndarray, distortion: np.ndarray, camera_points: np.ndarray, lens_model: str = "opencv"
+) -> tuple[np.ndarray, np.ndarray]:
     """(n, 2, 3) derivative of each pixel with respect to its camera-frame point, and the
-    (n, 2, 4) derivative of the distorted normalised point with respect to k1 k2 p1 p2."""
+    (n, 2, C) derivative of the distorted normalised point with respect to the lens coefficients."""
     inverse_z = 1.0 / camera_points[:, 2]
     normalised = camera_points[:, :2] * inverse_z[:, None]
-    d_distorted, d_coefficients = distortion_jacobian(normalised, distortion)
+    d_distorted, d_coefficients = distortion_jacobian(normalised, distortion, lens_model)
     d_normalised = np.zeros((len(camera_points), 2, 3))
     d_normalised[:, 0, 0] = inverse_z
     d_normalised[:, 1, 1] = inverse_z
@@ -348,7 +382,7 @@ def fit_group_homographies(groups: Sequence[TranslationGroup], robust: bool = Fa
 
 
 def initial_parameters(
-    groups: Sequence[Observations], homographies: list[list[np.ndarray]], K: np.ndarray, with_distortion: bool | int
+    groups: Sequence[Observations], homographies: list[list[np.ndarray]], K: np.ndarray, with_distortion: LensChoice
 ) -> np.ndarray:
     """Seed vector: K, zero distortion, R by Kabsch on the FOE directions (sign fixed by the
     plane being in front of the camera), each plane from its homographies, points from the
@@ -381,10 +415,8 @@ def initial_parameters(
             estimates.append(frame_data[index].T @ t / (t @ t))
             index += 1
         planes.append(np.mean(estimates, axis=0))
-    points = []
-    for g in groups:
-        base_h = np.column_stack([g.base_points, np.ones(len(g.base_points))]) @ K_inverse.T
-        points.append(base_h[:, :2] / base_h[:, 2:3])
+    # The points' rays through the seed's lens: none, or the equidistant fisheye (its k1..k4 at 0).
+    points = [ideal_coordinates(g.base_points, K, np.zeros(4), lens_family(with_distortion)) for g in groups]
     parts = [intrinsic_parameters(K), np.zeros(distortion_terms(with_distortion))]
     parts.append(cv2.Rodrigues(R)[0].ravel())
     parts.append(np.concatenate(planes))
@@ -392,14 +424,18 @@ def initial_parameters(
     return np.concatenate(parts)
 
 
-def _parameters_from_solution(groups: Sequence[Observations], solution: RefinedSolution, with_distortion: bool | int) -> np.ndarray:
+def _parameters_from_solution(groups: Sequence[Observations], solution: RefinedSolution, with_distortion: LensChoice) -> np.ndarray:
     """Seed vector continuing from an earlier refinement of the same groups (its lens model
-    grown or shrunk to the one asked for)."""
-    parts = [intrinsic_parameters(solution.K), _resized(solution.distortion, distortion_terms(with_distortion))]
+    grown or shrunk to the one asked for; from the other family, its K, rotation, planes and
+    points with the asked family's coefficients at zero)."""
+    same_family = lens_family(with_distortion) == solution.lens_model
+    coefficients = solution.distortion if same_family else np.zeros(0)
+    parts = [intrinsic_parameters(solution.K), _resized(coefficients, distortion_terms(with_distortion))]
     parts.append(cv2.Rodrigues(solution.stage_to_camera)[0].ravel())
     parts.append(np.ravel(solution.planes))
-    distortion = solution.distortion if distortion_terms(with_distortion) else np.zeros(4)
-    parts.append(np.concatenate([ideal_coordinates(g.base_points, solution.K, distortion) for g in groups]).ravel())
+    lens = (solution.distortion, solution.lens_model) if distortion_terms(with_distortion) else (np.zeros(4), "opencv")
+    rays = [ideal_coordinates(g.base_points, solution.K, *lens) for g in groups]
+    parts.append(np.concatenate(rays).ravel())
     return np.concatenate(parts)
 
 
@@ -450,7 +486,7 @@ def frame_rms(residuals: np.ndarray, layout: _Layout, group_count: int) -> list[
 def refine(
     groups: Sequence[TranslationGroup],
     seed: Intrinsics | np.ndarray | None = None,
-    with_distortion: bool | int = False,
+    with_distortion: LensChoice = False,
     image_size: tuple[float, float] | None = None,
     image_center: tuple[float, float] | None = None,
     homographies: list[list[np.ndarray]] | None = None,
@@ -532,6 +568,7 @@ def refine(
         observed_px=layout.pixels,
         residual_px=result.residuals.reshape(-1, 2),
         unknowns=full(result.x),
+        lens_model=layout.lens_model,
     )
 
 
@@ -557,7 +594,7 @@ class InputSensitivities:
     rotation: list[np.ndarray]
 
 
-def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSolution, with_distortion: bool | int) -> InputSensitivities:
+def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSolution, with_distortion: LensChoice) -> InputSensitivities:
     """The refinement's sensitivity to its inputs at ``solution`` (a refinement of ``groups``
     without fixed skew): (J^T J)^-1 J^T D, D the pixels' derivative with respect to the input."""
     observations = _as_observations(groups)
@@ -568,7 +605,7 @@ def input_sensitivities(groups: Sequence[TranslationGroup], solution: RefinedSol
     _, distortion, R, _, _, _ = _unpack(x, layout)
     _, _, camera_points = _camera_points(x, layout)
     K = camera_matrix(*x[:_GLOBAL_INTRINSIC])
-    d_point3, _ = _pixel_derivatives(K, distortion, camera_points)
+    d_point3, _ = _pixel_derivatives(K, distortion, camera_points, layout.lens_model)
     d_move = -np.einsum("nij,jk->nik", d_point3, R)
     d_rotation = _rotation_derivative(d_point3, camera_points)
     # One block of three input columns per (group, frame): moves for the moved frames,
@@ -619,9 +656,9 @@ def implied_rotation(
     group's plane and points towards itself and hidden part of its turn."""
     seen = np.all(np.isfinite(moved_pixels), axis=1)
     points = _moved_camera_points(solution, group, np.asarray(base_pixels, float)[seen], move_mm)
-    d_point3, _ = _pixel_derivatives(solution.K, np.asarray(solution.distortion, float), points)
+    d_point3, _ = _pixel_derivatives(solution.K, np.asarray(solution.distortion, float), points, solution.lens_model)
     derivative = _rotation_derivative(d_point3, points).reshape(-1, 3)
-    residual = (project(solution.K, points, solution.distortion) - np.asarray(moved_pixels, float)[seen]).ravel()
+    residual = (project(solution.K, points, solution.distortion, solution.lens_model) - np.asarray(moved_pixels, float)[seen]).ravel()
     rotation, *_ = np.linalg.lstsq(derivative, -residual, rcond=None)
     after = residual + derivative @ rotation
     return ImpliedRotation(rotation, float(np.sqrt(np.mean(residual**2) * 2)), float(np.sqrt(np.mean(after**2) * 2)))

@@ -33,7 +33,6 @@ from calib.selfcal.motion_map import MotionModel
 from calib.selfcal.pipeline import TranslationCalibration
 from calib.selfcal.prediction import MovePredictor, ReferenceGroup
 from calib.selfcal.refine import (
-    ESTIMATED_COEFFICIENT_COUNTS,
     LENS_COEFFICIENT_NAMES,
     Observations,
     RefinedSolution,
@@ -226,7 +225,7 @@ def calibrate_sequence(
 ) -> SequenceCalibration:
     """Track, check, solve linearly and refine; see the module docstring. ``with_distortion``:
     the lens coefficients to estimate (``refine.distortion_terms``), or ``"auto"``: k1 k2 p1 p2,
-    grown to k3 and then k3-k6 while the residuals show a radial pattern and the added
+    grown to k3 and then k3 and the rational k4 while the residuals show a radial pattern and the added
     coefficients are significant (``_grown_lens_model``).
 
     Raises ValueError for a malformed sequence (the message names the group), and
@@ -336,6 +335,8 @@ def calibrate_sequence(
 
 
 DEFAULT_LENS_TERMS = 4  # k1 k2 p1 p2, where "auto" starts
+# The models "auto" grows through: and k3, then and the rational k4 (refine.py says why not k5 k6).
+AUTO_LENS_TERMS = (4, 5, 6)
 # A larger lens model is taken when its added coefficients are this unlikely to be zero (a
 # Wald test on their covariance), the adequacy check's own threshold.
 LARGER_MODEL_SIGNIFICANCE = ADEQUACY_SIGNIFICANCE
@@ -357,7 +358,7 @@ def _grown_lens_model(
     progress: ProgressCallback,
     field: np.ndarray | None,
 ) -> tuple[RefinedSolution, LensAdequacy, int, str]:
-    """``"auto"``'s choice: the smallest of k1 k2 p1 p2, with k3, with k3-k6 whose residuals
+    """``"auto"``'s choice: the smallest of k1 k2 p1 p2, with k3, with k3 and k4 whose residuals
     show no significant radial pattern (``adequacy``, however small: the warning also asks
     that it be a tenth of the RMS), a larger one taken only when its added coefficients are
     significant (so a narrow lens keeps four); the refinement, its adequacy, the coefficient
@@ -365,7 +366,7 @@ def _grown_lens_model(
     terms = len(refined.distortion)
     observations = [t.observations() for t in accepted.values()]
     homographies = [t.homographies for t in accepted.values()]
-    for larger in (n for n in ESTIMATED_COEFFICIENT_COUNTS if n > terms):
+    for larger in (n for n in AUTO_LENS_TERMS if n > terms):
         if not adequacy.significant:
             break
         progress(f"trying the lens model {lens_model_words(larger)}", 0, 1)

@@ -19,11 +19,13 @@ def paper_scene(seed, noise_px, groups=8, **kwargs):
 LENSES = {
     True: [-0.1, 0.02, 0.001, -0.002],
     5: [-0.1, 0.02, 0.001, -0.002, -0.01],
+    6: [-0.1, 0.02, 0.001, -0.002, -0.01, 0.05],
     8: [-0.1, 0.02, 0.001, -0.002, -0.01, 0.05, 0.01, 0.002],
+    "fisheye": [0.02, -0.005, 0.001, 0.0003],
 }
 
 
-@pytest.mark.parametrize("with_distortion", [False, True, 5, 8])
+@pytest.mark.parametrize("with_distortion", [False, True, 5, 6, 8, "fisheye"])
 def test_analytic_jacobian_matches_finite_differences(with_distortion):
     scene = paper_scene(0, 1.0, groups=3, group_size=3)
     observations = refine_module._as_observations(scene.groups)
@@ -65,6 +67,25 @@ def test_distortion_is_recovered_with_the_intrinsics(with_distortion, coefficien
     np.testing.assert_allclose(result.refined.K, truth, atol=1e-6)
     np.testing.assert_allclose(result.refined.distortion, coefficients, atol=1e-7)
     assert tuple(result.refined.std) == ("fu", "fv", "skew", "u0", "v0", *refine_module.LENS_COEFFICIENT_NAMES[: len(coefficients)])
+
+
+def test_a_fisheye_is_refined_exactly_from_a_pinhole_seed_and_not_by_the_largest_opencv_model():
+    # A 150-degree lens (the points reach 72 degrees off the axis): the refinement seeded with
+    # K 10 % off and the equidistant lens (k1..k4 at zero) lands on the truth; OpenCV's model
+    # with k3 and the rational k4 cannot hold the same points and leaves fu 0.1 % off.
+    truth = camera_matrix(540.0, 541.0, 0.2, 511.5, 510.0)
+    coefficients = [0.02, -0.005, 0.001, 0.0003]
+    scene = simulate_motion_set(
+        truth, (0, 0, 1023, 1023), 8, seed=2, points_per_group=60, distortion=coefficients, lens_model="fisheye", group_size=3
+    )
+    wrong = camera_matrix(600.0, 600.0, 0.0, 530.0, 490.0)
+    fisheye = refine(scene.groups, seed=wrong, with_distortion="fisheye")
+    np.testing.assert_allclose(fisheye.K, truth, atol=1e-6)
+    np.testing.assert_allclose(fisheye.distortion, coefficients, atol=1e-9)
+    assert fisheye.lens_model == "fisheye" and tuple(fisheye.std)[5:] == ("k1", "k2", "k3", "k4")
+    assert fisheye.camera_model((1024, 1024)).lens_model == "fisheye"
+    rational = refine(scene.groups, seed=wrong, with_distortion=6)
+    assert rational.rms_px > 0.02 and abs(rational.fu - 540.0) > 0.3
 
 
 def test_refinement_is_never_worse_than_its_seed_on_the_benchmark_geometry():
