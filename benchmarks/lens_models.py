@@ -11,14 +11,16 @@ that follows depth, dust, shot and read noise), through four lenses of OpenCV's 
   k2 k3 k5 k6 zero: 7 % of barrel distortion in the corners, as rational fits of lab lenses give;
   the best k1 k2 k3 leave 0.7 px of it, fu 40 sigma off). The earlier rational lens here, the
   wide one over 1 + 0.1 r^2, is held by k1 k2 k3 within 0.004 px: no data can ask for k4 there;
-- fisheye (150 degrees): not estimated by the refinement yet; left out, and said so.
+- fisheye: 150 degrees on the diagonal, Kannala-Brandt k1 0.02, k2 -0.005, k3 0.001, k4 0, f = 540
+  (its own family has no smaller model; OpenCV's largest cannot start on it: no "one smaller").
 
 For each lens and seed the sequence is calibrated with ``with_distortion="auto"`` (what
 ``[calibration] lens_model = "auto"`` runs), then with the model one smaller than the lens's
 own (the adequacy check must warn) and with the lens's own (it must stay silent). Targets:
 auto picks the generating family in at least 95 % of the runs and never a larger one on the
-narrow lens; fu and fv within 0.02 % of the truth and |error| / statistical 1-sigma <= 3 for
-every intrinsic; the adequacy check warns one model too small and is silent on the right one.
+narrow lens; fu and fv within 0.02 % of the truth (the fisheye 0.05 %) and |error| / statistical
+1-sigma <= 3 for every intrinsic; the adequacy check warns one model too small and is silent on
+the right one.
 
 Run: python benchmarks/lens_models.py [--seeds 6] [--workers 2]
 """
@@ -44,19 +46,24 @@ LENSES = {
     "narrow": ((-0.05, 0.01, 0.0, 0.0), 4),
     "wide": (WIDE, 5),
     "rational": ((2.0, 0.0, 0.0003, 0.0002, 0.0, 2.3, 0.0, 0.0), 6),
+    "fisheye": ((0.02, -0.005, 0.001, 0.0), "fisheye"),
 }
 SMALLER = {5: 4, 6: 5}
-MODELS = (4, 5, 6)  # the coefficients auto estimates; 6 is opencv8 with k5 k6 held at zero
-FAMILY = {4: "opencv4", 5: "opencv5", 6: "opencv8"}
-LIMIT_PERCENT = 0.02
+MODELS = (4, 5, 6, "fisheye")  # what auto estimates; 6 is opencv8 with k5 k6 held at zero
+FAMILY = {4: "opencv4", 5: "opencv5", 6: "opencv8", "fisheye": "fisheye"}
+LIMIT_PERCENT = {"fisheye": 0.05}  # and 0.02 for the others
 LIMIT_Z = 3.0
+FISHEYE_FOCAL_PX = 540.0  # 150 degrees on the 1024x1024 diagonal with these k1..k4
 
 
-def camera(distortion: tuple[float, ...]) -> WorldCamera:
-    return WorldCamera(width_px=1024, height_px=1024, fu=1000.0, fv=1000.0, skew=0.2, u0=511.5, v0=511.5, distortion=distortion)
+def camera(distortion: tuple[float, ...], lens_model: str = "opencv") -> WorldCamera:
+    focal = FISHEYE_FOCAL_PX if lens_model == "fisheye" else 1000.0
+    return WorldCamera(
+        width_px=1024, height_px=1024, fu=focal, fv=focal, skew=0.2, u0=511.5, v0=511.5, distortion=distortion, lens_model=lens_model
+    )
 
 
-def adequacy_warns(frames: list, terms: int) -> bool | None:
+def adequacy_warns(frames: list, terms: int | str) -> bool | None:
     """Whether the adequacy check warns with the lens model held at ``terms``; None when the
     calibration with it fails (a strong lens's rational terms from the start can)."""
     try:
@@ -69,7 +76,7 @@ def one_run(task: tuple[str, int]) -> dict:
     lens, seed = task
     distortion, own = LENSES[lens]
     world = default_world(seed)
-    world.camera, world.photometry = camera(distortion), PHOTOMETRY
+    world.camera, world.photometry = camera(distortion, "fisheye" if own == "fisheye" else "opencv"), PHOTOMETRY
     frames = render_sequence(world, random_translation_groups(GROUPS, seed=np.random.default_rng(seed)))
     run: dict = {"lens": lens, "seed": seed, "chosen": None, "failure": None, "own_warns": None, "smaller_warns": None}
     try:
@@ -81,7 +88,7 @@ def one_run(task: tuple[str, int]) -> dict:
     refined = chosen.refined
     error = refined.parameters() - truth
     sigma = np.array([refined.std[n] for n in PARAMETER_NAMES])
-    run.update(chosen=int(chosen.with_distortion), percent=100 * error[:2] / truth[:2], z=error / sigma, rms=refined.rms_px)
+    run.update(chosen=chosen.with_distortion, percent=100 * error[:2] / truth[:2], z=error / sigma, rms=refined.rms_px)
     run["own_warns"] = not chosen.lens_adequacy.adequate if run["chosen"] == own else adequacy_warns(frames, own)
     if own in SMALLER:
         run["smaller_warns"] = adequacy_warns(frames, SMALLER[own])
@@ -94,7 +101,10 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     arguments, docs = _common.start(parser, "Lens models chosen by the data: the family auto picks, and the error beside it.")
     print(f"versions: {_common.versions()}")
-    print(f"the default world, {GROUPS} groups, 1024x1024, f = 1000, skew 0.2, 8-bit, fakes.world.REALISTIC_PHOTOMETRY")
+    print(
+        f"the default world, {GROUPS} groups, 1024x1024, f = 1000 (the fisheye {FISHEYE_FOCAL_PX:.0f}), skew 0.2, 8-bit,"
+        " fakes.world.REALISTIC_PHOTOMETRY"
+    )
     started = time.perf_counter()
     tasks = [(lens, seed) for lens in LENSES for seed in range(arguments.seeds)]
     with multiprocessing.get_context("spawn").Pool(arguments.workers) as pool:
@@ -102,7 +112,7 @@ def main() -> int:
     header = [
         "lens",
         "runs",
-        "auto picked (opencv4 / 5 / 8 / failed)",
+        "auto picked (opencv4 / 5 / 8 / fisheye / failed)",
         "own family",
         "max fu, fv error (%)",
         "max z (sigma)",
@@ -123,7 +133,7 @@ def main() -> int:
             larger_on_narrow = counts[1] + counts[2]
         worst_percent = max((float(np.max(np.abs(r["percent"]))) for r in done), default=float("nan"))
         worst_z = max((float(np.max(np.abs(r["z"]))) for r in done), default=float("nan"))
-        accurate &= bool(worst_percent <= LIMIT_PERCENT) and len(done) == len(mine)
+        accurate &= bool(worst_percent <= LIMIT_PERCENT.get(lens, 0.02)) and len(done) == len(mine)
         covered &= bool(worst_z <= LIMIT_Z) and len(done) == len(mine)
         smaller = [r["smaller_warns"] for r in done] if own in SMALLER else []
         warned &= all(w is True for w in smaller)
@@ -157,16 +167,14 @@ def main() -> int:
             " z " + " ".join(f"{v:+.1f}" for v in run["z"]) + f", RMS {run['rms']:.3f} px,"
             f" warns on its own model {run['own_warns']}, one smaller {run['smaller_warns']}"
         )
-    print("\nfisheye (150 degrees): not estimated by the refinement yet (calib.camera, the renderer and the exports have it)")
     print(f"{time.perf_counter() - started:.0f} s on {arguments.workers} workers")
     docs.table(header, rows)
-    docs.note("The fisheye lens (150 degrees) is not estimated by the refinement yet and is not in the table.")
     total = len(runs)
     return docs.report_targets(
         [
             (f"auto picks the generating family in {100 * picked_own / total:.0f} % >= 95 % of the runs", picked_own >= 0.95 * total),
             (f"never a larger model on the narrow lens ({larger_on_narrow} runs)", larger_on_narrow == 0),
-            (f"fu and fv within {LIMIT_PERCENT} % of the truth", accurate),
+            ("fu and fv within 0.02 % of the truth (the fisheye 0.05 %)", accurate),
             (f"every intrinsic within {LIMIT_Z:.0f} statistical sigma", covered),
             ("the adequacy check warns on the model one smaller than the lens", warned),
             ("the adequacy check is silent on the lens's own model", silent),

@@ -78,6 +78,7 @@ def _coefficients(distortion: Sequence[float] | np.ndarray | None) -> tuple[floa
 # the thin prism s1-s4 (OpenCV's 14, a tilted sensor, is not among them).
 OPENCV_COEFFICIENT_COUNTS = (4, 5, 8, 12)
 OPENCV_COEFFICIENT_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4")
+FISHEYE_COEFFICIENT_NAMES = ("k1", "k2", "k3", "k4")
 LENS_MODELS = ("opencv", "fisheye")
 
 
@@ -298,6 +299,13 @@ class CameraModel:
     @property
     def intrinsics(self) -> Intrinsics:
         return Intrinsics(self.K)
+
+    @property
+    def coefficient_names(self) -> tuple[str, ...]:
+        """The names of ``distortion``'s entries, in its order."""
+        if self.lens_model == "fisheye":
+            return FISHEYE_COEFFICIENT_NAMES[: len(self.distortion)]
+        return OPENCV_COEFFICIENT_NAMES[: len(self.distortion)]
 
     @property
     def lens_coefficients(self) -> np.ndarray:

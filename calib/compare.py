@@ -16,11 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.camera import (
-    OPENCV_COEFFICIENT_NAMES,
     PARAMETER_NAMES,
     CameraModel,
     camera_matrix,
-    ideal_coordinates,
     intrinsic_parameters,
     project,
 )
@@ -41,9 +39,9 @@ def image_grid(image_size: tuple[int, int], columns: int = 24) -> np.ndarray:
 def projection_difference(a: CameraModel, b: CameraModel, grid: np.ndarray) -> np.ndarray:
     """(rows, columns) pixels between where ``a`` and ``b`` image the ray that ``a`` sees at
     each grid pixel."""
-    rays = ideal_coordinates(grid.reshape(-1, 2), a.K, a.distortion)
+    rays = a.rays(grid.reshape(-1, 2))
     points = np.column_stack([rays, np.ones(len(rays))])
-    moved = project(b.K, points, b.distortion)
+    moved = b.project(points)
     return np.linalg.norm(moved - grid.reshape(-1, 2), axis=1).reshape(grid.shape[:2])
 
 
@@ -51,7 +49,7 @@ def _with_parameters(model: CameraModel, values: np.ndarray) -> tuple[np.ndarray
     named = dict(zip(model.parameter_names, values, strict=True))
     K = camera_matrix(named["fu"], named["fv"], named["skew"], named["u0"], named["v0"])
     distortion = np.array(model.distortion, float).copy()
-    for index, name in enumerate(OPENCV_COEFFICIENT_NAMES[: len(distortion)]):
+    for index, name in enumerate(model.coefficient_names):
         if name in named:
             distortion[index] = named[name]
     return K, distortion
@@ -60,7 +58,7 @@ def _with_parameters(model: CameraModel, values: np.ndarray) -> tuple[np.ndarray
 def _parameter_values(model: CameraModel) -> np.ndarray:
     d = np.asarray(model.distortion, float)
     known = dict(zip(PARAMETER_NAMES, intrinsic_parameters(model.K), strict=True))
-    known.update(zip(OPENCV_COEFFICIENT_NAMES, d, strict=False))
+    known.update(zip(model.coefficient_names, d, strict=False))
     return np.array([known[name] for name in model.parameter_names], float)
 
 
@@ -69,7 +67,7 @@ def projection_uncertainty(model: CameraModel, grid: np.ndarray) -> np.ndarray:
     ray it sees at each grid pixel, from its covariance; zeros without one."""
     if model.covariance is None or not model.parameter_names:
         return np.zeros(grid.shape[:2])
-    rays = ideal_coordinates(grid.reshape(-1, 2), model.K, model.distortion)
+    rays = model.rays(grid.reshape(-1, 2))
     points = np.column_stack([rays, np.ones(len(rays))])
     values = _parameter_values(model)
     jacobian = np.empty((len(points), 2, len(values)))
@@ -80,7 +78,7 @@ def projection_uncertainty(model: CameraModel, grid: np.ndarray) -> np.ndarray:
             trial = values.copy()
             trial[index] = value + sign * step
             K_trial, distortion_trial = _with_parameters(model, trial)
-            shifted.append(project(K_trial, points, distortion_trial))
+            shifted.append(project(K_trial, points, distortion_trial, model.lens_model))
         jacobian[:, :, index] = (shifted[0] - shifted[1]) / (2.0 * step)
     covariance = np.einsum("nip,pq,njq->nij", jacobian, np.asarray(model.covariance, float), jacobian)
     worst = np.linalg.eigvalsh(covariance)[:, -1]

@@ -12,7 +12,7 @@ from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, Seq
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
-from calib.selfcal.refine import LENS_COEFFICIENT_NAMES, RefinedSolution
+from calib.selfcal.refine import FISHEYE, FISHEYE_COEFFICIENT_NAMES, LENS_COEFFICIENT_NAMES, LensChoice, RefinedSolution
 from calib.selfcal.stage_geometry import StageGeometry
 from rig.config import LENS_MODEL_CHOICES, CalibrationConfig
 from rig.decoding import DecodedFrames, is_calibration_frame
@@ -244,6 +244,7 @@ def selfcal_result(
             "parameter_names": list(refined.std),  # the covariance's order
             "covariance": np.asarray(refined.covariance).tolist() if is_refined else None,
             "distortion": _distortion(refined) if is_refined else None,
+            "lens_model": refined.lens_model if is_refined else "opencv",
             "rms_reprojection_px": refined.rms_px if is_refined else None,
             "frame_rms_px": {f.name: f.residual_rms_px for f in sequence.frames if f.used and np.isfinite(f.residual_rms_px)}
             if is_refined
@@ -287,10 +288,12 @@ def lens_check_record(sequence: SequenceCalibration) -> LensCheck | None:
     )
 
 
-def lens_model_name(with_distortion: bool | int) -> str:
+def lens_model_name(with_distortion: LensChoice) -> str:
     """The name calibration.json gives the lens model a refinement estimated."""
     if not with_distortion:
         return "pinhole"
+    if with_distortion == FISHEYE:
+        return FISHEYE
     names = {terms: name for name, terms in LENS_MODEL_CHOICES.items() if name != "auto"}
     return names.get(int(with_distortion), f"opencv{int(with_distortion)}")
 
@@ -320,6 +323,7 @@ def zero_skew_record(sequence: SequenceCalibration, zero_skew: RefinedSolution) 
             "std": zero_skew.std,
             "covariance": np.asarray(zero_skew.covariance).tolist(),
             "distortion": _distortion(zero_skew) if sequence.with_distortion else None,
+            "lens_model": zero_skew.lens_model,
             "rms_reprojection_px": zero_skew.rms_px,
             "rms_increase_px": zero_skew.rms_px - sequence.refined.rms_px,
         }
@@ -346,7 +350,8 @@ def split_check(sequence: SequenceCalibration) -> SplitCheck:
 
 
 def _distortion(solution: RefinedSolution) -> dict[str, float]:
-    return dict(zip(LENS_COEFFICIENT_NAMES, map(float, solution.distortion), strict=False))
+    names = FISHEYE_COEFFICIENT_NAMES if solution.lens_model == FISHEYE else LENS_COEFFICIENT_NAMES
+    return dict(zip(names, map(float, solution.distortion), strict=False))
 
 
 def _estimate(solution: Intrinsics) -> dict[str, Any]:

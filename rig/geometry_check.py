@@ -90,6 +90,12 @@ def measure_geometry(
     rig: Rig, board: Checkerboard, camera: CameraModel, positions: Sequence[np.ndarray], progress: ProgressCallback = no_progress
 ) -> GeometryCheck:
     """Visit every position, find the board, and fit the axis map (see the module docstring)."""
+    if camera.lens_model != "opencv":
+        # Before any move: the board's poses are solved through OpenCV's polynomial lens only.
+        raise CalibrationError(
+            f"check-geometry solves the board's poses through OpenCV's lens model, and this calibration's lens is a"
+            f" {camera.lens_model}: measure the stage with a camera calibrated as opencv4, opencv5 or opencv8"
+        )
     corners, readbacks = [], []
     for number, position in enumerate(positions):
         progress("measuring the stage", number, len(positions))

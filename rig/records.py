@@ -418,10 +418,13 @@ class SessionDirectory:
 # -- calibration results -------------------------------------------------------------------
 
 
-def opencv_coefficients(distortion: dict[str, float] | None) -> np.ndarray:
+def opencv_coefficients(distortion: dict[str, float] | None, lens_model: str = "opencv") -> np.ndarray:
     """k1 k2 p1 p2 k3 as OpenCV takes them (5), and k4 k5 k6 (8) when the record has the
-    rational terms, from a record's distortion (a coefficient not estimated is 0)."""
+    rational terms, from a record's distortion (a coefficient not estimated is 0); a fisheye's
+    k1..k4 as OpenCV's fisheye module takes them."""
     d = distortion or {}
+    if lens_model == "fisheye":
+        return np.array([d.get(name, 0.0) for name in ("k1", "k2", "k3", "k4")])
     rational = OPENCV_COEFFICIENT_NAMES[5:8]
     names = OPENCV_COEFFICIENT_NAMES[:5] + (rational if any(n in d for n in rational) else ())
     return np.array([d.get(name, 0.0) for name in names])
@@ -451,8 +454,13 @@ class ZeroSkewModel(Estimate):
     std: dict[str, float]
     covariance: SquareMatrix
     distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2, and k3 or k3-k6 when estimated (OpenCV's model)")
+    lens_model: Literal["opencv", "fisheye"] = Field("opencv", description="the lens model ``distortion`` is of")
     rms_reprojection_px: float
     rms_increase_px: float
+
+    @property
+    def lens_coefficients(self) -> np.ndarray:
+        return opencv_coefficients(self.distortion, self.lens_model)
 
 
 class HalfCalibration(Estimate):
@@ -494,7 +502,9 @@ class LensCheck(Record):
     azimuth_dof: int | None = None
     azimuth_p_value: float | None = Field(None, description="the chance noise alone turns with the direction so much")
     lens_model: str | None = Field(
-        None, description="the model refined: opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and the rational k4; k5 k6 held at zero)"
+        None,
+        description="the model refined: opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and the rational k4; k5 k6 held at"
+        " zero), fisheye (Kannala-Brandt k1 k2 k3 k4)",
     )
     chosen_because: str | None = Field(None, description="with [calibration] lens_model = 'auto': which model and why")
 
@@ -543,7 +553,13 @@ class SelfcalResult(VersionedRecord, Estimate):
     )
     parameter_names: list[str]
     covariance: SquareMatrix | None
-    distortion: dict[str, float] | None = Field(description="k1 k2 p1 p2, and k3 or k3-k6 when estimated (OpenCV's model)")
+    distortion: dict[str, float] | None = Field(
+        description="k1 k2 p1 p2, and k3 or k3-k6 when estimated (OpenCV's model); a fisheye's k1 k2 k3 k4 (Kannala-Brandt)"
+    )
+    lens_model: Literal["opencv", "fisheye"] = Field(
+        "opencv",
+        description="the lens model ``distortion`` is of: OpenCV's polynomial, or its fisheye (lens_check says which coefficients)",
+    )
     rms_reprojection_px: float | None
     frame_rms_px: dict[str, float]
     frames_used: int
@@ -566,7 +582,7 @@ class SelfcalResult(VersionedRecord, Estimate):
 
     @property
     def distortion_coefficients(self) -> np.ndarray:
-        return opencv_coefficients(self.distortion)
+        return opencv_coefficients(self.distortion, self.lens_model)
 
     def parameters(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in PARAMETER_NAMES}
@@ -588,7 +604,9 @@ class SelfcalResult(VersionedRecord, Estimate):
         covariance = np.asarray(self.covariance, float) if self.covariance is not None else None
         names = tuple(self.parameter_names) if covariance is not None else ()
         estimated = max(4, len(self.distortion or {}))  # the coefficients the covariance has rows for
-        return CameraModel(self.camera_matrix, self.distortion_coefficients[:estimated], self.image_size, covariance, names)
+        return CameraModel(
+            self.camera_matrix, self.distortion_coefficients[:estimated], self.image_size, covariance, names, lens_model=self.lens_model
+        )
 
 
 class WandCamera(Record):

@@ -39,7 +39,7 @@ class MotionModel:
         grid_x, grid_y = np.meshgrid(xs, ys)
         pixels = np.column_stack([grid_x.ravel(), grid_y.ravel()])
         self._grid_shape = (rows, columns)
-        self._grid_ideal = ideal_coordinates(pixels, solution.K, solution.distortion)
+        self._grid_ideal = ideal_coordinates(pixels, solution.K, solution.distortion, solution.lens_model)
 
     def transfer(self, group_index: int, base_pixels: np.ndarray, move_mm: np.ndarray) -> np.ndarray:
         """(N, 2) where base pixels of the group appear after the move, exactly (no grid)."""

@@ -28,12 +28,14 @@ from calib.selfcal import tracking
 from calib.selfcal.adequacy import SIGNIFICANCE as ADEQUACY_SIGNIFICANCE
 from calib.selfcal.adequacy import LensAdequacy, lens_adequacy
 from calib.selfcal.flat_field import SensorField, TrackedGroup, measure_sensor_field
-from calib.selfcal.linear import linear_intrinsics, sigma_from_minors
+from calib.selfcal.linear import LinearSolution, linear_intrinsics, sigma_from_minors
 from calib.selfcal.motion_map import MotionModel
 from calib.selfcal.pipeline import TranslationCalibration
 from calib.selfcal.prediction import MovePredictor, ReferenceGroup
 from calib.selfcal.refine import (
+    FISHEYE,
     LENS_COEFFICIENT_NAMES,
+    LensChoice,
     Observations,
     RefinedSolution,
     distortion_names,
@@ -42,6 +44,7 @@ from calib.selfcal.refine import (
     refine,
 )
 from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, thumbnail, thumbnail_similarity
+from calib.selfcal.wide_field import FieldSearch, SeedLens, search_field, seed_lens
 
 MIN_TRACKS = 30
 # Groups matched by SIFT before the rest are tracked from predicted coarse maps
@@ -139,7 +142,7 @@ class SequenceCalibration(TranslationCalibration):
     groups_used: list[int] = field(default_factory=list)
     image_size: tuple[int, int] = (0, 0)
     observations: list[Observations] = field(default_factory=list)  # the tracks the refinement used
-    with_distortion: bool | int = False  # the lens coefficients estimated (refine.distortion_terms)
+    with_distortion: LensChoice = False  # the lens coefficients estimated (refine.distortion_terms), or "fisheye"
     frame_names: list[list[str]] = field(default_factory=list)  # per refined group: its base frame, then its moves
     lens_adequacy: LensAdequacy | None = None  # whether the lens model is enough, from the residuals' radial pattern
     lens_choice: str | None = None  # with_distortion="auto": which model and why
@@ -217,28 +220,77 @@ def _check_orthogonal(group: int, moves_mm: np.ndarray) -> None:
         raise SequenceError(f"group {group}: {problem}")
 
 
+class _ViewFrame(CapturedFrame):
+    """A frame as the pinhole's view of a fisheye's seed lens shows it (``calib.selfcal.wide_field``)."""
+
+    _frame: CapturedFrame
+    _lens: SeedLens
+
+    def __init__(self, frame: CapturedFrame, lens: SeedLens) -> None:
+        # CapturedFrame is frozen: its fields are set as its own __init__ would.
+        for attribute, value in (
+            ("_frame", frame),
+            ("_lens", lens),
+            ("stage_position_mm", frame.stage_position_mm),
+            ("group", frame.group),
+            ("role", frame.role),
+            ("name", frame.name),
+        ):
+            object.__setattr__(self, attribute, value)
+
+    @property
+    def image(self) -> np.ndarray:
+        return self._lens.view(self._frame.image)
+
+
+def _field_of_view(groups: dict[int, _Group], reports: dict[str, FrameReport], image_size: tuple[int, int]) -> FieldSearch | None:
+    """The field search on the first group whose base and moves are usable, or None."""
+    for base, moves, _ in (groups[g] for g in sorted(groups)):
+        usable = [m for m in moves if reports[m.name].used]
+        if reports[base.name].used and usable:
+            try:
+                return search_field(
+                    tracking.describe(functools.partial(_pixels, base)),
+                    [tracking.describe(functools.partial(_pixels, m)) for m in usable],
+                    image_size,
+                )
+            except CalibrationError:
+                return None
+    return None
+
+
 def calibrate_sequence(
     frames: Sequence[CapturedFrame],
-    with_distortion: bool | int | Literal["auto"] = False,
+    with_distortion: LensChoice | Literal["auto"] = False,
     max_tracks_per_group: int = 800,
     progress: ProgressCallback = no_progress,
 ) -> SequenceCalibration:
     """Track, check, solve linearly and refine; see the module docstring. ``with_distortion``:
-    the lens coefficients to estimate (``refine.distortion_terms``), or ``"auto"``: k1 k2 p1 p2,
-    grown to k3 and then k3 and the rational k4 while the residuals show a radial pattern and the added
-    coefficients are significant (``_grown_lens_model``).
+    the lens coefficients to estimate (``refine.distortion_terms``), ``"fisheye"`` (started
+    through ``calib.selfcal.wide_field``'s seed lens), or ``"auto"``: the fisheye when the
+    field search finds one, else k1 k2 p1 p2, grown to k3 and then k3 and the rational k4 while
+    the residuals show a radial pattern and the added coefficients are significant
+    (``_grown_lens_model``).
 
     Raises ValueError for a malformed sequence (the message names the group), and
     DegenerateMotionError when too few usable groups remain (naming what was rejected).
     """
     if not frames:
         raise SequenceError("the sequence has no frames")
-    auto = isinstance(with_distortion, str)
-    if auto and with_distortion != "auto":
-        raise ValueError(f"with_distortion is False, True, 4, 5, 8 or 'auto', not {with_distortion!r}")
-    terms = DEFAULT_LENS_TERMS if isinstance(with_distortion, str) else distortion_terms(with_distortion)
+    auto = with_distortion == "auto"
+    if isinstance(with_distortion, str) and with_distortion not in ("auto", FISHEYE):
+        raise ValueError(f"with_distortion is False, True, 4, 5, 6, 8, 'fisheye' or 'auto', not {with_distortion!r}")
+    terms: LensChoice = DEFAULT_LENS_TERMS if auto else FISHEYE if with_distortion == FISHEYE else distortion_terms(with_distortion)
     groups = _groups(frames)
     reports, image_size = _screen_frames(frames)
+    lens: SeedLens | None = None
+    field_search = _field_of_view(groups, reports, image_size) if auto or terms == FISHEYE else None
+    if terms == FISHEYE and field_search is None:
+        raise CalibrationError("the fisheye cannot be started: too few SIFT matches between the first group's frames")
+    if field_search is not None and (terms == FISHEYE or field_search.fisheye):
+        terms, lens = FISHEYE, seed_lens(field_search, image_size)
+        raw_frames = {f.name: f for f in frames}
+        groups = _groups([_ViewFrame(f, lens) for f in frames])
     accepted: dict[int, _GroupTracks] = {}
     outliers: dict[str, _Outlier] = {}
     messages: list[str] = []
@@ -265,7 +317,7 @@ def calibrate_sequence(
         if tracks is None:
             messages.append(f"group {group} dropped: {reports[base.name].reason or 'none of its moved frames is usable'}")
         else:
-            accepted[group] = tracks
+            accepted[group] = tracks if lens is None else tracks.in_frames(lens, raw_frames)
     while True:
         for group in list(accepted):
             usable = [i for i, name in enumerate(accepted[group].names) if reports[name].used]
@@ -285,7 +337,12 @@ def calibrate_sequence(
             raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
         observations = [t.observations() for t in accepted.values()]
         progress("refining", 0, 1)
-        refined = refine(observations, seed=linear, with_distortion=terms, homographies=[t.homographies for t in accepted.values()])
+        homographies = [t.homographies for t in accepted.values()]
+        if lens is None:
+            refined = refine(observations, seed=linear, with_distortion=terms, homographies=homographies)
+        else:
+            refined = _fisheye_from_view(accepted, lens, linear, homographies)
+            linear = dataclasses.replace(linear, K=lens.frame_intrinsics(linear.K))
         if not _reject_inconsistent_frames(refined, accepted, reports, outliers):
             break
     _name_outlier_causes(refined, accepted, reports, outliers)
@@ -297,7 +354,9 @@ def calibrate_sequence(
     refined = _retrack_until_still(refined, accepted, terms, image_size, progress, field)
     adequacy = _adequacy(refined)
     lens_choice = None
-    if auto:
+    if auto and lens is not None and field_search is not None:
+        lens_choice = f"lens model fisheye (k1 k2 k3 k4) chosen: {field_search.words()}"
+    elif auto:
         refined, adequacy, terms, lens_choice = _grown_lens_model(refined, adequacy, accepted, image_size, progress, field)
     progress("refining", 1, 1)
     for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
@@ -346,7 +405,9 @@ def _adequacy(refined: RefinedSolution) -> LensAdequacy:
     return lens_adequacy(refined.observed_px, refined.residual_px, refined.K[:2, 2])
 
 
-def lens_model_words(terms: int) -> str:
+def lens_model_words(terms: LensChoice) -> str:
+    if terms == FISHEYE:
+        return "the fisheye's k1 k2 k3 k4"
     return " ".join(distortion_names(terms)) if terms else "a distortion-free pinhole"
 
 
@@ -416,7 +477,7 @@ def _grown_lens_model(
 def _retrack_until_still(
     refined: RefinedSolution,
     accepted: dict[int, _GroupTracks],
-    with_distortion: bool | int,
+    with_distortion: LensChoice,
     image_size: tuple[int, int],
     progress: ProgressCallback,
     field: np.ndarray | None,
@@ -468,6 +529,9 @@ class _GroupTracks:
     moved_points: np.ndarray
     homographies: list[np.ndarray]
     moved_features: list[tracking.FrameFeatures]
+    # A fisheye's tracks as first measured in its seed lens's pinhole view (base, moved), for
+    # the seed; the homographies are of the view too (``calib.selfcal.wide_field``).
+    view: tuple[np.ndarray, np.ndarray] | None = None
 
     def subset(self, keep: list[int]) -> _GroupTracks:
         return _GroupTracks(
@@ -480,7 +544,30 @@ class _GroupTracks:
             self.moved_points[keep],
             [self.homographies[i] for i in keep],
             [self.moved_features[i] for i in keep],
+            None if self.view is None else (self.view[0], self.view[1][keep]),
         )
+
+    def in_frames(self, lens: SeedLens, frames: dict[str, CapturedFrame]) -> _GroupTracks:
+        """The tracks measured in the seed lens's view carried to the frames' own pixels, with
+        the frames' own features for the tracking passes through the refined model."""
+        return _GroupTracks(
+            self.base_name,
+            self.base_mm,
+            tracking.describe(functools.partial(_pixels, frames[self.base_name])),
+            lens.to_frame(self.base_points),
+            list(self.names),
+            self.moves_mm,
+            lens.to_frame(self.moved_points),
+            self.homographies,
+            [tracking.describe(functools.partial(_pixels, frames[name])) for name in self.names],
+            (self.base_points, self.moved_points),
+        )
+
+    def view_observations(self) -> Observations:
+        assert self.view is not None
+        base, moved = self.view
+        seen = np.any(np.all(np.isfinite(moved), axis=2), axis=0)
+        return Observations(base[seen], moved[:, seen], self.moves_mm)
 
     def reference(self) -> ReferenceGroup:
         return ReferenceGroup(self.base_mm, self.moves_mm, self.homographies)
@@ -507,6 +594,17 @@ class _GroupTracks:
     def observations(self) -> Observations:
         seen = np.any(np.all(np.isfinite(self.moved_points), axis=2), axis=0)
         return Observations(self.base_points[seen], self.moved_points[:, seen], self.moves_mm)
+
+
+def _fisheye_from_view(
+    accepted: dict[int, _GroupTracks], lens: SeedLens, linear: LinearSolution, homographies: list[list[np.ndarray]]
+) -> RefinedSolution:
+    """The fisheye refined on the frames' pixels, seeded by a refinement of the tracks in the
+    seed lens's view (k1 k2 p1 p2 there, for what the seed lens leaves): its rotation and
+    planes, the seed lens's K and the equidistant lens (k1..k4 at zero)."""
+    in_view = refine([t.view_observations() for t in accepted.values()], seed=linear, with_distortion=True, homographies=homographies)
+    seed = dataclasses.replace(in_view, K=lens.frame_K, distortion=np.zeros(4), lens_model=FISHEYE)
+    return refine([t.observations() for t in accepted.values()], seed=seed, with_distortion=FISHEYE, homographies=homographies)
 
 
 def _retrack_group(model: MotionModel, step: float, recheck: bool, field: np.ndarray | None, indexed: tuple[int, _GroupTracks]) -> None:

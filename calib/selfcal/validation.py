@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from calib.camera import OPENCV_COEFFICIENT_NAMES, CameraModel
+from calib.camera import CameraModel
 from calib.errors import CalibrationError
 from calib.selfcal.sequence import CapturedFrame
 from calib.selfcal.stage_geometry import StageGeometry
@@ -451,7 +451,7 @@ def _camera_draws(camera: CameraModel, count: int, rng: np.random.Generator) -> 
         K[0, 0], K[1, 1] = named.get("fu", K[0, 0]), named.get("fv", K[1, 1])
         K[0, 1], K[0, 2], K[1, 2] = named.get("skew", K[0, 1]), named.get("u0", K[0, 2]), named.get("v0", K[1, 2])
         distortion = np.array(camera.distortion, float)
-        for index, name in enumerate(OPENCV_COEFFICIENT_NAMES[: len(distortion)]):
+        for index, name in enumerate(camera.coefficient_names):
             distortion[index] = named.get(name, distortion[index])
         cameras.append(CameraModel(K, distortion, camera.image_size, lens_model=camera.lens_model))
     return cameras
@@ -461,8 +461,8 @@ def _parameter(camera: CameraModel, name: str) -> float:
     by_name = {"fu": camera.K[0, 0], "fv": camera.K[1, 1], "skew": camera.K[0, 1], "u0": camera.K[0, 2], "v0": camera.K[1, 2]}
     if name in by_name:
         return float(by_name[name])
-    index = OPENCV_COEFFICIENT_NAMES.index(name)
-    return float(camera.distortion[index]) if index < len(camera.distortion) else 0.0
+    names = camera.coefficient_names
+    return float(camera.distortion[names.index(name)]) if name in names else 0.0
 
 
 def _geometry_draws(geometry: StageGeometry, sigma: np.ndarray, count: int, rng: np.random.Generator) -> list[StageGeometry]:

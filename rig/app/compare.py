@@ -10,7 +10,7 @@ import numpy as np
 from calib.camera import CameraModel
 from calib.compare import Comparison, compare
 from rig.export import load_camera_model
-from rig.records import SelfcalResult, opencv_coefficients
+from rig.records import SelfcalResult
 
 
 def compare_files(first: Path, second: Path, figure: Path | None) -> tuple[Comparison, dict[str, Any]]:
@@ -58,4 +58,4 @@ def is_zero_skew_refit_of(model: CameraModel, path: Path) -> bool:
     if refit is None:
         return False
     same_K = np.allclose(model.K, np.asarray(refit.K, float), rtol=1e-9, atol=1e-9)
-    return bool(same_K and np.allclose(model.lens_coefficients, opencv_coefficients(refit.distortion), rtol=1e-9, atol=1e-12))
+    return bool(same_K and np.allclose(model.lens_coefficients, refit.lens_coefficients, rtol=1e-9, atol=1e-12))

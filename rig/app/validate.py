@@ -101,6 +101,7 @@ def validate_session(
         recorded.image_size,
         np.asarray(result.budget.total_covariance, float),
         tuple(result.parameter_names),
+        lens_model=recorded.lens_model,
     )
     geometry = result.budget.stage_geometry
     progress("rebuilding the scene", 0, 1)

@@ -19,7 +19,7 @@ import numpy as np
 from calib.camera import CameraModel
 from rig.export.formats import FORMATS, ExportError, ExportFormat, detect_format, require_carried
 from rig.export.pair import PAIR_FORMATS, check_pair_format, export_pair, read_pair
-from rig.records import SelfcalResult, opencv_coefficients
+from rig.records import SelfcalResult
 
 __all__ = [
     "PAIR_FORMATS",
@@ -43,12 +43,12 @@ def exported_model(result: SelfcalResult, keep_skew: bool = False) -> tuple[Came
         raise ExportError("exports are made from the refined calibration; run 'rig calibrate SESSION' without --method linear")
     if keep_skew:
         return (
-            CameraModel(result.camera_matrix, result.distortion_coefficients, result.image_size),
+            CameraModel(result.camera_matrix, result.distortion_coefficients, result.image_size, lens_model=result.lens_model),
             f"skew kept (K[0,1] = {result.skew:.4f} px): only code that applies K[0,1] projects with this model as calibrated",
         )
     refit = result.zero_skew
     return (
-        CameraModel(np.asarray(refit.K, float), opencv_coefficients(refit.distortion), result.image_size),
+        CameraModel(np.asarray(refit.K, float), refit.lens_coefficients, result.image_size, lens_model=refit.lens_model),
         f"skew {result.skew:.4f} px held at 0 and the model refitted for consumers that ignore K[0,1]:"
         f" reprojection RMS {refit.rms_reprojection_px:.4f} px ({refit.rms_increase_px:+.4f} px)",
     )

@@ -61,3 +61,47 @@ def test_the_lens_model_is_chosen_by_the_data_and_named_when_it_is_not_enough(
         refused = runner.invoke(app, ["export", str(out), "--format", "kalibr", "--out", str(tmp_path / "camchain.yaml")])
         assert refused.exit_code != 0 and "kalibr cannot carry k1 k2 p1 p2 k3; export this camera as opencv" in refused.output
         assert not (tmp_path / "camchain.yaml").exists()
+
+
+FISHEYE = (0.02, -0.005, 0.001, 0.0)  # Kannala-Brandt k1..k4
+
+
+def test_a_fisheye_is_told_by_its_field_refined_as_one_and_exported_only_where_a_format_carries_it(tmp_path):
+    # 150 degrees on the diagonal of 640x512 (f = 313): auto finds the equidistant field,
+    # starts through it and refines the fisheye, and every record and export says fisheye.
+    import cv2
+    import yaml
+
+    world = default_world(5)
+    world.camera = WorldCamera(
+        width_px=640, height_px=512, fu=313.0, fv=313.0, skew=0.2, u0=319.5, v0=255.5, distortion=FISHEYE, lens_model="fisheye"
+    )
+    said, result, out = calibrated_session(tmp_path, world)
+    assert result["lens_model"] == "fisheye" and set(result["distortion"]) == {"k1", "k2", "k3", "k4"}
+    assert result["zero_skew"]["lens_model"] == "fisheye"
+    check = result["lens_check"]
+    assert check["lens_model"] == "fisheye" and check["adequate"], said
+    assert "closest to homographies through an equidistant lens" in check["chosen_because"] and check["chosen_because"] in said
+    # The fisheye's focal length comes out a few thousandths of a percent short of the truth on
+    # every render (benchmarks/lens_models.py: up to 0.0033 %, 2.6 statistical sigma; here 3.5):
+    # within the 0.05 % and the total 1-sigma (the stage's stated uncertainty with it).
+    for name, truth in zip(("fu", "fv", "u0", "v0"), (313.0, 313.0, 319.5, 255.5), strict=True):
+        z = (result[name] - truth) / result["std_total"][name]
+        print(name, result[name] - truth, result["std_statistical"][name], result["std_total"][name])
+        assert abs(z) <= 3, f"{name} {result[name]:.4f}, {z:.1f} total sigma from the truth"
+    assert abs(result["fu"] / 313.0 - 1) < 0.0005 and abs(result["fv"] / 313.0 - 1) < 0.0005
+    assert abs(result["distortion"]["k1"] - FISHEYE[0]) < 0.005
+    assert (out / "report" / "lens_distortion.png").exists()
+
+    written = runner.invoke(app, ["export", str(out), "--format", "opencv", "--out", str(tmp_path / "camera.yaml")])
+    assert written.exit_code == 0, written.output
+    storage = cv2.FileStorage(str(tmp_path / "camera.yaml"), cv2.FILE_STORAGE_READ)
+    assert storage.getNode("distortion_model").string() == "fisheye"
+    coefficients = storage.getNode("distortion_coefficients").mat().ravel()
+    assert abs(coefficients[0] - result["zero_skew"]["distortion"]["k1"]) < 1e-12
+    ros = runner.invoke(app, ["export", str(out), "--format", "ros", "--out", str(tmp_path / "camera_info.yaml")])
+    assert ros.exit_code == 0, ros.output
+    assert yaml.safe_load((tmp_path / "camera_info.yaml").read_text())["distortion_model"] == "equidistant"
+    refused = runner.invoke(app, ["export", str(out), "--format", "mrcal", "--out", str(tmp_path / "camera.cameramodel")])
+    assert refused.exit_code != 0 and "mrcal cannot carry" in refused.output, refused.output
+    assert not (tmp_path / "camera.cameramodel").exists()
