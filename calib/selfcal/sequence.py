@@ -243,10 +243,17 @@ class _ViewFrame(CapturedFrame):
         return self._lens.view(self._frame.image)
 
 
-def _field_of_view(groups: dict[int, _Group], reports: dict[str, FrameReport], image_size: tuple[int, int]) -> FieldSearch | None:
-    """The field search on the first group whose base and moves are usable, or None."""
+# The start of the reason a frame whose tracks no homography of a translation holds is rejected with.
+NOT_A_TRANSLATION = "not a translation of base frame"
+
+
+def _field_of_view(
+    groups: dict[int, _Group], reports: dict[str, FrameReport], image_size: tuple[int, int], bent_too: bool = False
+) -> FieldSearch | None:
+    """The field search on the first group whose base and moves are usable (``bent_too``: and
+    the moves rejected as not translations, which a fisheye's are), or None."""
     for base, moves, _ in (groups[g] for g in sorted(groups)):
-        usable = [m for m in moves if reports[m.name].used]
+        usable = [m for m in moves if reports[m.name].used or (bent_too and (reports[m.name].reason or "").startswith(NOT_A_TRANSLATION))]
         if reports[base.name].used and usable:
             try:
                 return search_field(
@@ -257,6 +264,18 @@ def _field_of_view(groups: dict[int, _Group], reports: dict[str, FrameReport], i
             except CalibrationError:
                 return None
     return None
+
+
+def _fisheye_hint(groups: dict[int, _Group], reports: dict[str, FrameReport], image_size: tuple[int, int]) -> str:
+    """When an OpenCV model held fixed cannot start because the lens is a fisheye: the words
+    that say so and how to calibrate it, else nothing."""
+    search = _field_of_view(groups, reports, image_size, bent_too=True)
+    if search is None or not search.fisheye:
+        return ""
+    return (
+        f"the lens looks like a fisheye ({search.words()}), which OpenCV's polynomial cannot start from:"
+        ' calibrate it with [calibration] lens_model = "fisheye" or "auto"; '
+    )
 
 
 def calibrate_sequence(
@@ -334,7 +353,8 @@ def calibrate_sequence(
         try:
             linear = linear_intrinsics([t.homographies for t in accepted.values()], image_size=image_size)
         except DegenerateMotionError as error:
-            raise DegenerateMotionError(f"{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
+            hint = _fisheye_hint(groups, reports, image_size) if lens is None and not auto else ""
+            raise DegenerateMotionError(f"{hint}{error}{f' ({summary})' if rejected else ''}", error.missing_groups) from None
         observations = [t.observations() for t in accepted.values()]
         progress("refining", 0, 1)
         homographies = [t.homographies for t in accepted.values()]
@@ -580,12 +600,14 @@ class _GroupTracks:
         (``RECHECKED_RETRACK_PASSES``); ``field`` the sensor's brightness field to divide the
         frames by, if any."""
         for frame, move in enumerate(self.moves_mm):
-            warped = model.warp_back(tracking.flattened(self.moved_features[frame].gray, field), group_index, move)
+            # A track is read back through the map the frame was warped by (motion_map says why).
+            move_map = model.move_map(group_index, move)
+            warped = move_map.warp_back(tracking.flattened(self.moved_features[frame].gray, field))
             self.moved_points[frame] = tracking.track_through_map(
                 self.base_features,
                 self.base_points,
                 warped,
-                functools.partial(model.transfer, group_index, move_mm=move),
+                move_map.at,
                 step=step,
                 checked=None if recheck else np.all(np.isfinite(self.moved_points[frame]), axis=1),
                 field=field,
@@ -714,7 +736,7 @@ def _track_group(
         elif report.non_translation > MAX_NON_TRANSLATION:
             _reject(
                 report,
-                f"not a translation of base frame {base.name} (rotation residual {report.non_translation:.3f}"
+                f"{NOT_A_TRANSLATION} {base.name} (rotation residual {report.non_translation:.3f}"
                 f" > {MAX_NON_TRANSLATION}): the camera turned or the scene changed",
             )
         else:

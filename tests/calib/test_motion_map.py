@@ -50,3 +50,35 @@ def test_transfer_is_the_models_exact_motion():
     points = np.array([[0.0, 0.0], [1023.0, 767.0], [400.25, 300.75]])
     move = np.array([10.0, 20.0, -30.0])
     np.testing.assert_allclose(model.transfer(0, points, move), transfer_points(refined, 0, points, move), atol=1e-9)
+
+
+@pytest.mark.parametrize("distortion", [(0.0, 0.0, 0.0, 0.0), (-0.08, 0.01, 0.001, -0.001)])
+def test_a_track_is_read_back_through_the_map_the_frame_was_warped_by(distortion):
+    # A ramp warped by the move's map reads, at any pixel (fractional ones by the bilinear
+    # interpolation Lucas-Kanade uses), where ``at`` says the map carried it from: to float32's
+    # precision, far below the map's own 1e-3 px from the exact motion.
+    refined = solution(distortion)
+    model = MotionModel(refined, (1024, 768))
+    move = np.array([20.0, -15.0, 30.0])
+    move_map = model.move_map(1, move)
+    side = 2048
+    ramp_x = np.tile(np.arange(side, dtype=np.float32), (side, 1))
+    warped_x = move_map.warp_back(ramp_x)
+    warped_y = move_map.warp_back(np.ascontiguousarray(ramp_x.T))
+    points = np.random.default_rng(0).uniform([0, 0], [1022, 766], size=(500, 2))
+    read = np.column_stack([cv2_bilinear(warped_x, points), cv2_bilinear(warped_y, points)])
+    carried = move_map.at(points)
+    inside = np.all((carried > 1) & (carried < side - 2), axis=1)  # the ramp is zero outside itself
+    assert inside.mean() > 0.8
+    np.testing.assert_allclose(carried[inside], read[inside], atol=2e-4)
+    whole = np.mgrid[0:768:7, 0:1024:7][::-1].reshape(2, -1).T.astype(float)
+    exact = transfer_points(refined, 1, whole, move)
+    assert np.abs(move_map.at(whole) - exact).max() < 3e-3  # the grid's interpolation, not more
+    np.testing.assert_allclose(model.mapped(1, points, move), move_map.at(points), atol=1e-12)
+
+
+def cv2_bilinear(image, points):
+    import cv2
+
+    sampled = cv2.remap(image, points[:, 0:1].astype(np.float32), points[:, 1:2].astype(np.float32), cv2.INTER_LINEAR)
+    return sampled.ravel().astype(float)

@@ -78,3 +78,23 @@ def test_the_seed_lens_view_shows_each_frame_point_where_to_frame_says():
 def test_a_lens_model_the_calibration_does_not_know_is_refused_by_name():
     with pytest.raises(ValueError, match="'fisheye' or 'auto', not 'kannala'"):
         calibrate_sequence(render_sequence(default_world(0), random_translation_groups(1)), with_distortion="kannala")
+
+
+def test_a_fisheye_held_to_opencvs_model_is_refused_by_name_with_the_fix():
+    from calib import DegenerateMotionError
+
+    world = default_world(3)
+    world.camera = WorldCamera(
+        width_px=640,
+        height_px=512,
+        fu=313.0,
+        fv=313.0,
+        skew=0.0,
+        u0=319.5,
+        v0=255.5,
+        distortion=(0.02, -0.005, 0.001, 0.0),
+        lens_model="fisheye",
+    )
+    frames = render_sequence(world, random_translation_groups(6, seed=np.random.default_rng(3)))
+    with pytest.raises(DegenerateMotionError, match=r'the lens looks like a fisheye .* lens_model = "fisheye" or "auto"'):
+        calibrate_sequence(frames, with_distortion=5)
