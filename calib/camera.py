@@ -133,15 +133,15 @@ def distortion_jacobian(
     """(N, 2, 2) derivative of ``distort`` with respect to the ideal coordinates, and
     (N, 2, C) with respect to the coefficients, returned as (d_point, d_coefficients): C = 4
     (k1 k2 p1 p2) for up to four coefficients, else the coefficients' own count, 5 (k3), 6 (and
-    the rational k4) or 8 (and k5 k6), in OpenCV's order; the fisheye's k1..k4 (C = 4) with
-    ``lens_model="fisheye"``."""
+    the rational k4), 8 (and k5 k6) or 12 (and the thin prism's s1..s4), in OpenCV's order; the
+    fisheye's k1..k4 (C = 4) with ``lens_model="fisheye"``."""
     if lens_model == "fisheye":
         return fisheye_jacobian(normalised, np.zeros(4) if distortion is None else distortion)
     values = np.zeros(4) if distortion is None else np.asarray(distortion, float).ravel()
     count = max(4, len(values))
-    if count not in (4, 5, 6, 8):
-        raise ValueError(f"the lens model's derivatives are for 4, 5, 6 or 8 coefficients (k1 k2 p1 p2 k3 k4 k5 k6), got {len(values)}")
-    k1, k2, p1, p2, k3, k4, k5, k6 = np.concatenate([values, np.zeros(8 - len(values))])
+    if count not in (4, 5, 6, 8, 12):
+        raise ValueError(f"the lens model's derivatives are for 4, 5, 6, 8 or 12 of OpenCV's coefficients, got {len(values)}")
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = np.concatenate([values, np.zeros(12 - len(values))])
     normalised = np.asarray(normalised, float).reshape(-1, 2)
     x, y = normalised[:, 0], normalised[:, 1]
     r2 = x * x + y * y
@@ -156,6 +156,12 @@ def distortion_jacobian(
     d_point[:, 0, 1] = slope * x * y + 2.0 * p1 * x + 2.0 * p2 * y
     d_point[:, 1, 0] = d_point[:, 0, 1]
     d_point[:, 1, 1] = radial + slope * y * y + 6.0 * p1 * y + 2.0 * p2 * x
+    if count == 12:  # the thin prism: s1 r^2 + s2 r^4 added to x, s3 r^2 + s4 r^4 to y
+        along_x, along_y = s1 + 2.0 * s2 * r2, s3 + 2.0 * s4 * r2
+        d_point[:, 0, 0] += 2.0 * x * along_x
+        d_point[:, 0, 1] += 2.0 * y * along_x
+        d_point[:, 1, 0] += 2.0 * x * along_y
+        d_point[:, 1, 1] += 2.0 * y * along_y
     # radial's derivative with respect to each of k1 k2 k3 (over the denominator) and k4 k5 k6
     powers = np.column_stack([r2, r4, r6])
     d_radial = np.column_stack([powers * inverse_denominator[:, None], -powers * (radial * inverse_denominator)[:, None]])
@@ -166,6 +172,10 @@ def distortion_jacobian(
             d_coefficients[:, 0, index], d_coefficients[:, 1, index] = 2.0 * x * y, r2 + 2.0 * y * y
         elif index == 3:  # p2
             d_coefficients[:, 0, index], d_coefficients[:, 1, index] = r2 + 2.0 * x * x, 2.0 * x * y
+        elif index >= 8:  # s1..s4
+            power = r2 if index in (8, 10) else r4
+            on_x = index in (8, 9)
+            d_coefficients[:, 0, index], d_coefficients[:, 1, index] = (power, 0.0) if on_x else (0.0, power)
         else:
             d_coefficients[:, 0, index], d_coefficients[:, 1, index] = x * columns[index], y * columns[index]
     return d_point, d_coefficients

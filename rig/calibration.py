@@ -12,7 +12,14 @@ from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, Seq
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
-from calib.selfcal.refine import FISHEYE, FISHEYE_COEFFICIENT_NAMES, LENS_COEFFICIENT_NAMES, LensChoice, RefinedSolution
+from calib.selfcal.refine import (
+    FISHEYE,
+    FISHEYE_COEFFICIENT_NAMES,
+    LENS_COEFFICIENT_NAMES,
+    PRISM_INDICES,
+    LensChoice,
+    RefinedSolution,
+)
 from calib.selfcal.stage_geometry import StageGeometry
 from rig.config import LENS_MODEL_CHOICES, CalibrationConfig
 from rig.decoding import DecodedFrames, is_calibration_frame
@@ -294,7 +301,9 @@ def lens_model_name(with_distortion: LensChoice) -> str:
         return "pinhole"
     if with_distortion == FISHEYE:
         return FISHEYE
-    names = {terms: name for name, terms in LENS_MODEL_CHOICES.items() if name != "auto"}
+    if isinstance(with_distortion, tuple):
+        return "opencv12" if set(PRISM_INDICES) <= set(with_distortion) else f"opencv{max(with_distortion) + 1}"
+    names = {terms: name for name, terms in LENS_MODEL_CHOICES.items() if isinstance(terms, int)}
     return names.get(int(with_distortion), f"opencv{int(with_distortion)}")
 
 

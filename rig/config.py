@@ -83,11 +83,12 @@ class WandConfig(StrictModel):
 # What [calibration] lens_model may say: "auto" chooses among the models by the data;
 # the others fix the model (mrcal's names: LENSMODEL_OPENCV4, 5, 8; and OpenCV's fisheye). opencv8
 # estimates the rational k4 with k5 k6 held at zero (calib.selfcal.refine says why): six.
-LENS_MODEL_CHOICES: dict[str, int | Literal["auto", "fisheye"]] = {
+LENS_MODEL_CHOICES: dict[str, int | tuple[int, ...] | Literal["auto", "fisheye"]] = {
     "auto": "auto",
     "opencv4": 4,
     "opencv5": 5,
     "opencv8": 6,
+    "opencv12": (0, 1, 2, 3, 4, 8, 9, 10, 11),  # k1 k2 p1 p2 k3 and the thin prism's s1..s4
     "fisheye": "fisheye",
 }
 
@@ -95,12 +96,13 @@ LENS_MODEL_CHOICES: dict[str, int | Literal["auto", "fisheye"]] = {
 class CalibrationConfig(StrictModel):
     """How ``rig calibrate`` models the camera."""
 
-    lens_model: Literal["auto", "opencv4", "opencv5", "opencv8", "fisheye"] = Field(
+    lens_model: Literal["auto", "opencv4", "opencv5", "opencv8", "opencv12", "fisheye"] = Field(
         "auto",
         description="auto: the fisheye when a translation's matches say the field passes 120 degrees, else k1 k2 p1 p2,"
-        " grown to k3 and then the rational k4 while the residuals need them and the added coefficients are significant;"
-        " opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and the rational k4, k5 k6 held at zero), fisheye"
-        " (Kannala-Brandt k1 k2 k3 k4): that model",
+        " grown to k3 and then the rational k4, and by the thin prism's s1..s4, while the residuals need them and the"
+        " added coefficients are significant; opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and the rational k4, k5"
+        " k6 held at zero), opencv12 (k1 k2 p1 p2 k3 and the thin prism's s1..s4), fisheye (Kannala-Brandt k1 k2 k3 k4):"
+        " that model",
     )
 
 

@@ -420,12 +420,15 @@ class SessionDirectory:
 
 def opencv_coefficients(distortion: dict[str, float] | None, lens_model: str = "opencv") -> np.ndarray:
     """k1 k2 p1 p2 k3 as OpenCV takes them (5), and k4 k5 k6 (8) when the record has the
-    rational terms, from a record's distortion (a coefficient not estimated is 0); a fisheye's
+    rational terms, and s1..s4 (12) when it has the thin prism's, from a record's distortion (a
+    coefficient not estimated is 0); a fisheye's
     k1..k4 as OpenCV's fisheye module takes them."""
     d = distortion or {}
     if lens_model == "fisheye":
         return np.array([d.get(name, 0.0) for name in ("k1", "k2", "k3", "k4")])
-    rational = OPENCV_COEFFICIENT_NAMES[5:8]
+    rational, prism = OPENCV_COEFFICIENT_NAMES[5:8], OPENCV_COEFFICIENT_NAMES[8:12]
+    if any(n in d for n in prism):
+        return np.array([d.get(name, 0.0) for name in OPENCV_COEFFICIENT_NAMES])
     names = OPENCV_COEFFICIENT_NAMES[:5] + (rational if any(n in d for n in rational) else ())
     return np.array([d.get(name, 0.0) for name in names])
 
@@ -504,7 +507,7 @@ class LensCheck(Record):
     lens_model: str | None = Field(
         None,
         description="the model refined: opencv4 (k1 k2 p1 p2), opencv5 (and k3), opencv8 (and the rational k4; k5 k6 held at"
-        " zero), fisheye (Kannala-Brandt k1 k2 k3 k4)",
+        " zero), opencv12 (and the thin prism's s1..s4), fisheye (Kannala-Brandt k1 k2 k3 k4)",
     )
     chosen_because: str | None = Field(None, description="with [calibration] lens_model = 'auto': which model and why")
 

@@ -54,6 +54,12 @@ class LensAdequacy:
         return self.p_value < SIGNIFICANCE
 
     @property
+    def azimuthally_significant(self) -> bool:
+        """Whether the sectors show a pattern noise alone is unlikely to draw: what auto adds the
+        thin prism on."""
+        return self.azimuth_p_value < SIGNIFICANCE
+
+    @property
     def radially_adequate(self) -> bool:
         pattern = float(np.max(np.abs(self.radial_mean_px))) if len(self.radial_mean_px) else 0.0
         return not (self.p_value < SIGNIFICANCE and pattern >= SMALLEST_PATTERN_OF_RMS * self.rms_px)

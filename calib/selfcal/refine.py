@@ -44,14 +44,18 @@ from calib.selfcal.schur import BlockStructure, BlockSystem, levenberg_marquardt
 # at zero, as its CALIB_FIX_K5 | CALIB_FIX_K6 does) or with k4 k5 k6 (8). All three of
 # k4 k5 k6 are rank deficient on the fields this rig sees (a rendered 1024x1024 rational lens
 # at f = 1000: one seed of two), the numerator's and the denominator's series cancelling.
-LENS_COEFFICIENT_NAMES = OPENCV_COEFFICIENT_NAMES[:8]
+# Any of those with the thin prism's s1..s4 (OpenCV's 12, the rest held at zero) is given as
+# the tuple of the coefficients' indices in OpenCV's 12 (``with_prism``).
+LENS_COEFFICIENT_NAMES = OPENCV_COEFFICIENT_NAMES
 DISTORTION_NAMES = LENS_COEFFICIENT_NAMES[:4]
 ESTIMATED_COEFFICIENT_COUNTS = (4, 5, 6, 8)
+PRISM_INDICES = (8, 9, 10, 11)
 
 
 # What a refinement is asked to estimate of the lens: False a pinhole, True k1 k2 p1 p2, a count
-# of OpenCV's coefficients (ESTIMATED_COEFFICIENT_COUNTS), or FISHEYE: Kannala-Brandt's k1..k4.
-LensChoice = bool | int | str
+# of OpenCV's coefficients (ESTIMATED_COEFFICIENT_COUNTS), the indices of OpenCV's 12 it
+# estimates (a count's with the thin prism's), or FISHEYE: Kannala-Brandt's k1..k4.
+LensChoice = bool | int | str | tuple[int, ...]
 FISHEYE = "fisheye"
 FISHEYE_COEFFICIENT_NAMES = ("k1", "k2", "k3", "k4")
 
@@ -61,30 +65,57 @@ def lens_family(with_distortion: LensChoice) -> str:
     return FISHEYE if with_distortion == FISHEYE else "opencv"
 
 
-def distortion_terms(with_distortion: LensChoice) -> int:
-    """How many lens coefficients a refinement estimates: 0 for a pinhole (False), 4 for
-    k1 k2 p1 p2 (True) and for the fisheye's k1..k4, else the count given (4, 5, 6 or 8)."""
+def estimated_indices(with_distortion: LensChoice) -> tuple[int, ...]:
+    """The coefficients a refinement estimates, as indices into its lens model's array (OpenCV's
+    12, or the fisheye's 4): none for a pinhole (False), k1 k2 p1 p2 (True), the first n for a
+    count n (4, 5, 6 or 8), the fisheye's four, or the indices given."""
     if isinstance(with_distortion, bool):
-        return 4 if with_distortion else 0
+        return (0, 1, 2, 3) if with_distortion else ()
     if with_distortion == FISHEYE:
-        return 4
+        return (0, 1, 2, 3)
     if isinstance(with_distortion, str):
         raise ValueError(f"the refinement estimates OpenCV's lens coefficients or the {FISHEYE!r} model, not {with_distortion!r}")
+    if isinstance(with_distortion, tuple):
+        indices = tuple(sorted(set(with_distortion)))
+        if not set(DISTORTION_NAMES_INDICES) <= set(indices) or not set(indices) <= set(range(12)):
+            raise ValueError(f"the refinement estimates k1 k2 p1 p2 and any of OpenCV's 12 beside them, not indices {with_distortion}")
+        return indices
     if with_distortion not in (0, *ESTIMATED_COEFFICIENT_COUNTS):
         raise ValueError(f"the refinement estimates 4, 5, 6 or 8 lens coefficients (k1 k2 p1 p2 k3 k4 k5 k6), not {with_distortion}")
-    return int(with_distortion)
+    return tuple(range(int(with_distortion)))
+
+
+DISTORTION_NAMES_INDICES = (0, 1, 2, 3)
+
+
+def with_prism(with_distortion: LensChoice) -> tuple[int, ...]:
+    """An OpenCV choice with the thin prism's s1..s4 estimated too."""
+    return tuple(sorted(set(estimated_indices(with_distortion) or DISTORTION_NAMES_INDICES) | set(PRISM_INDICES)))
+
+
+def distortion_terms(with_distortion: LensChoice) -> int:
+    """How many lens coefficients a refinement estimates (``estimated_indices``)."""
+    return len(estimated_indices(with_distortion))
+
+
+def coefficient_count(with_distortion: LensChoice) -> int:
+    """The length of a refinement's ``distortion``: its model's array up to the last
+    coefficient estimated (12 with the thin prism), 0 for a pinhole."""
+    indices = estimated_indices(with_distortion)
+    return max(indices) + 1 if indices else 0
 
 
 def distortion_names(with_distortion: LensChoice) -> tuple[str, ...]:
-    if with_distortion == FISHEYE:
-        return FISHEYE_COEFFICIENT_NAMES
-    return LENS_COEFFICIENT_NAMES[: distortion_terms(with_distortion)]
+    names = FISHEYE_COEFFICIENT_NAMES if with_distortion == FISHEYE else LENS_COEFFICIENT_NAMES
+    return tuple(names[i] for i in estimated_indices(with_distortion))
 
 
-def _resized(coefficients: np.ndarray, terms: int) -> np.ndarray:
-    """Coefficients of a smaller or larger model of the same family (zeros for terms added)."""
-    values = np.asarray(coefficients, float).ravel()[:terms]
-    return np.concatenate([values, np.zeros(terms - len(values))])
+def _seeded(coefficients: np.ndarray, with_distortion: LensChoice) -> np.ndarray:
+    """The estimated coefficients of a model of the same family seeded by an earlier model's
+    array (zeros for coefficients it did not have)."""
+    values = np.asarray(coefficients, float).ravel()
+    padded = np.concatenate([values, np.zeros(max(0, 12 - len(values)))])
+    return padded[list(estimated_indices(with_distortion))]
 
 
 _SKEW = 2  # index of the skew in the parameter vector (fu, fv, skew, u0, v0, ...)
@@ -175,6 +206,8 @@ class _Layout:
 
     def __init__(self, groups: Sequence[Observations], with_distortion: LensChoice) -> None:
         self.terms = distortion_terms(with_distortion)
+        self.indices = list(estimated_indices(with_distortion))
+        self.coefficient_count = coefficient_count(with_distortion)
         self.lens_model = lens_family(with_distortion)
         self.with_distortion = self.terms > 0
         self.distortion_slice = slice(_GLOBAL_INTRINSIC, _GLOBAL_INTRINSIC + self.terms)
@@ -231,7 +264,11 @@ class _Layout:
 
 def _unpack(x: np.ndarray, layout: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     K = camera_matrix(*x[:_GLOBAL_INTRINSIC])
-    distortion = x[layout.distortion_slice] if layout.with_distortion else np.zeros(4)
+    if layout.with_distortion:
+        distortion = np.zeros(layout.coefficient_count)
+        distortion[layout.indices] = x[layout.distortion_slice]
+    else:
+        distortion = np.zeros(4)
     R, dR = cv2.Rodrigues(x[layout.rotation_slice])
     planes = x[layout.plane_start : layout.point_start].reshape(-1, 3)
     points = x[layout.point_start :].reshape(-1, 2)
@@ -293,6 +330,7 @@ def _project(x: np.ndarray, layout: _Layout, with_jacobian: bool) -> tuple[np.nd
     count = len(layout.point)
     x_d, y_d = distorted[:, 0], distorted[:, 1]
     d_point3, d_coefficients = _pixel_derivatives(K, distortion, camera_points, layout.lens_model)
+    d_coefficients = d_coefficients[:, :, layout.indices] if layout.with_distortion else d_coefficients
     d_pixel = np.array([[K[0, 0], K[0, 1]], [0.0, K[1, 1]]])
     # X = r / (q . r): derivatives of the scene point w.r.t. the point's (x, y) and the plane q.
     d_depth = -(depth**2)[:, None] * rays
@@ -430,7 +468,7 @@ def _parameters_from_solution(groups: Sequence[Observations], solution: RefinedS
     points with the asked family's coefficients at zero)."""
     same_family = lens_family(with_distortion) == solution.lens_model
     coefficients = solution.distortion if same_family else np.zeros(0)
-    parts = [intrinsic_parameters(solution.K), _resized(coefficients, distortion_terms(with_distortion))]
+    parts = [intrinsic_parameters(solution.K), _seeded(coefficients, with_distortion)]
     parts.append(cv2.Rodrigues(solution.stage_to_camera)[0].ravel())
     parts.append(np.ravel(solution.planes))
     lens = (solution.distortion, solution.lens_model) if distortion_terms(with_distortion) else (np.zeros(4), "opencv")

@@ -34,14 +34,18 @@ from calib.selfcal.pipeline import TranslationCalibration
 from calib.selfcal.prediction import MovePredictor, ReferenceGroup
 from calib.selfcal.refine import (
     FISHEYE,
+    FISHEYE_COEFFICIENT_NAMES,
     LENS_COEFFICIENT_NAMES,
+    PRISM_INDICES,
     LensChoice,
     Observations,
     RefinedSolution,
     distortion_names,
     distortion_terms,
+    estimated_indices,
     implied_rotation,
     refine,
+    with_prism,
 )
 from calib.selfcal.screening import blur_problem, exposure_problem, sharpness, stale_problem, thumbnail, thumbnail_similarity
 from calib.selfcal.wide_field import FieldSearch, SeedLens, search_field, seed_lens
@@ -288,7 +292,8 @@ def calibrate_sequence(
     the lens coefficients to estimate (``refine.distortion_terms``), ``"fisheye"`` (started
     through ``calib.selfcal.wide_field``'s seed lens), or ``"auto"``: the fisheye when the
     field search finds one, else k1 k2 p1 p2, grown to k3 and then k3 and the rational k4 while
-    the residuals show a radial pattern and the added coefficients are significant
+    the residuals show a radial pattern and the added coefficients are significant, then the
+    thin prism's s1..s4 when the residuals turn with the direction around the principal point
     (``_grown_lens_model``).
 
     Raises ValueError for a malformed sequence (the message names the group), and
@@ -298,8 +303,17 @@ def calibrate_sequence(
         raise SequenceError("the sequence has no frames")
     auto = with_distortion == "auto"
     if isinstance(with_distortion, str) and with_distortion not in ("auto", FISHEYE):
-        raise ValueError(f"with_distortion is False, True, 4, 5, 6, 8, 'fisheye' or 'auto', not {with_distortion!r}")
-    terms: LensChoice = DEFAULT_LENS_TERMS if auto else FISHEYE if with_distortion == FISHEYE else distortion_terms(with_distortion)
+        raise ValueError(
+            f"with_distortion is False, True, 4, 5, 6, 8, a tuple of coefficient indices, 'fisheye' or 'auto', not {with_distortion!r}"
+        )
+    terms: LensChoice
+    if auto:
+        terms = DEFAULT_LENS_TERMS
+    elif with_distortion == FISHEYE or isinstance(with_distortion, tuple):
+        terms = with_distortion
+        estimated_indices(terms)  # a malformed choice is refused before any tracking
+    else:
+        terms = distortion_terms(with_distortion)
     groups = _groups(frames)
     reports, image_size = _screen_frames(frames)
     lens: SeedLens | None = None
@@ -377,7 +391,7 @@ def calibrate_sequence(
     if auto and lens is not None and field_search is not None:
         lens_choice = f"lens model fisheye (k1 k2 k3 k4) chosen: {field_search.words()}"
     elif auto:
-        refined, adequacy, terms, lens_choice = _grown_lens_model(refined, adequacy, accepted, image_size, progress, field)
+        refined, adequacy, terms, lens_choice = _grown_lens_model(refined, adequacy, terms, accepted, image_size, progress, field)
     progress("refining", 1, 1)
     for tracks, values in zip(accepted.values(), refined.frame_rms_px, strict=True):
         for name, rms in zip([tracks.base_name, *tracks.names], values, strict=False):
@@ -434,38 +448,49 @@ def lens_model_words(terms: LensChoice) -> str:
 def _grown_lens_model(
     refined: RefinedSolution,
     adequacy: LensAdequacy,
+    terms: LensChoice,
     accepted: dict[int, _GroupTracks],
     image_size: tuple[int, int],
     progress: ProgressCallback,
     field: np.ndarray | None,
-) -> tuple[RefinedSolution, LensAdequacy, int, str]:
+) -> tuple[RefinedSolution, LensAdequacy, LensChoice, str]:
     """``"auto"``'s choice: the smallest of k1 k2 p1 p2, with k3, with k3 and k4 whose residuals
     show no significant radial pattern (``adequacy``, however small: the warning also asks
-    that it be a tenth of the RMS), a larger one taken only when its added coefficients are
-    significant (so a narrow lens keeps four); the refinement, its adequacy, the coefficient
-    count and a line saying which model and why."""
-    terms = len(refined.distortion)
+    that it be a tenth of the RMS), then with the thin prism's s1..s4 while a pattern that turns
+    with the direction remains; a larger one taken only when its added coefficients are
+    significant (so a narrow lens keeps four); the refinement, its adequacy, the model and a
+    line saying which model and why."""
     observations = [t.observations() for t in accepted.values()]
     homographies = [t.homographies for t in accepted.values()]
-    for larger in (n for n in AUTO_LENS_TERMS if n > terms):
-        if not adequacy.significant:
+    reason = ""
+    while True:
+        radial = [n for n in AUTO_LENS_TERMS if n > distortion_terms(terms)] if isinstance(terms, int) else []
+        if adequacy.significant and radial:
+            larger: LensChoice = radial[0]
+            pattern = "radial pattern"
+        elif adequacy.azimuthally_significant and not set(PRISM_INDICES) <= set(estimated_indices(terms)):
+            larger = with_prism(terms)
+            pattern = "pattern that turns with the direction"
+        else:
             break
         progress(f"trying the lens model {lens_model_words(larger)}", 0, 1)
-        names = " ".join(distortion_names(larger)[terms:])
+        kept = distortion_names(terms)
+        added_at = [i for i, name in enumerate(distortion_names(larger)) if name not in kept]
+        names = " ".join(distortion_names(larger)[i] for i in added_at)
         undetermined = (
-            f"lens model {lens_model_words(terms)}: the residuals' radial pattern remains, but {names} cannot be"
+            f"lens model {lens_model_words(terms)}: the residuals' {pattern} remains, but {names} cannot be"
             " told apart from the other coefficients by these moves (the refinement with them is rank deficient)"
         )
-        added = slice(len(PARAMETER_NAMES) + terms, len(PARAMETER_NAMES) + larger)
+        added = [len(PARAMETER_NAMES) + i for i in added_at]
         try:
             candidate = refine(observations, seed=refined, with_distortion=larger, homographies=homographies)
-            values = np.asarray(candidate.distortion, float)[terms:larger]
-            chi2 = float(values @ np.linalg.solve(candidate.covariance[added, added], values))
+            values = np.asarray(candidate.distortion, float)[[estimated_indices(larger)[i] for i in added_at]]
+            chi2 = float(values @ np.linalg.solve(candidate.covariance[np.ix_(added, added)], values))
         except (CalibrationError, np.linalg.LinAlgError):
             return refined, adequacy, terms, undetermined
         from scipy.special import chdtrc
 
-        p_value = float(chdtrc(larger - terms, chi2))
+        p_value = float(chdtrc(len(added), chi2))
         odds = f"p = {p_value:.2g}" if p_value >= 1e-12 else "p < 1e-12"
         if p_value >= LARGER_MODEL_SIGNIFICANCE:
             return (
@@ -473,8 +498,8 @@ def _grown_lens_model(
                 adequacy,
                 terms,
                 (
-                    f"lens model {lens_model_words(terms)}: the residuals' radial pattern remains, but {names} added to it"
-                    f" are not significant (chi-squared {chi2:.1f} for {larger - terms}, {odds})"
+                    f"lens model {lens_model_words(terms)}: the residuals' {pattern} remains, but {names} added to it"
+                    f" are not significant (chi-squared {chi2:.1f} for {len(added)}, {odds})"
                 ),
             )
         try:
@@ -484,14 +509,13 @@ def _grown_lens_model(
             # one kept, so that the result and its tracks agree.
             refined = _retrack_until_still(refined, accepted, terms, image_size, progress, field)
             return refined, _adequacy(refined), terms, undetermined
-        refined = grown
+        refined, terms = grown, larger
         adequacy = _adequacy(refined)
-        terms, reason = larger, f"{names} significant (chi-squared {chi2:.0f} for {larger - terms}, {odds})"
-        if not adequacy.significant:
-            return refined, adequacy, terms, f"lens model {lens_model_words(terms)} chosen: {reason}, and no radial pattern left"
-    if terms == DEFAULT_LENS_TERMS:
-        return refined, adequacy, terms, f"lens model {lens_model_words(terms)}: the residuals show no radial pattern"
-    return refined, adequacy, terms, f"lens model {lens_model_words(terms)}, the largest this refinement estimates"
+        reason = f"{reason}{'; ' if reason else ''}{names} significant (chi-squared {chi2:.0f} for {len(added)}, {odds})"
+    if reason:
+        left = "and no pattern left" if adequacy.adequate else "and the largest auto grows to"
+        return refined, adequacy, terms, f"lens model {lens_model_words(terms)} chosen: {reason}, {left}"
+    return refined, adequacy, terms, f"lens model {lens_model_words(terms)}: the residuals show no radial pattern"
 
 
 def _retrack_until_still(
@@ -878,7 +902,8 @@ def _shift_in_sigmas(previous: RefinedSolution, current: RefinedSolution) -> flo
     """The largest change of an estimated parameter between two refinements, in its 1-sigma."""
     before = np.concatenate([previous.parameters(), previous.distortion])
     after = np.concatenate([current.parameters(), current.distortion])
-    sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *LENS_COEFFICIENT_NAMES[: len(current.distortion)])])
+    lens_names = FISHEYE_COEFFICIENT_NAMES if current.lens_model == FISHEYE else LENS_COEFFICIENT_NAMES
+    sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *lens_names[: len(current.distortion)])])
     estimated = sigma > 0
     return float(np.max(np.abs(after - before)[estimated] / sigma[estimated])) if estimated.any() else 0.0
 

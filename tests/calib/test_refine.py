@@ -22,10 +22,12 @@ LENSES = {
     6: [-0.1, 0.02, 0.001, -0.002, -0.01, 0.05],
     8: [-0.1, 0.02, 0.001, -0.002, -0.01, 0.05, 0.01, 0.002],
     "fisheye": [0.02, -0.005, 0.001, 0.0003],
+    (0, 1, 2, 3, 4, 8, 9, 10, 11): [-0.1, 0.02, 0.001, -0.002, -0.01, 0.003, -0.001, 0.002, 0.0015],
 }
+PRISM = (0, 1, 2, 3, 4, 8, 9, 10, 11)
 
 
-@pytest.mark.parametrize("with_distortion", [False, True, 5, 6, 8, "fisheye"])
+@pytest.mark.parametrize("with_distortion", [False, True, 5, 6, 8, "fisheye", PRISM])
 def test_analytic_jacobian_matches_finite_differences(with_distortion):
     scene = paper_scene(0, 1.0, groups=3, group_size=3)
     observations = refine_module._as_observations(scene.groups)
@@ -58,6 +60,7 @@ def test_noise_free_points_give_the_exact_camera_from_a_wrong_seed():
         (True, [-0.15, 0.04, 0.0008, -0.0006]),
         (5, [-0.28, 0.09, 0.0003, 0.0002, -0.015]),
         (8, [-0.28, 0.09, 0.0003, 0.0002, -0.015, 0.05, 0.01, 0.002]),
+        (PRISM, [-0.28, 0.09, 0.0003, 0.0002, -0.015, 0.0, 0.0, 0.0, 0.002, -0.001, 0.0015, 0.0005]),
     ],
 )
 def test_distortion_is_recovered_with_the_intrinsics(with_distortion, coefficients):
@@ -66,7 +69,9 @@ def test_distortion_is_recovered_with_the_intrinsics(with_distortion, coefficien
     result = calibrate_translation_groups(scene.groups, image_size=(1920, 1200), with_distortion=with_distortion)
     np.testing.assert_allclose(result.refined.K, truth, atol=1e-6)
     np.testing.assert_allclose(result.refined.distortion, coefficients, atol=1e-7)
-    assert tuple(result.refined.std) == ("fu", "fv", "skew", "u0", "v0", *refine_module.LENS_COEFFICIENT_NAMES[: len(coefficients)])
+    prism = ("k1", "k2", "p1", "p2", "k3", "s1", "s2", "s3", "s4")  # k4 k5 k6 held at zero
+    estimated = prism if with_distortion == PRISM else refine_module.LENS_COEFFICIENT_NAMES[: len(coefficients)]
+    assert tuple(result.refined.std) == ("fu", "fv", "skew", "u0", "v0", *estimated)
 
 
 def test_a_fisheye_is_refined_exactly_from_a_pinhole_seed_and_not_by_the_largest_opencv_model():

@@ -105,3 +105,35 @@ def test_a_fisheye_is_told_by_its_field_refined_as_one_and_exported_only_where_a
     refused = runner.invoke(app, ["export", str(out), "--format", "mrcal", "--out", str(tmp_path / "camera.cameramodel")])
     assert refused.exit_code != 0 and "mrcal cannot carry" in refused.output, refused.output
     assert not (tmp_path / "camera.cameramodel").exists()
+
+
+PRISM = (-0.05, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.002, -0.001, 0.0015, 0.0005)  # a narrow lens with s1..s4
+
+
+def test_a_thin_prism_lens_turns_the_residuals_with_direction_and_auto_adds_s1_to_s4(tmp_path):
+    # Held at k1 k2 p1 p2 the residuals turn with the direction, which no radial term holds, and
+    # the calibration names it; auto adds the thin prism's four and the pattern is gone.
+    (tmp_path / "held").mkdir()
+    (tmp_path / "auto").mkdir()
+    held_said, held, _ = calibrated(tmp_path / "held", PRISM, "opencv4")
+    assert not held["lens_check"]["adequate"]
+    assert "the residuals turn with the direction around the principal point" in held_said
+    said, result, out = calibrated(tmp_path / "auto", PRISM)
+    check = result["lens_check"]
+    assert check["lens_model"] == "opencv12" and check["adequate"], said
+    assert "s1 s2 s3 s4 significant" in check["chosen_because"]
+    truth = dict(zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4"), PRISM, strict=True))
+    for name in ("s1", "s2", "s3", "s4"):
+        z = (result["distortion"][name] - truth[name]) / result["std_statistical"][name]
+        assert abs(z) <= 3, f"{name} {result['distortion'][name]:+.5f} against {truth[name]:+.5f}: {z:.1f} sigma"
+    z = (result["fu"] - 640.0) / result["std_statistical"]["fu"]
+    assert abs(z) <= 3, f"fu {result['fu']:.4f}, {z:.1f} sigma from the truth"
+    import cv2
+
+    written = runner.invoke(app, ["export", str(out), "--format", "opencv", "--out", str(tmp_path / "camera.yaml")])
+    assert written.exit_code == 0, written.output
+    # The FileStorage must outlive its nodes: a node read from a released one is an assertion.
+    storage = cv2.FileStorage(str(tmp_path / "camera.yaml"), cv2.FILE_STORAGE_READ)
+    coefficients = storage.getNode("distortion_coefficients").mat().ravel()
+    storage.release()
+    assert len(coefficients) == 12 and abs(coefficients[8] - result["zero_skew"]["distortion"]["s1"]) < 1e-12
