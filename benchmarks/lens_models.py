@@ -49,8 +49,8 @@ LENSES = {
     "fisheye": ((0.02, -0.005, 0.001, 0.0), "fisheye"),
 }
 SMALLER = {5: 4, 6: 5}
-MODELS = (4, 5, 6, "fisheye")  # what auto estimates; 6 is opencv8 with k5 k6 held at zero
-FAMILY = {4: "opencv4", 5: "opencv5", 6: "opencv8", "fisheye": "fisheye"}
+MODELS = (4, 5, 6, "prism", "fisheye")  # what auto estimates; 6 is opencv8 with k5 k6 held at zero
+FAMILY = {4: "opencv4", 5: "opencv5", 6: "opencv8", "prism": "opencv12", "fisheye": "fisheye"}
 LIMIT_PERCENT = {"fisheye": 0.05}  # and 0.02 for the others
 LIMIT_Z = 3.0
 FISHEYE_FOCAL_PX = 540.0  # 150 degrees on the 1024x1024 diagonal with these k1..k4
@@ -88,7 +88,9 @@ def one_run(task: tuple[str, int]) -> dict:
     refined = chosen.refined
     error = refined.parameters() - truth
     sigma = np.array([refined.std[n] for n in PARAMETER_NAMES])
-    run.update(chosen=chosen.with_distortion, percent=100 * error[:2] / truth[:2], z=error / sigma, rms=refined.rms_px)
+    # The thin prism is chosen as the coefficients' indices: any of them is the 12-coefficient model.
+    picked = "prism" if isinstance(chosen.with_distortion, tuple) else chosen.with_distortion
+    run.update(chosen=picked, percent=100 * error[:2] / truth[:2], z=error / sigma, rms=refined.rms_px)
     run["own_warns"] = not chosen.lens_adequacy.adequate if run["chosen"] == own else adequacy_warns(frames, own)
     if own in SMALLER:
         run["smaller_warns"] = adequacy_warns(frames, SMALLER[own])
@@ -112,7 +114,7 @@ def main() -> int:
     header = [
         "lens",
         "runs",
-        "auto picked (opencv4 / 5 / 8 / fisheye / failed)",
+        "auto picked (opencv4 / 5 / 8 / 12 / fisheye / failed)",
         "own family",
         "max fu, fv error (%)",
         "max z (sigma)",
@@ -130,7 +132,7 @@ def main() -> int:
         own_share = counts[MODELS.index(own)] / len(mine)
         picked_own += counts[MODELS.index(own)]
         if lens == "narrow":
-            larger_on_narrow = counts[1] + counts[2]
+            larger_on_narrow = counts[1] + counts[2] + counts[3]
         worst_percent = max((float(np.max(np.abs(r["percent"]))) for r in done), default=float("nan"))
         worst_z = max((float(np.max(np.abs(r["z"]))) for r in done), default=float("nan"))
         accurate &= bool(worst_percent <= LIMIT_PERCENT.get(lens, 0.02)) and len(done) == len(mine)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import enum
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from calib.progress import ProgressCallback
     from rig.app.acquisition import FrameProgress
     from rig.config import RigConfig
-    from rig.hardware import Rig
+    from rig.hardware import StageRig
     from rig.records import SelfcalResult
 
 console = Console()
@@ -141,17 +141,16 @@ def main(
 
 
 @contextlib.contextmanager
-def _stages() -> Iterator[ProgressCallback]:
-    """A bar on stderr that follows a long computation's stages (calib's progress callback)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+def _stages(renamed: dict[str, str] | None = None) -> Iterator[ProgressCallback]:
+    """A bar on stderr that follows a long computation's stages (calib's progress callback),
+    each stage shown under its ``renamed`` words when given."""
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
-    with Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=errors, transient=False
-    ) as bar:
-        task = bar.add_task("starting", total=None)
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with _bar(columns) as update:
 
         def report(stage: str, done: int, total: int) -> None:
-            bar.update(task, description=stage, completed=done, total=total)
+            update(description=(renamed or {}).get(stage, stage), completed=done, total=total)
 
         yield report
 
@@ -159,16 +158,47 @@ def _stages() -> Iterator[ProgressCallback]:
 @contextlib.contextmanager
 def _frames(what: str) -> Iterator[FrameProgress]:
     """A bar on stderr counting frames (so stdout stays data, for --json)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[group]}"))
-    with Progress(*columns, TimeRemainingColumn(), console=errors, transient=False) as bar:
-        task = bar.add_task(what, total=None, group="")
+    with _bar((*columns, TimeRemainingColumn())) as update:
 
         def report(done: int, total: int, label: str) -> None:
-            bar.update(task, completed=done, total=total, group=label)
+            update(description=what, completed=done, total=total, group=label)
 
         yield report
+
+
+@contextlib.contextmanager
+def _bar(columns: tuple[Any, ...]) -> Iterator[Callable[..., None]]:
+    """A rich bar on a terminal's stderr, drawn from its first report on (a command refused
+    before any work shows none). Where stderr is not a terminal (a log file, a pipe) no bar is
+    drawn: each stage gets one line once it is done, so a log holds what finished and the
+    error, not a bar's first frame."""
+    from rich.progress import Progress, TaskID
+
+    shown: list[tuple[Progress, TaskID]] = []
+    finished: set[str] = set()
+
+    def update(**fields: Any) -> None:
+        if not errors.is_terminal:
+            description, done, total = str(fields.get("description", "")), fields.get("completed"), fields.get("total")
+            if total and done == total and description not in finished:
+                finished.add(description)
+                errors.print(f"{description} {done}/{total}", markup=False, highlight=False)
+            return
+        if not shown:
+            bar = Progress(*columns, console=errors, transient=False)
+            bar.start()
+            shown.append((bar, bar.add_task(fields.get("description", ""), total=None, group="")))
+        bar, task = shown[0]
+        bar.update(task, **fields)
+
+    try:
+        yield update
+    finally:
+        if shown:
+            shown[0][0].stop()
 
 
 # -- plans ---------------------------------------------------------------------------
@@ -204,11 +234,12 @@ def acquire(
 ) -> None:
     """Run a plan: move, settle, grab and store every frame of it."""
     from rig.app.acquisition import acquire_plan_file, session_outcome
+    from rig.session import resume_command
 
     rig_config = _config(config)
     with _frames("frames") as progress:
         status = acquire_plan_file(rig_config, plan, out, dry_run, resume, progress)
-    console.print(session_outcome(status, out))
+    console.print(session_outcome(status, out, resume_command("rig acquire", out, rig_config)))
 
 
 @app.command("run")
@@ -223,11 +254,12 @@ def run_command(
 ) -> None:
     """Run a scripted session: your own moves, waits and grabs."""
     from rig.app.acquisition import run_script_file, session_outcome
+    from rig.session import resume_command
 
     rig_config = _config(config)
     with _stages() as progress:
         status = run_script_file(script, out, rig_config, dry_run, resume, progress)
-    console.print(session_outcome(status, out))
+    console.print(session_outcome(status, out, resume_command("rig run", out, rig_config)))
 
 
 # -- calibration ---------------------------------------------------------------------
@@ -261,7 +293,9 @@ def calibrate(
     _check_output_folder(out)
     decoded = application.start_decoding(session)  # before the checks that import the records
     request = application.export_request(chosen, out, export_format, keep_skew)
-    with _stages() as progress:
+    # The linear estimate is reported, but the frames are screened by the refinement all the same.
+    screening = {"refining": "refining, to screen the frames (the linear estimate is reported)"}
+    with _stages(screening if chosen is SelfcalMethod.LINEAR else None) as progress:
         result, sequence = application.calibrate(session, chosen, split, config, progress, decoded)
     if not as_json:  # the numbers first; the zero-skew refit and the files they do not need follow
         _print_calibration(session, chosen.value, result)
@@ -345,18 +379,27 @@ def demo(
     plan = demo_plan(config, groups, seed)
     with _frames("frames") as frames:
         out = acquire_demo(config, plan, out, frames)
+    from rig.calibration import write_report
+
     with _stages() as progress:
-        result, truth, K = calibrate_demo(config, out, progress)
-    if as_json:
-        typer.echo(json.dumps({**result.model_dump(mode="json"), "truth": {"K": K, **truth}, "session": str(out)}, indent=2))
-        return
-    console.print(intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", result, truth))
-    console.print(f"RMS reprojection {result.rms_reprojection_px or 0.0:.3f} px; {result.frames_used} frames used; session kept in {out}")
-    if result.budget is not None:
-        _print(
-            "The total 1-sigma covers the stage's stated uncertainty ([stage.geometry], docs/stage-geometry.md), not only the"
-            " noise; " + budget_note(result.budget)
+        result, sequence, truth, K = calibrate_demo(config, out, progress)
+    if not as_json:  # the numbers first, as rig calibrate prints them; the report follows
+        console.print(intrinsics_table(f"Self-calibration on the fake rig ({groups} groups, seed {seed})", result, truth))
+        console.print(
+            f"RMS reprojection {result.rms_reprojection_px or 0.0:.3f} px; {result.frames_used} frames used; session kept in {out}"
         )
+        if result.budget is not None:
+            _print(
+                "The total 1-sigma covers the stage's stated uncertainty ([stage.geometry], docs/stage-geometry.md), not only the"
+                " noise; " + budget_note(result.budget)
+            )
+    with _stages() as progress:
+        page = write_report(out, sequence, progress)
+    if as_json:
+        report = {**result.model_dump(mode="json"), "truth": {"K": K, **truth}, "session": str(out), "report": str(page)}
+        typer.echo(json.dumps(report, indent=2))
+        return
+    console.print(f"report: {page}", markup=False)
 
 
 # -- manual control ------------------------------------------------------------------
@@ -393,7 +436,7 @@ def stage_move(
     """Move to an absolute position (or by a relative one)."""
     from rig.app.stage import move
 
-    def move_it(rig: Rig) -> Any:
+    def move_it(rig: StageRig) -> Any:
         return move(rig, position, relative)
 
     console.print(f"at {_position(_with_stage(config, move_it, dry_run=dry_run))} mm")
@@ -456,8 +499,9 @@ def stage_stop(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RU
 @stage_app.command("unlock")
 def stage_unlock(config: Path | None = CONFIG_OPTION, dry_run: bool = STAGE_DRY_RUN) -> None:
     """Clear an alarm or fault, after you have checked the machine (never done automatically)."""
-    _with_stage(config, lambda rig: rig.stage.clear_alarm(), dry_run=dry_run)
-    console.print("alarm cleared; home the stage before trusting its position")
+    from rig.app.stage import unlock
+
+    _print(_with_stage(config, unlock, dry_run=dry_run))
 
 
 @sim_app.command("start")
@@ -697,6 +741,21 @@ def _pair_lines(result: Any) -> list[str]:
             f"{name} {value:.3f}" + (f" +- {result.std[f'{side}.{name}']:.3f}" if result.std else "") for name, value in values.items()
         ]
         lines.append(f"{side}: " + "  ".join(cells))
-    poses = "; ".join(f"T {np.round(camera.T_mm, 3).tolist()} mm" for camera in result.cameras[1:])
-    lines.append(f"{poses}; wand score {result.wand_score:.4f}; {result.frames_used} of {result.frames} frames used")
+    for index, camera in enumerate(result.cameras[1:], start=1):
+        angle_deg = np.degrees(np.arccos(np.clip((np.trace(np.asarray(camera.R)) - 1.0) / 2.0, -1.0, 1.0)))
+        side = camera_name(index, len(result.cameras))
+        lines.append(
+            f"{side} from {camera_name(0, len(result.cameras))}: T {np.round(camera.T_mm, 3).tolist()} mm, rotated {angle_deg:.3f} deg"
+        )
+    rms = f"RMS {result.rms_reprojection_px:.3f} px; " if result.rms_reprojection_px is not None else ""
+    lines.append(
+        f"{rms}wand score {result.wand_score:.4f} % (the reconstructed bar's length: 100 x its std / mean);"
+        f" {result.frames_used} of {result.frames} frames used"
+    )
+    if result.method.value == "es":
+        lines.append(
+            "--method es is paper 002's evolution strategy: one focal length shared by the cameras (fu = fv = f in each:"
+            " Sturm's equal-focal case, as the paper assumes), no lens distortion and no 1-sigma; --method ba (the default) refines each camera's fu fv u0 v0 from it,"
+            " with their 1-sigma"
+        )
     return lines

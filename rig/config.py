@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, PrivateAttr, ValidationError, model_validator
 
 from rig.errors import RigError
 
@@ -117,6 +117,13 @@ class RigConfig(StrictModel):
     fake: FakeRigConfig = Field(default_factory=FakeRigConfig)
     wand: WandConfig | None = None
     calibration: CalibrationConfig = Field(default_factory=CalibrationConfig)
+    # The file it was read from (None for the built-in fake rig), for the commands a message
+    # tells a user to type: a resume needs the same --config.
+    _source_path: Path | None = PrivateAttr(None)
+
+    @property
+    def source_path(self) -> Path | None:
+        return self._source_path
 
     @model_validator(mode="after")
     def _trigger_wiring(self) -> RigConfig:
@@ -202,7 +209,7 @@ def load_config(path: str | Path | None) -> RigConfig:
         raise ConfigError(str(path), [("syntax", f"{error}; fix the TOML")]) from None
     _resolve_relative_files(data, path.parent)
     try:
-        return RigConfig.model_validate(data)
+        config = RigConfig.model_validate(data)
     except ValidationError as error:
         problems = []
         for item in error.errors():
@@ -211,3 +218,5 @@ def load_config(path: str | Path | None) -> RigConfig:
             message = item["msg"].removeprefix("Value error, ")
             problems.append((where, f"{message}{f' ({hint})' if hint else ''}"))
         raise ConfigError(str(path), problems) from None
+    config._source_path = path
+    return config

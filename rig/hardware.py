@@ -26,10 +26,17 @@ log = logging.getLogger("rig.hardware")
 
 
 @dataclass
-class Rig:
+class StageRig:
+    """The stage alone, for a command that moves or reads it and needs no camera: a user can
+    jog a gantry with the camera unplugged."""
+
     stage: Stage
-    camera: Camera
     simulator: StageSimulator | None = None  # the stage simulator when simulated (fakes.simulator: faults, at_rest)
+
+
+@dataclass(kw_only=True)
+class Rig(StageRig):
+    camera: Camera
     camera_simulator: Any | None = None  # the camera's protocol simulator on a dry run (GenICam)
 
 
@@ -75,23 +82,88 @@ def served_simulator(config: RigConfig) -> dict[str, Any] | None:
     return record if record is not None and record["driver"] == config.stage.driver else None
 
 
+def _served_camera(served: dict[str, Any], camera_config: Any) -> Camera | None:
+    """The camera of the served simulator, when it serves one of ``camera_config``'s kind: its
+    fake camera over a socket, or a camera simulator the real driver connects to (GenICam on
+    the loopback interface); None when it serves another kind."""
+    from rig.served import ServedCamera, served_camera_kind
+
+    kind = CAMERA_KINDS[camera_config.driver]
+    if kind.simulated:  # every served simulator serves the fake camera
+        return ServedCamera(served)
+    if kind.connect is None or served_camera_kind(served) != kind.name:
+        return None
+    return kind.connect(camera_config)
+
+
+def _other_camera_served(served: dict[str, Any], camera_config: Any) -> SimError:
+    from rig.served import served_camera_kind
+
+    return SimError(
+        f"the simulator 'rig sim start' serves has a {served_camera_kind(served)} camera, and this config's is"
+        f" {camera_config.driver}: 'rig sim stop', then 'rig sim start --config' with this config"
+    )
+
+
 @contextlib.contextmanager
 def open_camera(config: RigConfig, dry_run: bool = False, use_served: bool = True) -> Iterator[Camera]:
     """The camera of ``config`` alone (a camera command needs no stage): the fake camera
     sees the simulated world from where its stage stands (the served simulator's, when one runs)."""
-    from rig.served import ServedCamera
-
     camera_config = camera_config_for(config, dry_run)
-    camera_kind = CAMERA_KINDS[camera_config.driver]
-    served = served_simulator(config) if use_served and camera_kind.simulated else None
+    simulated_camera = _needs_world(camera_config, dry_run)
+    served = served_simulator(config) if use_served and simulated_camera else None
     with contextlib.ExitStack() as stack:
-        if served is not None:
-            camera: Camera = ServedCamera(served)
-        else:
-            world = simulated_world(config) if _needs_world(camera_config, dry_run) else None
+        camera = _served_camera(served, camera_config) if served is not None else None
+        if served is not None and camera is None:
+            raise _other_camera_served(served, camera_config)
+        if camera is None:
+            world = simulated_world(config) if simulated_camera else None
             camera, _ = _start_camera(camera_config, world, dry_run, stack)
         stack.callback(camera.close)
         yield camera
+
+
+@dataclass
+class _OpenedStage:
+    stage: Stage
+    simulator: StageSimulator | None
+    world: World | None
+    served: dict[str, Any] | None
+
+
+def _open_stage(config: RigConfig, dry_run: bool, use_served: bool, stack: contextlib.ExitStack, world_needed: bool) -> _OpenedStage:
+    """The configured stage (its simulator's when simulated: the served one when it runs and
+    ``use_served``), entered on ``stack``; the world it moves (made when ``world_needed``
+    though the stage is real, for a simulated camera)."""
+    stage_kind = STAGE_KINDS[config.stage.driver]
+    simulated = dry_run or stage_kind.always_simulated
+    served = served_simulator(config) if simulated and use_served and stage_kind.connect is not None else None
+    world, simulator = None, None
+    if served is not None:
+        # A served machine behaves as hardware does: no simulator to home it by itself.
+        assert stage_kind.connect is not None
+        stage = stage_kind.connect(config.stage, served["port"])
+    else:
+        world = simulated_world(config) if simulated or world_needed else None
+        if simulated:
+            assert world is not None
+            stage, simulator = stage_kind.simulate(config.stage, config.fake, world, stack)
+        else:
+            assert stage_kind.open is not None
+            stage = stage_kind.open(config.stage)
+    stack.enter_context(stage)
+    stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
+    for warning in stage.warnings:
+        log.warning(warning)
+    return _OpenedStage(stage, simulator, world, served)
+
+
+@contextlib.contextmanager
+def open_stage(config: RigConfig, dry_run: bool = False, use_served: bool = True) -> Iterator[StageRig]:
+    """The stage of ``config`` alone (simulated as ``open_rig``'s), closed on exit."""
+    with contextlib.ExitStack() as stack:
+        opened = _open_stage(config, dry_run, use_served, stack, world_needed=False)
+        yield StageRig(stage=opened.stage, simulator=opened.simulator)
 
 
 @contextlib.contextmanager
@@ -100,46 +172,33 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
     ``dry_run``: on the simulator ``rig sim start`` serves, when one runs and ``use_served``,
     else on one started for the command), closed on exit."""
     stage_kind = STAGE_KINDS[config.stage.driver]
-    simulated = dry_run or stage_kind.always_simulated
     camera_config = camera_config_for(config, dry_run)
-    camera_kind = CAMERA_KINDS[camera_config.driver]
-    served = served_simulator(config) if simulated and use_served and stage_kind.connect is not None else None
     with contextlib.ExitStack() as stack:
-        world, simulator = None, None
-        if served is not None:
-            # A served machine behaves as hardware does: no simulator to home it by itself.
-            assert stage_kind.connect is not None
-            stage = stage_kind.connect(config.stage, served["port"])
+        opened = _open_stage(config, dry_run, use_served, stack, world_needed=_needs_world(camera_config, dry_run))
+        stage, simulator, camera_simulator = opened.stage, opened.simulator, None
+        if opened.served is not None and _needs_world(camera_config, dry_run):
+            served_camera = _served_camera(opened.served, camera_config)
+            if served_camera is None:
+                raise _other_camera_served(opened.served, camera_config)
+            camera = served_camera
         else:
-            world = simulated_world(config) if simulated or _needs_world(camera_config, dry_run) else None
-            if simulated:
-                assert world is not None
-                stage, simulator = stage_kind.simulate(config.stage, config.fake, world, stack)
-            else:
-                assert stage_kind.open is not None
-                stage = stage_kind.open(config.stage)
-        stack.enter_context(stage)
-        stage.approach = Approach(config.stage.approach_side, config.stage.approach_overshoot_mm)
-        for warning in stage.warnings:
-            log.warning(warning)
-        if served is not None and camera_kind.simulated:
-            from rig.served import ServedCamera
-
-            camera: Camera = ServedCamera(served)
-            camera_simulator = None
-        else:
-            camera, camera_simulator = _start_camera(camera_config, world, dry_run, stack)
+            camera, camera_simulator = _start_camera(camera_config, opened.world, dry_run, stack)
         stack.callback(camera.close)
         output = stage_kind.trigger_output(config.stage)
         if output is not None:
             from rig.triggered import StageTriggeredCamera
 
-            if camera_simulator is not None:
-                if not isinstance(simulator, WiredOutputs):
+            if opened.served is not None and CAMERA_KINDS[camera_config.driver].line_triggered(camera_config):
+                from rig.served import trigger_wired
+
+                if not trigger_wired(opened.served):
                     raise SimError(
                         "the simulator 'rig sim start' serves cannot fire the simulated camera's trigger line:"
                         " stop it (rig sim stop) to rehearse [stage] trigger_output"
                     )
+            if camera_simulator is not None:
+                if not isinstance(simulator, WiredOutputs):
+                    raise SimError(f"the {config.stage.driver} simulator cannot fire the simulated camera's trigger line")
                 simulator.output_listeners.append(camera_simulator.on_output)  # the simulated wire
             camera = StageTriggeredCamera(camera, stage, output)
         yield Rig(stage=stage, camera=camera, simulator=simulator, camera_simulator=camera_simulator)

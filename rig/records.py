@@ -298,7 +298,12 @@ class SessionDirectory:
         """Make a new session here (refusing a non-empty directory): the images folder, an
         empty frames.jsonl and ``record`` as session.json."""
         if self.root.exists() and not self._only_an_unfinished_creation():
-            raise SessionError(f"{self.root} exists and is not empty; choose a new --out{resume_hint}")
+            held = self._status_held()
+            if held == "complete":
+                raise SessionError(f"{self.root} holds a complete session; choose a new --out")
+            # Only a session that can go on is offered the resume.
+            offered = resume_hint if held is not None else ""
+            raise SessionError(f"{self.root} exists and is not empty; choose a new --out{offered}")
         self.images.mkdir(parents=True, exist_ok=True)
         self.frames_jsonl.touch()
         # session.json last: until it is in place the directory is not a session, and a
@@ -307,6 +312,15 @@ class SessionDirectory:
             leftover.unlink()
         record.save(self.session_json)
         return record
+
+    def _status_held(self) -> str | None:
+        """The status of the session this folder holds, None when it holds none."""
+        if not self.session_json.exists():
+            return None
+        try:
+            return self.read().status
+        except SessionError:
+            return None
 
     def _only_an_unfinished_creation(self) -> bool:
         """Whether the directory holds nothing, or only what a creation cut short leaves (an
@@ -347,8 +361,8 @@ class SessionDirectory:
                 f"{self.root} is a {data.kind} session, not a {kind} one; calibrate it with {CALIBRATE_COMMAND[data.kind]!r}"
             )
         if data.status != "complete":
-            finish = "; finish it with 'rig acquire --resume --out ...'" if data.plan is not None else ""
-            raise SessionError(f"{self.root} is {data.status}, not complete{finish}")
+            command = "rig wand acquire" if data.kind == "wand" else "rig acquire" if data.plan is not None else "rig run"
+            raise SessionError(f"{self.root} is {data.status}, not complete; finish it with '{command} --resume --out {self.root}'")
         return data
 
     def update(self, **fields: Any) -> SessionRecord:

@@ -166,6 +166,7 @@ class ScriptSource(StageSource):
     is the script's to home, except on a resume (its homing already happened)."""
 
     homed_on_resume_only = True
+    command = "rig run"
 
     def __init__(self, session: Session) -> None:
         super().__init__(session.config, session.dry_run)

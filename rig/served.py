@@ -52,6 +52,17 @@ def running() -> dict[str, Any] | None:
     return dict(record)
 
 
+def served_camera_kind(record: dict[str, Any]) -> str:
+    """The kind of camera the served simulator shows its world through (a record written
+    before it said so served the fake camera)."""
+    return str(record.get("camera", "fake"))
+
+
+def trigger_wired(record: dict[str, Any]) -> bool:
+    """Whether the served stage's trigger output fires the served camera's line."""
+    return bool(record.get("trigger_wired", False))
+
+
 class ServedCamera:
     """Implements ``drivers.camera.Camera``: frames of the served simulator's fake camera,
     which sees the world where the served stage has put it."""

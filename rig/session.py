@@ -58,6 +58,14 @@ def hardware_digest(config: RigConfig) -> str:
     return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()
 
 
+def resume_command(command: str, root: str | Path, config: RigConfig | None) -> str:
+    """The command that continues the session at ``root`` (``command``: 'rig acquire', 'rig
+    run' or 'rig wand acquire'), quoted, as a user types it: with the --config it began with
+    when that came from a file."""
+    where = f" --config {config.source_path}" if config is not None and config.source_path is not None else ""
+    return f"'{command} --resume --out {root}{where}'"
+
+
 def create_session(
     root: str | Path,
     config: RigConfig,

@@ -84,8 +84,10 @@ def stop() -> dict[str, Any] | None:
 
 def serve(config_path: str | None) -> None:
     """The background process: simulator, world and camera until SIGTERM."""
+    from fakes.simulator import WiredOutputs
     from rig.config import load_config
-    from rig.hardware import camera_config_for, simulated_world
+    from rig.devices import FakeCameraConfig
+    from rig.hardware import simulated_world
 
     config = load_config(config_path)
     kind = STAGE_KINDS[config.stage.driver]
@@ -94,7 +96,18 @@ def serve(config_path: str | None) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     with contextlib.ExitStack() as stack:
         simulator = kind.serve(config.stage, config.fake, world, stack)
-        camera = CAMERA_KINDS["fake"].open(camera_config_for(config, dry_run=True), world)
+        # The configured camera's own simulator when its kind has one that can be served
+        # (GenICam: commands connect their real driver to it), beside the fake camera every
+        # other camera is rehearsed with.
+        camera_kind = CAMERA_KINDS[config.camera.driver]
+        served_camera, wired = "fake", False
+        if camera_kind.serve is not None:
+            camera_simulator = camera_kind.serve(config.camera, world, stack)
+            served_camera = camera_kind.name
+            if kind.trigger_output(config.stage) is not None and isinstance(simulator, WiredOutputs):
+                simulator.output_listeners.append(camera_simulator.on_output)
+                wired = True
+        camera = CAMERA_KINDS["fake"].open(config.camera if camera_kind.simulated else FakeCameraConfig(), world)
         lock = threading.Lock()
         # A socket's path is limited to 107 bytes: a folder of its own under the temporary
         # directory (mode 0700), not the state directory, which may lie deep.
@@ -112,6 +125,8 @@ def serve(config_path: str | None) -> None:
                 "port": simulator.port,
                 "socket": str(socket_path),
                 "authkey": authkey.hex(),
+                "camera": served_camera,
+                "trigger_wired": wired,
             },
         )
 

@@ -135,11 +135,27 @@ class GrblStage(StageBase):
         (homing required before motion)."""
         self._link.write(codec.SOFT_RESET)
         deadline = time.monotonic() + self.reply_timeout_s
-        while not self._link.readline(deadline).startswith(WELCOME_PREFIX):
-            pass
+        heard: list[str] = []
+        try:
+            while not (line := self._link.readline(deadline)).startswith(WELCOME_PREFIX):
+                heard.append(line)
+        except ReplyTimeout:
+            raise ReplyTimeout(self._no_welcome(heard)) from None
         # The unlock hint follows the welcome at once when GRBL boots into its alarm lock.
         status = self._query_status()
         return status.state == "Alarm"
+
+    def _no_welcome(self, heard: list[str]) -> str:
+        """Why a connection found no GRBL: what was expected, what came, the likely causes."""
+        received = "".join(f"{line}\n" for line in heard).encode() + self._link.pending
+        count = len(received) + self._link.discarded_bytes
+        came = "nothing came back" if count == 0 else f"{count} bytes came back ({received[:60]!r}{'...' if count > 60 else ''})"
+        return (
+            f"{self._link.device}: no GRBL welcome (a line starting {WELCOME_PREFIX!r}) within {self.reply_timeout_s:g} s of a"
+            f" soft reset at {self._link.baudrate} baud, and {came}; likely the wrong port (another device answers there,"
+            " or none: see ls /dev/serial/by-id), a baud rate the controller does not use ([stage] baud_rate), or a"
+            " controller that is not GRBL"
+        )
 
     def _record_alarm(self, line: str) -> DeviceAlarm | None:
         """Remember a pushed ``ALARM:N`` (it may arrive while waiting for anything else)."""

@@ -38,7 +38,7 @@ class LineLink:
 
     def __init__(self, port: serial.SerialBase, device: str) -> None:
         self._port = port
-        self._device = device
+        self.device = device
         self._buffer = bytearray()
         self.discarded_bytes = 0
 
@@ -47,7 +47,7 @@ class LineLink:
             self._port.write(data)
             self._port.flush()
         except LINK_ERRORS as error:
-            raise Disconnected(f"{self._device}: connection lost (writing: {error}); check the cable and power") from error
+            raise Disconnected(f"{self.device}: connection lost (writing: {error}); check the cable and power") from error
 
     def readline(self, deadline: float) -> str:
         """The next line (without its terminator), or ReplyTimeout at ``deadline``
@@ -68,13 +68,22 @@ class LineLink:
                     if self._buffer or self.discarded_bytes
                     else ""
                 )
-                raise ReplyTimeout(f"{self._device}: no reply in time{garbage}")
+                raise ReplyTimeout(f"{self.device}: no reply in time{garbage}")
             try:
                 self._port.timeout = min(remaining, 0.05)
                 chunk = self._port.read(max(1, self._port.in_waiting))
             except LINK_ERRORS as error:
-                raise Disconnected(f"{self._device}: connection lost (reading: {error}); check the cable and power") from error
+                raise Disconnected(f"{self.device}: connection lost (reading: {error}); check the cable and power") from error
             self._buffer += chunk
+
+    @property
+    def pending(self) -> bytes:
+        """What arrived without a line end yet."""
+        return bytes(self._buffer)
+
+    @property
+    def baudrate(self) -> int:
+        return int(self._port.baudrate)
 
     def close(self) -> None:
         self._port.close()

@@ -6,6 +6,7 @@ import contextlib
 import logging
 from collections.abc import Callable
 from contextlib import AbstractContextManager
+from pathlib import Path
 from types import TracebackType
 from typing import Generic, Protocol, TypeVar
 
@@ -20,8 +21,10 @@ Devices = TypeVar("Devices")
 class Source(Protocol[Devices]):
     """Where a kind of session's steps come from, and what it knows of its devices."""
 
-    # How to go on after an interrupt or a failure, as the session's reason ends.
-    go_on: str
+    def go_on(self, root: Path) -> str:
+        """How to go on after an interrupt or a failure, as the session's reason ends: the
+        command that resumes the session at ``root``."""
+        ...
 
     def resume(self, session: SessionDirectory) -> int:
         """Check, under the session's lock, that what the session kept can be continued
@@ -123,10 +126,10 @@ class Acquisition(Generic[Devices]):
             stopped = self._stop(None)
             signal_name = str(error) if isinstance(error, Interrupted) else "SIGINT"
             said = f"{signal_name} received{' during start-up' if starting else ''}"
-            status, reason = "interrupted", "; ".join(part for part in (said, stopped, self.source.go_on) if part)
+            status, reason = "interrupted", "; ".join(part for part in (said, stopped, self.source.go_on(self.session.root)) if part)
         else:
             stopped = self._stop(error)
-            status, reason = "failed", failure_reason(error, stopped, f"then {self.source.go_on}")
+            status, reason = "failed", failure_reason(error, stopped, f"then {self.source.go_on(self.session.root)}")
         if reason is not None:
             self.log.warning("%s: %s", status, reason)
         self.session.update(status=status, reason=reason)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import logging
 from contextlib import AbstractContextManager
+from pathlib import Path
 
 from drivers.stage import NotHomedError, StageError
 from rig.acquisition.lifecycle import Acquisition
 from rig.config import RigConfig
-from rig.hardware import Rig, open_rig
+from rig.hardware import Rig, StageRig, open_rig
 from rig.records import SessionDirectory, SessionError
-
-GO_ON = "resume with --resume"
+from rig.session import resume_command
 
 
 class StageSource:
@@ -19,11 +19,14 @@ class StageSource:
     as the session began with, a stage ready to move (from the start, or only on a resume
     with ``homed_on_resume_only``), and the stage stopped on the way out."""
 
-    go_on = GO_ON
+    command = "rig acquire"  # the command that resumes its sessions
     homed_on_resume_only = False
 
     def __init__(self, config: RigConfig, dry_run: bool = False, use_served: bool = True) -> None:
         self.config, self.dry_run, self.use_served = config, dry_run, use_served
+
+    def go_on(self, root: Path) -> str:
+        return f"resume with {resume_command(self.command, root, self.config)}"
 
     def connect(self) -> AbstractContextManager[Rig]:
         return open_rig(self.config, dry_run=self.dry_run, use_served=self.use_served)
@@ -62,13 +65,13 @@ def require_ready(rig: Rig, log: logging.Logger) -> None:
     elif status.alarm:
         raise StageError(
             f"the stage is in alarm ({status.alarm}); check the machine, then 'rig stage home' ('rig stage"
-            " unlock' first if homing is refused), and resume with --resume"
+            " unlock' first if homing is refused)"
         )
     elif not status.homed:
-        raise NotHomedError("the stage is not homed; run 'rig stage home', then resume with --resume")
+        raise NotHomedError("the stage is not homed; run 'rig stage home'")
 
 
-def stop_stage_quietly(rig: Rig, log: logging.Logger, failure: BaseException | None) -> str:
+def stop_stage_quietly(rig: StageRig, log: logging.Logger, failure: BaseException | None) -> str:
     """Stop the stage on the way out and say what is known of it; a stage that cannot even
     stop is logged, not raised, so what comes after (the session's status) still happens."""
     try:

@@ -15,7 +15,7 @@ from rig.acquisition.lifecycle import Acquisition, run
 from rig.config import RigConfig, WandConfig
 from rig.devices import CAMERA_KINDS
 from rig.records import SessionDirectory, SessionError, SessionRecord, WandFrameRecord, WandView
-from rig.session import check_resumable, keep_recorded
+from rig.session import check_resumable, keep_recorded, resume_command
 from rig.views import Views, grab_views_in_step
 
 NO_CAMERAS = "the config has no [wand] section with its cameras; see docs/config.md, or use --dry-run"
@@ -54,7 +54,8 @@ class WandSource:
     """The wand's cameras; a resume goes on with the session's own frame count, seed and dry
     run. Nothing moves, so there is nothing to stop."""
 
-    go_on = "resume with --resume"
+    def go_on(self, root: Path) -> str:
+        return f"resume with {resume_command('rig wand acquire', root, self.config)}"
 
     def __init__(self, config: RigConfig, frames: int, dry_run: bool, seed: int) -> None:
         self.config, self.frames, self.dry_run, self.seed = config, frames, dry_run, seed

@@ -67,13 +67,13 @@ def run_script_file(script: Path | None, out: Path, config: RigConfig, dry_run: 
     return run_script(loaded, out, config, dry_run, progress, resume=resume)
 
 
-def session_outcome(status: str, out: Path) -> str:
+def session_outcome(status: str, out: Path, go_on: str) -> str:
     """What a finished acquisition says: a line for a complete session; Failure for one that
-    was interrupted (exit 130, resumable) or failed (the session's reason)."""
+    was interrupted (exit 130, resumable: ``go_on`` says how) or failed (the session's reason)."""
     session = SessionDirectory(out)
     data, kept = session.read(), session.frame_count()
     if status == "interrupted":
-        raise Failure(f"interrupted; {kept} frames kept in {out}; continue with --resume", exit_code=130)
+        raise Failure(f"interrupted; {kept} frames kept in {out}; continue with {go_on}", exit_code=130)
     if status == "failed":
         raise Failure(f"acquisition failed: {data.reason}; {kept} frames are kept in {out}")
     return f"session complete: {kept} frames in {out}"

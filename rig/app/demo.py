@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from calib.progress import ProgressCallback
 from rig.app.acquisition import FrameProgress, acquire_plan, session_outcome
 from rig.config import RigConfig
 from rig.plan import Plan
 from rig.records import SelfcalResult
+
+if TYPE_CHECKING:
+    from calib.selfcal.sequence import SequenceCalibration
 
 # rig demo makes its own session folder unless told where, so it never offers --resume.
 RESUME_HINT = " (rig demo makes a new one when --out is omitted)"
@@ -36,16 +40,19 @@ def acquire_demo(config: RigConfig, plan: Plan, out: Path | None, frames: FrameP
     # The demo is self-contained: its own simulator, never one 'rig sim start' serves.
     status = acquire_plan(config, plan, out, dry_run=True, resume=False, progress=frames, resume_hint=RESUME_HINT, use_served=False)
     if status != "complete":
-        session_outcome(status, out)
+        session_outcome(status, out, "'rig demo', which starts a new session")
     return out
 
 
-def calibrate_demo(config: RigConfig, out: Path, progress: ProgressCallback) -> tuple[SelfcalResult, dict[str, float], list[list[float]]]:
-    """The calibration, and the true intrinsics (and K) of the simulated camera."""
+def calibrate_demo(
+    config: RigConfig, out: Path, progress: ProgressCallback
+) -> tuple[SelfcalResult, SequenceCalibration, dict[str, float], list[list[float]]]:
+    """The calibration (its report not yet written: ``rig.calibration.write_report``), and the
+    true intrinsics (and K) of the simulated camera."""
     from rig.calibration import calibrate_session
     from rig.hardware import simulated_world
 
-    result, _ = calibrate_session(out, progress=progress)
+    result, sequence = calibrate_session(out, progress=progress, report=False)
     camera = simulated_world(config).camera
     truth = {"fu": camera.fu, "fv": camera.fv, "skew": camera.skew, "u0": camera.u0, "v0": camera.v0}
-    return result, truth, camera.K.tolist()
+    return result, sequence, truth, camera.K.tolist()

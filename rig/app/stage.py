@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,19 +17,17 @@ from rig.config import RigConfig
 
 if TYPE_CHECKING:
     from rig.geometry_check import GeometryCheck
-    from rig.hardware import Rig
+    from rig.hardware import Rig, StageRig
 
 T = TypeVar("T")
+R = TypeVar("R", bound="StageRig")
 
 
-def with_stage(config: RigConfig, action: Callable[[Rig], T], dry_run: bool = False) -> T:
-    """Run ``action`` on the opened rig; Ctrl-C or SIGTERM stops the stage (a feed hold) and
-    fails with exit 130 saying whether the stop worked."""
+def _stopped_on_signal(opened: contextlib.AbstractContextManager[R], action: Callable[[R], T]) -> T:
     from rig.acquisition import Interrupted, signals_raise_interrupted
     from rig.acquisition.stage import stop_stage_quietly
-    from rig.hardware import open_rig
 
-    with open_rig(config, dry_run=dry_run) as rig:
+    with opened as rig:
         try:
             with signals_raise_interrupted():
                 return action(rig)
@@ -37,22 +36,54 @@ def with_stage(config: RigConfig, action: Callable[[Rig], T], dry_run: bool = Fa
             raise Failure(f"interrupted by {signal_name}; {stopped}", exit_code=130) from None
 
 
-def require_homed(rig: Rig, remedy: str = "run 'rig stage home' first") -> None:
+def with_stage(config: RigConfig, action: Callable[[StageRig], T], dry_run: bool = False) -> T:
+    """Run ``action`` on the opened stage alone (no camera is opened: a gantry can be jogged
+    with its camera unplugged); Ctrl-C or SIGTERM stops the stage (a feed hold) and fails with
+    exit 130 saying whether the stop worked."""
+    from rig.hardware import open_stage
+
+    return _stopped_on_signal(open_stage(config, dry_run=dry_run), action)
+
+
+def with_rig(config: RigConfig, action: Callable[[Rig], T], dry_run: bool = False) -> T:
+    """``with_stage`` for an action that needs the camera too."""
+    from rig.hardware import open_rig
+
+    return _stopped_on_signal(open_rig(config, dry_run=dry_run), action)
+
+
+def require_homed(rig: StageRig, remedy: str = "run 'rig stage home' first") -> None:
     if not rig.stage.status().homed:
         raise Failure(f"the stage is not homed; {remedy}")
 
 
-def home(rig: Rig) -> np.ndarray:
+def home(rig: StageRig) -> np.ndarray:
     rig.stage.home()
     return rig.stage.position()
 
 
-def move(rig: Rig, position_mm: list[float], relative: bool) -> np.ndarray:
+def move(rig: StageRig, position_mm: list[float], relative: bool) -> np.ndarray:
     require_homed(rig)
     return rig.stage.move_by(position_mm) if relative else rig.stage.move_to(position_mm)
 
 
-def stop(rig: Rig) -> str:
+def unlock(rig: StageRig) -> str:
+    """Clear the alarm or fault the stage reports, and say what it was and what state the
+    stage is left in; a stage with no alarm is told nothing (GRBL's $X would drop a good
+    homing for nothing)."""
+    before = rig.stage.status()
+    if before.alarm is None:
+        homed = "homed" if before.homed else "not homed"
+        return f"no alarm to clear: the stage is {before.state}, {homed}; nothing was sent"
+    rig.stage.clear_alarm()
+    after = rig.stage.status()
+    if after.alarm is not None:
+        return f"the alarm did not clear ({before.alarm}): now {after.alarm}; check the machine"
+    advice = "home the stage before trusting its position" if not after.homed else "the stage is still homed"
+    return f"alarm cleared ({before.alarm}); {advice}"
+
+
+def stop(rig: StageRig) -> str:
     """Stop whatever moves, and say what was found and where the stage is."""
     found = rig.stage.found_moving  # a controller found moving as it connected is held, and said so
     rig.stage.stop()
@@ -104,4 +135,4 @@ def check_geometry(config: RigConfig, request: GeometryRequest, dry_run: bool, p
         board = Checkerboard((request.columns, request.rows), request.square_mm)
         return measure_geometry(rig, board, camera, positions, progress)
 
-    return with_stage(config, check, dry_run=dry_run), read
+    return with_rig(config, check, dry_run=dry_run), read

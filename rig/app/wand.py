@@ -18,6 +18,7 @@ def acquire(
     """Record the pairs; the line saying so and the pair-skew summary, or Failure for a
     session that was interrupted (exit 130) or failed."""
     from rig.acquisition.wand import acquire_wand
+    from rig.session import resume_command
     from rig.wand import pair_skew_summary
 
     if not dry_run and not resume and config.wand is None:
@@ -26,7 +27,7 @@ def acquire(
     kept = session.frame_count()
     if status == "interrupted":
         raise Failure(
-            f"interrupted; {kept} frame pairs kept in {out}; continue with 'rig wand acquire --resume --out {out}'", exit_code=130
+            f"interrupted; {kept} frame pairs kept in {out}; continue with {resume_command('rig wand acquire', out, config)}", exit_code=130
         )
     if status == "failed":
         raise Failure(f"wand acquisition failed: {session.read().reason}; {kept} frame pairs are kept in {out}")

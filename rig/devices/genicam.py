@@ -67,13 +67,20 @@ def open_genicam(config: GenicamCameraConfig, world: World | None, serial: str |
 
 
 def simulate_genicam(config: GenicamCameraConfig, world: World, stack: contextlib.ExitStack) -> tuple[GenicamCamera, GenicamSimulator]:
-    from fakes.genicam_sim import GenicamSimulator
-
     """The configured camera's settings, on a simulated GigE Vision camera (its serial, or
     SIM0001 for a camera named otherwise) that shows ``world``."""
-    serial = config.serial or SIMULATED_SERIAL
-    simulator = stack.enter_context(GenicamSimulator(world, serial=serial))
-    return open_genicam(config, world, serial=serial), simulator
+    simulator = serve_genicam(config, world, stack)
+    return connect_served_genicam(config), simulator
+
+
+def serve_genicam(config: GenicamCameraConfig, world: World, stack: contextlib.ExitStack) -> GenicamSimulator:
+    from fakes.genicam_sim import GenicamSimulator
+
+    return stack.enter_context(GenicamSimulator(world, serial=config.serial or SIMULATED_SERIAL))
+
+
+def connect_served_genicam(config: GenicamCameraConfig) -> GenicamCamera:
+    return open_genicam(config, None, serial=config.serial or SIMULATED_SERIAL)
 
 
 def discover_genicam() -> Discovery:
@@ -105,4 +112,6 @@ GENICAM = CameraKind(
     simulate=simulate_genicam,
     discover=discover_genicam,
     waits_on_line=waits_on_its_line,
+    serve=serve_genicam,
+    connect=connect_served_genicam,
 )

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 class _GrblFields(StageCommon):
     axes: list[AxisConfig] = Field(default_factory=default_axes, min_length=1, max_length=3)
     feed_mm_min: float | None = Field(None, gt=0, le=1e6, description="feed rate; the slowest axis's max rate ($11x) when omitted")
+    baud_rate: int = Field(115200, gt=0, description="the serial line's rate: 115200 for GRBL 0.9 and 1.1, 9600 for 0.8")
     trigger_output: Literal["M7", "M8"] | None = Field(
         None, description="a coolant output (M8 flood, M7 mist) wired to the camera's trigger line, pulsed after each settle"
     )
@@ -80,6 +81,7 @@ def _connect(config: _GrblFields, port: str, marker: Path | None = None) -> Grbl
         tolerance_mm=config.tolerance_mm,
         reply_timeout_s=config.reply_timeout_s,
         poll_interval_s=default_poll_s if config.poll_interval_s is None else config.poll_interval_s,
+        baudrate=config.baud_rate,
         homed_marker=marker,
     )
 

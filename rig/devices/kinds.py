@@ -76,7 +76,8 @@ class CameraKind(Generic[ConfigT]):
     without one uses the fake camera. ``discover()`` finds the devices of this kind the
     machine sees (None for a kind with nothing to find); ``waits_on_line(config)`` is whether
     the config has the camera wait on a trigger line, for a kind whose driver can (its
-    cameras then implement ``drivers.camera.LineTriggered``)."""
+    cameras then implement ``drivers.camera.LineTriggered``). ``serve`` and ``connect`` split
+    ``simulate`` in two for a simulator that outlives the command (``rig sim start``)."""
 
     name: str
     config: type[ConfigT]
@@ -85,6 +86,10 @@ class CameraKind(Generic[ConfigT]):
     simulate: Callable[[ConfigT, World, contextlib.ExitStack], tuple[Camera, Any]] | None = None
     discover: Callable[[], Discovery] | None = None
     waits_on_line: Callable[[ConfigT], bool] | None = None
+    # For `rig sim start`: the protocol simulator alone, in the served process (showing the
+    # world its stage moves, stopped by the stack), and the real driver on it from a command.
+    serve: Callable[[ConfigT, World, contextlib.ExitStack], Any] | None = None
+    connect: Callable[[ConfigT], Camera] | None = None
 
     def line_triggered(self, config: ConfigT) -> bool:
         return self.waits_on_line is not None and self.waits_on_line(config)

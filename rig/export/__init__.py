@@ -99,11 +99,26 @@ READ_AS = {
 }
 
 
+def _session_kind(folder: Path) -> str | None:
+    """What a session folder's session.json says it is (None for a folder that is not one)."""
+    import json
+
+    try:
+        return str(json.loads((folder / "session.json").read_text()).get("kind", "selfcal"))
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def load_camera_model(path: str | os.PathLike[str]) -> tuple[CameraModel, str]:
     """A calibrated camera from a session directory, a calibration JSON, or any export of
     one (these carry no covariance); with a line saying what was read."""
     source = Path(path)
     if source.is_dir():
+        if _session_kind(source) == "wand":
+            raise ExportError(
+                f"{path} is a wand session, a calibration of several cameras together: this takes one camera's"
+                " (a self-calibration session, its calibration.json or an export of it)"
+            )
         source = source / "calibration.json"
         if not source.exists():
             raise ExportError(f"{path} has no calibration.json; run 'rig calibrate {path}' first")

@@ -258,3 +258,58 @@ def test_connecting_to_a_moving_controller_holds_it_instead_of_resetting_it_into
             status = second.status()
             assert status.state == "Idle" and status.alarm is None  # no alarm 3: the position was kept
             assert -200.0 < status.position_mm[0] < 0.0
+
+
+class _OtherDevice:
+    """A pseudo-terminal with something else behind it: silent, or answering every write
+    with ``reply`` (a 3-D printer's Marlin, say), until closed."""
+
+    def __init__(self, reply: bytes) -> None:
+        import os
+        import threading
+
+        self._master, slave = os.openpty()
+        self.port = os.ttyname(slave)
+        self._slave = slave
+        self._reply = reply
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._answer, daemon=True)
+        self._thread.start()
+
+    def _answer(self) -> None:
+        import os
+        import select
+
+        while not self._stop.is_set():
+            readable, _, _ = select.select([self._master], [], [], 0.05)
+            if readable:
+                try:
+                    os.read(self._master, 1024)
+                    if self._reply:
+                        os.write(self._master, self._reply)
+                except OSError:
+                    return
+
+    def close(self) -> None:
+        import os
+
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        os.close(self._master)
+        os.close(self._slave)
+
+
+@pytest.mark.parametrize(
+    ("reply", "came"),
+    [(b"", "and nothing came back"), (b"echo:Marlin 2.1.2\r\nok\r\n", "bytes came back (b'echo:Marlin 2.1.2\\nok\\n")],
+)
+def test_a_port_without_grbl_says_what_was_expected_what_came_and_why(reply, came):
+    device = _OtherDevice(reply)
+    try:
+        with pytest.raises(ReplyTimeout) as refused:
+            GrblStage(device.port, reply_timeout_s=0.3)
+    finally:
+        device.close()
+    said = str(refused.value)
+    assert said.startswith(f"GRBL on {device.port}: no GRBL welcome (a line starting 'Grbl ') within 0.3 s of a soft reset at 115200 baud")
+    assert came in said and "likely the wrong port" in said and "[stage] baud_rate" in said, said

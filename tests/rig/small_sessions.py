@@ -14,6 +14,14 @@ runner = CliRunner()
 
 def calibrated_session(tmp_path, world: World, extra_config: str = "") -> tuple[str, dict, object]:
     """(what rig calibrate printed, whitespace normalised; calibration.json; the session)."""
+    out = acquired_session(tmp_path, world, extra_config)
+    result = runner.invoke(app, ["calibrate", str(out)])
+    assert result.exit_code == 0, result.output
+    return " ".join(result.stdout.split()), json.loads((out / "calibration.json").read_text()), out
+
+
+def acquired_session(tmp_path, world: World, extra_config: str = ""):
+    """The session folder, planned and acquired with --dry-run, not yet calibrated."""
     world.mount = world.mount.model_copy(update={"offset_mm": (150.0, 150.0, 150.0)})
     write_model_atomic(tmp_path / "world.json", world)
     config = tmp_path / "rig.toml"
@@ -21,6 +29,4 @@ def calibrated_session(tmp_path, world: World, extra_config: str = "") -> tuple[
     plan, out = tmp_path / "plan.json", tmp_path / "session"
     assert runner.invoke(app, ["plan", "selfcal", "--out", str(plan), "--config", str(config), "--seed", "2"]).exit_code == 0
     assert runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(config), "--dry-run"]).exit_code == 0
-    result = runner.invoke(app, ["calibrate", str(out)])
-    assert result.exit_code == 0, result.output
-    return " ".join(result.stdout.split()), json.loads((out / "calibration.json").read_text()), out
+    return out

@@ -88,7 +88,11 @@ def test_an_interrupted_session_resumes_to_what_an_uninterrupted_one_records(tmp
         result = runner.invoke(app, source.start(tmp_path, small_rig_config, cut))
     assert result.exit_code == 130 and "Traceback" not in result.output, result.output
     data = SessionDirectory(cut).read()
-    assert data.status == "interrupted" and data.reason.startswith("SIGINT received") and data.reason.endswith("; resume with --resume")
+    # The command the session says to type is the one that resumes it below.
+    resumed_by = f"rig {' '.join(source.resume(small_rig_config, cut))}"
+    assert (
+        data.status == "interrupted" and data.reason.startswith("SIGINT received") and data.reason.endswith(f"; resume with '{resumed_by}'")
+    )
     kept = source.fingerprint(cut)
     assert 4 <= len(kept) < source.frames and kept == source.fingerprint(whole)[: len(kept)]  # every grabbed frame reached the disk
     result = runner.invoke(app, source.resume(small_rig_config, cut))
@@ -105,7 +109,8 @@ def test_a_failed_session_says_why_keeps_its_frames_refuses_a_second_owner_and_r
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
     data = SessionDirectory(out).read()
     assert data.status == "failed" and data.reason.startswith("OSError: [Errno 28] No space left on device")
-    assert data.reason.endswith("; to go on: free space on the disk, then resume with --resume"), data.reason
+    resumed_by = f"rig {' '.join(source.resume(small_rig_config, out))}"
+    assert data.reason.endswith(f"; to go on: free space on the disk, then resume with '{resumed_by}'"), data.reason
     assert [record[0] for record in source.fingerprint(out)] == [0, 1, 2]  # all before the failed write, none after
     with SessionDirectory(out).owned():  # another process acquiring it
         result = runner.invoke(app, source.resume(small_rig_config, out))

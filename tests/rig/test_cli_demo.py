@@ -37,6 +37,7 @@ def test_demo_plans_acquires_on_the_fake_rig_and_calibrates_near_the_truth(demo)
     assert len(report["K"]) == 3 and report["rms_reprojection_px"] < 0.1
     lines = (out / "frames.jsonl").read_text().splitlines()
     assert len(lines) == 24 and (out / "calibration.json").exists()
+    assert report["report"] == str(out / "report.html") and (out / "report.html").stat().st_size > 10_000  # said where
     assert json.loads((out / "session.json").read_text())["status"] == "complete"
 
 

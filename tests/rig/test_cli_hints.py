@@ -37,16 +37,32 @@ def test_every_option_a_message_names_exists():
 
 
 def test_commands_without_resume_never_offer_it(tmp_path):
-    taken = tmp_path / "taken"
-    taken.mkdir()
-    (taken / "keep.txt").write_text("mine")
+    from rig.records import SessionDirectory, SessionRecord
+
+    def session_folder(name: str, status: str | None):
+        folder = tmp_path / name
+        if status is None:
+            folder.mkdir()
+        else:
+            SessionDirectory(folder).create(SessionRecord(dry_run=True))
+            SessionDirectory(folder).update(status=status)
+        (folder / "keep.txt").write_text("mine")
+        return str(folder)
+
+    taken, complete, other = session_folder("taken", "interrupted"), session_folder("complete", "complete"), session_folder("other", None)
     script = tmp_path / "script.toml"
     script.write_text('[[steps]]\ntype = "home"\n')
-    for command, resumable in ((["demo", "--out", str(taken)], False), (["run", str(script), "--out", str(taken), "--dry-run"], True)):
+    for command, resumable in ((["demo", "--out", taken], False), (["run", str(script), "--out", taken, "--dry-run"], True)):
         result = runner.invoke(app, command)
         assert result.exit_code == 1 and "exists and is not empty" in result.output, result.output
         assert ("--resume" in result.output) == resumable, result.output
-    assert (taken / "keep.txt").read_text() == "mine"
+    # Neither a complete session nor a folder that holds none is offered a resume it would refuse.
+    result = runner.invoke(app, ["run", str(script), "--out", complete, "--dry-run"])
+    assert result.exit_code == 1 and f"{complete} holds a complete session; choose a new --out" in result.output
+    assert "--resume" not in result.output.replace("choose a new --out", "")
+    result = runner.invoke(app, ["run", str(script), "--out", other, "--dry-run"])
+    assert result.exit_code == 1 and "exists and is not empty; choose a new --out" in result.output and "--resume" not in result.output
+    assert (tmp_path / "taken" / "keep.txt").read_text() == "mine"
 
 
 def test_help_shows_what_was_written_and_flags_as_flags():

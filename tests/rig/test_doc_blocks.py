@@ -111,11 +111,13 @@ def test_the_set_up_commands_are_what_ci_runs():
 
 def test_the_genicam_install_is_what_ci_runs():
     (install,) = [b for b in blocks() if b.heading.startswith("GenICam") and b.language == "sh"]
-    apt, pip = install.lines()
+    apt, pip, development = install.lines()
     ci = (ROOT / ".ci" / "run").read_text()
     packages = re.search(r'^packages="([^"]+)"', ci, flags=re.M)
     assert packages and set(apt.split()[2:]) <= set(packages.group(1).split())
     assert pip == "pip install '.[genicam]'" and "pip install --quiet -e '.[genicam]'" in ci
+    # A checkout installed editable stays editable: the extra goes in with -e beside the tests'.
+    assert development == "pip install -e '.[test,genicam]'"
 
 
 def test_the_rehearsal_is_the_block_its_own_test_runs():

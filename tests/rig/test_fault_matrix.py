@@ -150,7 +150,9 @@ def run(fault: Fault, folder: Path, world_file: Path) -> Outcome:
     for record in records:
         assert hashlib.sha256((session.root / record.image).read_bytes()).hexdigest() == record.sha256
     assert [r.index for r in records] == list(range(len(records)))
-    return Outcome(fault, status, session.read().reason or "", at_rest, len(records))
+    # The page names the session as a user's folder, not this test's temporary one.
+    reason = (session.read().reason or "").replace(str(session.root), "session")
+    return Outcome(fault, status, reason, at_rest, len(records))
 
 
 OUTCOMES: dict[int, Outcome] = {}
@@ -169,7 +171,9 @@ def test_a_fault_ends_the_session_as_documented_naming_device_fault_and_remedy(c
     assert outcome.frames_kept == (0 if fault.at_start else FRAMES_BEFORE_THE_FAULT)
     assert DEVICE_WORD[fault.driver] in outcome.reason, outcome.reason
     assert fault.names_it in outcome.reason, outcome.reason
-    assert outcome.reason.endswith(", then resume with --resume") and "; to go on: " in outcome.reason, outcome.reason
+    assert outcome.reason.endswith(", then resume with 'rig acquire --resume --out session'") and "; to go on: " in outcome.reason, (
+        outcome.reason
+    )
     if fault.link_lost:
         assert "the stage may still be moving; to go on" in outcome.reason, outcome.reason
     else:

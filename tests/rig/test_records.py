@@ -105,5 +105,6 @@ def test_calibrating_the_wrong_kind_or_an_unfinished_session_says_what_to_do(tmp
     wand.create(SessionRecord(kind="wand", dry_run=True, bar_length_mm=750.6))
     with pytest.raises(SessionError, match=r"is a wand session, not a selfcal one; calibrate it with 'rig wand calibrate SESSION'"):
         calibrate_session(wand.root)
-    with pytest.raises(SessionError, match=r"wand is running, not complete$"):
+    with pytest.raises(SessionError) as unfinished:
         calibrate_wand_session(wand.root)
+    assert str(unfinished.value) == f"{wand.root} is running, not complete; finish it with 'rig wand acquire --resume --out {wand.root}'"

@@ -270,7 +270,7 @@ def test_acquire_never_homes_a_real_stage_by_itself(tmp_path, small_rig_config, 
         data = session.read()
         # GRBL boots into its alarm lock when homing is on: named as such, and left for the user to clear.
         assert data.status == "failed" and data.reason.startswith("StageError: the stage is in alarm (alarm lock")
-        assert "then 'rig stage home'" in data.reason and "resume with --resume" in data.reason
+        assert "then 'rig stage home'" in data.reason and f"resume with 'rig acquire --resume --out {session.root}" in data.reason
         with open_rig(config) as rig:
             rig.stage.clear_alarm()  # the user's 'rig stage unlock'
         with open_rig(config) as rig:
@@ -369,7 +369,8 @@ def test_a_signal_during_start_up_leaves_the_session_interrupted_with_its_reason
     result = runner.invoke(app, ["acquire", str(plan), "--out", str(out), "--config", str(small_rig_config), "--dry-run"])
     assert result.exit_code == 130 and "Traceback" not in result.output, result.output
     data = SessionDirectory(out).read()
-    assert data.status == "interrupted" and data.reason == "SIGINT received during start-up; resume with --resume"
+    resume = f"'rig acquire --resume --out {out} --config {small_rig_config}'"
+    assert data.status == "interrupted" and data.reason == f"SIGINT received during start-up; resume with {resume}"
 
 
 def test_a_dry_run_session_resumes_as_a_dry_run_and_a_real_one_never_as_one(tmp_path, small_rig_config):

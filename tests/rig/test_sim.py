@@ -64,3 +64,31 @@ def test_a_stage_on_an_in_process_bus_cannot_be_served(state):
     )
     result = runner.invoke(app, ["sim", "start", "--config", str(config)])
     assert result.exit_code == 1 and "rig sim serves GRBL and Zaber stages" in result.output
+
+
+@pytest.mark.genicam
+def test_a_served_simulator_serves_the_configured_genicam_camera(state, small_rig_config):
+    # A GRBL gantry and a GenICam camera, rehearsed on one machine that stays on: the real
+    # GenICam driver talks GigE Vision to the served camera, which sees where the served stage is.
+    config = state / "rig-genicam.toml"
+    axes = "".join(f'\n[[stage.axes]]\nname = "{a}"\nminimum_mm = -300.0\nmaximum_mm = 0.0\n' for a in "XYZ")
+    config.write_text(
+        small_rig_config.read_text()
+        + f'\n[stage]\ndriver = "grbl"\nport = "/dev/ttyUSB0"\nsettle_s = 0.0\n{axes}'
+        + '\n[camera]\ndriver = "genicam"\nserial = "23456789"\n'
+    )
+    assert "simulator running: grbl on /dev/" in rig("sim", "start", "--config", str(config))
+    rig("stage", "home", "--dry-run", "--config", str(config))
+    rig("stage", "move", "-100", "-120", "-140", "--dry-run", "--config", str(config))
+    rig("camera", "snap", "--dry-run", "--out", str(state / "a.png"), "--config", str(config))
+    rig("stage", "move", "-150", "-120", "-140", "--dry-run", "--config", str(config))
+    rig("camera", "snap", "--dry-run", "--out", str(state / "b.png"), "--config", str(config))
+    a, b = (cv2.imread(str(state / name), cv2.IMREAD_GRAYSCALE).astype(float) for name in ("a.png", "b.png"))
+    assert np.abs(a - b).mean() > 5.0  # the served camera sees where the served stage was moved
+    plan = state / "plan.json"
+    rig("plan", "selfcal", "--out", str(plan), "--config", str(config), "--groups", "5")
+    rig("acquire", str(plan), "--out", str(state / "s1"), "--config", str(config), "--dry-run")
+    directory = SessionDirectory(state / "s1")
+    assert directory.read().status == "complete"
+    assert {f.camera_id for f in directory.frames()} == {"genicam-23456789"}
+    assert "simulator stopped" in rig("sim", "stop")

@@ -57,3 +57,34 @@ def test_a_trigger_output_without_a_camera_on_a_line_is_refused(tmp_path):
     config_path.write_text('[stage]\ntrigger_output = "M8"\n')
     with pytest.raises(ConfigError, match='trigger_output = "M8" pulses a camera\'s trigger line: give \\[camera\\] driver = "genicam"'):
         load_config(config_path)
+
+
+@pytest.mark.genicam
+def test_a_served_simulator_fires_its_camera_on_the_served_stage_s_pulse(tmp_path, small_rig_config):
+    # `rig sim start` with this config: the served GRBL's output is wired to the served camera's
+    # line, so a rehearsal on the served machine takes its frames on the pulse as on the rig.
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+
+    runner = CliRunner()
+    config_path = tmp_path / "rig.toml"
+    config_path.write_text(
+        small_rig_config.read_text().replace("[plan]", '[stage]\ntrigger_output = "M8"\n\n[plan]')
+        + '\n[camera]\ndriver = "genicam"\nserial = "PULSE2"\ntrigger = "hardware"\n'
+    )
+    started = runner.invoke(app, ["sim", "start", "--config", str(config_path)])
+    try:
+        assert started.exit_code == 0, started.output
+        for arguments in (
+            ["stage", "home", "--config", str(config_path)],
+            ["plan", "selfcal", "--out", str(tmp_path / "plan.json"), "--config", str(config_path), "--groups", "5"],
+            ["acquire", str(tmp_path / "plan.json"), "--out", str(tmp_path / "s"), "--config", str(config_path)],
+        ):
+            result = runner.invoke(app, arguments)
+            assert result.exit_code == 0, result.output
+    finally:
+        runner.invoke(app, ["sim", "stop"])
+    records = SessionDirectory(tmp_path / "s").frames()
+    assert len(records) == 15 and {r.device.trigger for r in records} == {"hardware"}
+    assert len({r.sha256 for r in records}) == len(records)

@@ -53,7 +53,7 @@ def test_the_rehearsal_in_the_user_guide_runs_as_printed(tmp_path, small_rig_con
             result = run(line, folder, environment, interrupt_after_frames=3 if first_acquire else None)
             if first_acquire:
                 interrupted = True
-                assert result.returncode == 130 and "continue with --resume" in result.stderr, result.stderr
+                assert result.returncode == 130 and "continue with 'rig acquire --resume --out s1" in result.stderr, result.stderr
                 assert SessionDirectory(folder / "s1").read().status == "interrupted"
                 continue
             assert result.returncode == 0, f"{line}\n{result.stdout}\n{result.stderr}"

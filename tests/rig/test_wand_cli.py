@@ -53,6 +53,16 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
     assert (tmp_path / "again.yaml").read_bytes() == (tmp_path / "stereo.yaml").read_bytes()
     result = runner.invoke(app, ["export", str(out), "--format", "colmap", "--out", str(tmp_path / "cameras.txt")])
     assert result.exit_code == 1 and "a camera pair exports as opencv, ros, kalibr, json, not colmap" in result.output, result.output
+    # As a user reads it: the rotation, the RMS and the score with its unit; and the paper's ES says what it assumes.
+    said = " ".join(runner.invoke(app, ["wand", "calibrate", str(out)]).stdout.split())
+    assert re.search(r"right from left: T \[[^]]+\] mm, rotated \d+\.\d{3} deg", said), said
+    assert re.search(r"RMS 0\.\d{3} px; wand score 0\.\d{4} % \(the reconstructed bar's length: 100 x its std / mean\)", said), said
+    said = " ".join(runner.invoke(app, ["wand", "calibrate", str(out), "--method", "es"]).stdout.split())
+    assert "one focal length shared by the cameras (fu = fv = f in each" in said and "RMS" not in said, said
+    # compare holds one camera against another: a wand session is named as what it is, not sent to 'rig calibrate'.
+    result = runner.invoke(app, ["compare", str(out), str(tmp_path / "again.yaml")])
+    assert result.exit_code == 1 and f"{out} is a wand session, a calibration of several cameras together" in result.output
+    assert "rig calibrate" not in result.output
 
 
 def check_pair_exports(record, tmp_path):
@@ -176,7 +186,10 @@ def test_an_interrupted_wand_session_resumes_to_the_pairs_an_uninterrupted_one_r
 
     cut = tmp_path / "cut"
     _, status = acquire_wand(cut, RigConfig(), 24, dry_run=True, seed=3, on_frame=ctrl_c_after_ten)
-    assert status == "interrupted" and SessionDirectory(cut).read().reason == "SIGINT received; resume with --resume"
+    assert (
+        status == "interrupted"
+        and SessionDirectory(cut).read().reason == f"SIGINT received; resume with 'rig wand acquire --resume --out {cut}'"
+    )
     # The next pair half-written when it stopped (its left image, no record) is taken again.
     (cut / "images" / "cam0_00010.png").write_bytes((cut / "images" / "cam0_00009.png").read_bytes())
     result = runner.invoke(app, ["wand", "acquire", "--out", str(cut), "--resume"])  # its own frames, seed and dry run
