@@ -663,17 +663,30 @@ def compare_command(
 
 
 @config_app.command("check")
-def config_check(path: Path = typer.Argument(..., help="rig.toml to check.")) -> None:
-    """Print every problem of a config file with its field path and a hint."""
+def config_check(
+    path: Path = typer.Argument(..., help="rig.toml to check."),
+    probe: bool = typer.Option(False, "--probe", help="Also open the configured stage and camera and say what answered (nothing moves)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="With --probe: ask their simulators instead."),
+) -> None:
+    """Print every problem of a config file with its field path and a hint; with --probe, what
+    the configured devices say they are."""
     from rig.config import ConfigError, load_config
 
     try:
-        load_config(path)
+        loaded = load_config(path)
     except ConfigError as error:
         for where, what in error.problems:
             errors.print(f"{error.path}: {where}: {what}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(code=1) from None
     console.print(f"{path}: ok")
+    if probe:
+        from rig.app.probe import probe as probe_devices
+
+        lines = probe_devices(loaded, dry_run)
+        for line in lines:
+            (console if line.answered else errors).print(f"{line.device}: {line.said}", markup=False, highlight=False, soft_wrap=True)
+        if not all(line.answered for line in lines):
+            raise typer.Exit(code=1)
 
 
 @wand_app.command("acquire")

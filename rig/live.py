@@ -110,12 +110,16 @@ class LiveView:
                     self._send(404, "text/plain", b"not found")
 
             def _send(self, code: int, kind: str, data: bytes) -> None:
-                self.send_response(code)
-                self.send_header("Content-Type", kind)
-                self.send_header("Cache-Control", "no-store")
-                self.send_header("Content-Length", str(len(data)))
-                self.end_headers()
-                self.wfile.write(data)
+                try:
+                    self.send_response(code)
+                    self.send_header("Content-Type", kind)
+                    self.send_header("Cache-Control", "no-store")
+                    self.send_header("Content-Length", str(len(data)))
+                    self.end_headers()
+                    self.wfile.write(data)
+                except (BrokenPipeError, ConnectionResetError):
+                    # The browser went away mid-answer (a closed tab, a reload): nothing to tell.
+                    self.close_connection = True
 
             def log_message(self, format: str, *args: Any) -> None:  # quiet: the terminal shows the URL only
                 pass

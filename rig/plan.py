@@ -87,7 +87,15 @@ def check_plan(plan: Plan, axes: Sequence[AxisConfig]) -> Plan:
     limits, and the observability of the whole set; raises PlanError naming the group."""
     names = [a.name for a in axes]
     if plan.axes != names:
-        raise PlanError(f"the plan is for axes {plan.axes}, the rig has {names}")
+        case = (
+            " (the names differ in case only: axis names are matched exactly)"
+            if [a.lower() for a in plan.axes] == [n.lower() for n in names]
+            else ""
+        )
+        raise PlanError(
+            f"the plan is for axes {plan.axes}, the rig has {names}{case}; a plan is made for one rig's axes and soft"
+            " limits: make one for this rig with 'rig plan selfcal --out plan.json --config' and its rig.toml"
+        )
     for number, group in enumerate(plan.groups, start=1):
         if len(group.base_mm) != len(axes) or any(len(m) != len(axes) for m in group.moves_mm):
             raise PlanError(f"group {number}: every position needs {len(axes)} coordinates ({', '.join(names)})")

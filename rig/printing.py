@@ -29,7 +29,29 @@ def intrinsics_table(title: str, result: SelfcalResult, truth: dict[str, float] 
         if truth:
             row.append(f"{estimate[name] - truth[name]:+.4f}")
         table.add_row(*row)
+    _lens_rows(table, result, with_truth=truth is not None)
     return table
+
+
+def _lens_rows(table: Table, result: SelfcalResult, with_truth: bool) -> None:
+    """The lens model's estimated coefficients under K, with their 1-sigma: what ROS's
+    camera_calibration and OpenCV print beside K. A coefficient held at zero has no 1-sigma
+    and is left out; the model is named in the row that heads them."""
+    if not result.distortion:
+        return
+    model = result.lens_check.lens_model if result.lens_check is not None and result.lens_check.lens_model else result.lens_model
+    estimated = [name for name in result.distortion if (result.std_statistical or {}).get(name) is not None]
+    if not estimated:
+        return
+    blank = [""] * (len(table.columns) - 1)
+    table.add_row(f"lens {model}", *blank, end_section=False, style="bold")
+    for name in estimated:
+        row = [name] + ([""] if with_truth else []) + ["", f"{result.distortion[name]:+.6f}"]
+        for sigma in (result.std_total, result.std_statistical):
+            row.append(f"{sigma[name]:.6f}" if sigma and name in sigma else "-")
+        if with_truth:
+            row.append("")
+        table.add_row(*row)
 
 
 def budget_table(budget: ErrorBudgetRecord) -> Table:

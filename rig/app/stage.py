@@ -127,7 +127,9 @@ def check_geometry(config: RigConfig, request: GeometryRequest, dry_run: bool, p
     camera, read = load_camera_model(request.intrinsics)
 
     def check(rig: Rig) -> GeometryCheck:
-        if request.home:
+        # A dry run's own simulator is homed for the user, as a dry-run acquisition's is; a
+        # served simulator, like hardware, only by --home or 'rig stage home'.
+        if request.home or (rig.simulator is not None and not rig.stage.status().homed):
             rig.stage.home()
         require_homed(rig, "run 'rig stage home' first (or give --home)")
         start = request.centre_mm if request.centre_mm is not None else rig.stage.position().tolist()

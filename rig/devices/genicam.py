@@ -83,6 +83,10 @@ def connect_served_genicam(config: GenicamCameraConfig) -> GenicamCamera:
     return open_genicam(config, None, serial=config.serial or SIMULATED_SERIAL)
 
 
+def describe_genicam(camera: GenicamCamera) -> str:
+    return f"{camera.model or 'a GenICam camera'}, serial {camera.serial or 'unknown'}"
+
+
 def discover_genicam() -> Discovery:
     from drivers.camera import CameraError
     from drivers.genicam import list_cameras
@@ -114,4 +118,5 @@ GENICAM = CameraKind(
     waits_on_line=waits_on_its_line,
     serve=serve_genicam,
     connect=connect_served_genicam,
+    describe=describe_genicam,
 )

@@ -90,6 +90,8 @@ class CameraKind(Generic[ConfigT]):
     # world its stage moves, stopped by the stack), and the real driver on it from a command.
     serve: Callable[[ConfigT, World, contextlib.ExitStack], Any] | None = None
     connect: Callable[[ConfigT], Camera] | None = None
+    # What an opened camera of this kind says it is (vendor, model, serial), for a probe.
+    describe: Callable[[Any], str] | None = None
 
     def line_triggered(self, config: ConfigT) -> bool:
         return self.waits_on_line is not None and self.waits_on_line(config)

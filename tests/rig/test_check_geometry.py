@@ -86,8 +86,8 @@ def test_check_geometry_refuses_what_it_cannot_do(rig_files, tmp_path):
     base = ["stage", "check-geometry", "--square-mm", "30", "--intrinsics", str(intrinsics), "--dry-run", "--config", str(config)]
     result = runner.invoke(app, [*base, "--board", "nine"])
     assert result.exit_code == 1 and "is not COLUMNSxROWS" in result.output
-    result = runner.invoke(app, [*base, "--board", "9x6"])
-    assert result.exit_code == 1 and "not homed" in result.output
+    result = runner.invoke(app, [*base, "--board", "9x6"])  # the dry run's simulator homed, measured around home
+    assert result.exit_code == 1 and "outside its soft limits" in result.output
     result = runner.invoke(app, [*base, "--board", "9x6", "--home", "--centre=-10,-150,-150"])
     assert result.exit_code == 1 and "outside its soft limits" in result.output and "--travel-mm" in result.output
     result = runner.invoke(app, [*base, "--board", "7x5", "--home", "--centre=-150,-150,-150"])

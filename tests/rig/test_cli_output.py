@@ -34,3 +34,20 @@ def test_a_calibration_in_a_log_file_has_a_line_per_finished_stage(tmp_path):
     lines = result.stderr.splitlines()
     assert "refining, to screen the frames (the linear estimate is reported) 1/1" in lines, result.stderr
     assert not [line for line in lines if "0/" in line or "starting" in line]  # no bar's first frame
+
+
+def test_a_plan_for_another_rig_s_axes_is_refused_with_how_to_make_one(tmp_path):
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from rig.cli import app
+
+    runner = CliRunner()
+    zaber = Path(__file__).resolve().parents[2] / "examples" / "rig-zaber.toml"
+    assert runner.invoke(app, ["plan", "selfcal", "--out", str(tmp_path / "plan.json")]).exit_code == 0  # the fake rig's X Y Z
+    result = runner.invoke(app, ["acquire", str(tmp_path / "plan.json"), "--out", str(tmp_path / "s"), "--config", str(zaber), "--dry-run"])
+    said = " ".join(result.output.split())
+    assert result.exit_code == 1 and "the plan is for axes ['X', 'Y', 'Z'], the rig has ['x', 'y', 'z']" in said, said
+    assert "differ in case only" in said and "make one for this rig with 'rig plan selfcal --out plan.json --config'" in said
+    assert not (tmp_path / "s").exists()  # refused before a session was made

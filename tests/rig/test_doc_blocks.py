@@ -132,6 +132,7 @@ def test_every_rig_block_runs_as_printed(block, tmp_path, small_rig_config, envi
     folder = tmp_path / "rig"
     folder.mkdir()
     (folder / "rig.toml").write_text(small_rig_config.read_text())  # the fake rig, with a small camera
+    (folder / "examples").symlink_to(ROOT / "examples")  # a block may use the shipped examples, as from a checkout
     try:
         for line in block.lines():
             result = run_rig(line, folder, environment)

@@ -39,6 +39,10 @@ def test_the_lens_model_is_chosen_by_the_data_and_named_when_it_is_not_enough(
     assert check["adequate"] is adequate and check["dof"] == 8
     assert check["lens_model"] == refined_with
     assert len(result["distortion"]) == {"opencv4": 4, "opencv5": 5}[refined_with]
+    # The table prints the lens under K, each coefficient with its 1-sigma, as calibration.json has them.
+    cells = " ".join(said.replace("│", " ").split())
+    k1 = result["distortion"]["k1"]
+    assert f"lens {refined_with} k1 {k1:+.6f} {result['std_total']['k1']:.6f} {result['std_statistical']['k1']:.6f}" in cells, said
     warned = "the lens needs more than k1 k2 p1 p2: the residuals' radial component varies with the radius" in said
     assert warned is not adequate, said
     if lens_model is None:  # chosen: calibration.json says which model and why, and a grown one is said

@@ -56,3 +56,13 @@ def test_unlock_in_the_alarm_lock_clears_it_and_says_the_stage_is_not_homed(grbl
     assert "alarm cleared (alarm lock" in said and "home the stage before trusting its position" in said
     assert [line for line in simulator.lines if line.startswith("$X")]
     assert "Idle, not homed" in rig("stage", "position", "--config", str(config))
+
+
+def test_config_check_probe_says_what_answered_without_moving_it(grbl_with_a_camera_unplugged):
+    config, simulator = grbl_with_a_camera_unplugged
+    result = runner.invoke(app, ["config", "check", str(config), "--probe"])
+    said = " ".join(result.output.split())
+    assert result.exit_code == 1, said  # the camera is not on any network
+    assert f"stage: grbl on {simulator.port}: GRBL VER:1.1" in said and "Alarm, not homed at [-10.0, -10.0, -10.0] mm" in said, said
+    assert "camera: genicam: no answer:" in said and "23456789" in said, said
+    assert not [line for line in simulator.lines if line.startswith(("$H", "$X", "G"))]  # neither homed, unlocked nor moved
