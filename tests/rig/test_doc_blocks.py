@@ -32,6 +32,7 @@ WRITTEN_SECTION = re.compile(r"<!-- written by benchmarks/\S+ --write-docs.*?<!-
 JSON_MODELS = {"session-format.md": FrameRecord, "world-format.md": World, "user-guide.md": Plan}
 # The user guide's rehearsal presses Ctrl-C during its first acquisition: its own test runs it.
 REHEARSAL_HEADING = "A rehearsal from start to end"
+GENICAM_REHEARSAL_HEADING = "A GenICam rig's rehearsal"  # run by tests/rig/test_user_guide_walkthrough.py
 
 
 @dataclass(frozen=True)
@@ -125,9 +126,11 @@ def test_the_rehearsal_is_the_block_its_own_test_runs():
 
     (rehearsal,) = [b for b in rig_blocks() if b.heading == REHEARSAL_HEADING]
     assert rehearsal.lines() == rehearsal_lines()
+    (genicam,) = [b for b in rig_blocks() if b.heading == GENICAM_REHEARSAL_HEADING]
+    assert genicam.lines() == rehearsal_lines(genicam.page, "### " + GENICAM_REHEARSAL_HEADING)
 
 
-@pytest.mark.parametrize("block", [b for b in rig_blocks() if b.heading != REHEARSAL_HEADING], ids=str)
+@pytest.mark.parametrize("block", [b for b in rig_blocks() if b.heading not in (REHEARSAL_HEADING, GENICAM_REHEARSAL_HEADING)], ids=str)
 def test_every_rig_block_runs_as_printed(block, tmp_path, small_rig_config, environment):
     folder = tmp_path / "rig"
     folder.mkdir()

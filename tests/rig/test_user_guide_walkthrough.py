@@ -12,13 +12,17 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from rig.records import SessionDirectory
 
-GUIDE = Path(__file__).resolve().parents[2] / "docs" / "user-guide.md"
+ROOT = Path(__file__).resolve().parents[2]
+GUIDE = ROOT / "docs" / "user-guide.md"
+HARDWARE = ROOT / "docs" / "hardware.md"
 
 
-def rehearsal_lines() -> list[str]:
-    section = GUIDE.read_text().split("## A rehearsal from start to end", 1)[1]
+def rehearsal_lines(page: Path = GUIDE, heading: str = "## A rehearsal from start to end") -> list[str]:
+    section = page.read_text().split(heading + "\n", 1)[1]
     block = section.split("```sh\n", 1)[1].split("```", 1)[0]
     return [line.strip() for line in block.splitlines() if line.strip()]
 
@@ -43,9 +47,30 @@ def test_the_rehearsal_in_the_user_guide_runs_as_printed(tmp_path, small_rig_con
     folder = tmp_path / "rig"
     folder.mkdir()
     (folder / "rig.toml").write_text(small_rig_config.read_text())  # the fake rig, with a small camera
-    environment = {**os.environ, "XDG_STATE_HOME": str(tmp_path / "state"), "OPENBLAS_NUM_THREADS": "1", "COLUMNS": "200"}
     lines = rehearsal_lines()
     assert lines[0].startswith("rig sim start") and lines[-1] == "rig sim stop"
+    walk(lines, folder, tmp_path)
+    assert (folder / "camera.yaml").exists() and (folder / "pair.yaml").exists()
+
+
+@pytest.mark.genicam
+def test_the_genicam_rig_s_rehearsal_runs_as_printed(tmp_path, small_rig_config):
+    # The shipped example as a user copies it, on the small world so that the test is quick.
+    folder = tmp_path / "rig"
+    folder.mkdir()
+    example = (ROOT / "examples" / "rig-grbl-genicam.toml").read_text()
+    (folder / "rig-genicam.toml").write_text(example + "\n" + small_rig_config.read_text())
+    lines = rehearsal_lines(HARDWARE, "### A GenICam rig's rehearsal")
+    assert lines[0].startswith("rig sim start") and "rig sim stop" in lines
+    walk(lines, folder, tmp_path)
+    frames = SessionDirectory(folder / "s1").frames()
+    assert {f.camera_id for f in frames} == {"genicam-23456789"} and all(f.device is not None for f in frames)
+    assert (folder / "camera.yaml").exists() and (folder / "s1" / "report.html").exists()
+
+
+def walk(lines: list[str], folder: Path, tmp_path: Path) -> None:
+    """Every line in ``folder`` as a user types it; Ctrl-C during the first acquisition."""
+    environment = {**os.environ, "XDG_STATE_HOME": str(tmp_path / "state"), "OPENBLAS_NUM_THREADS": "1", "COLUMNS": "200"}
     interrupted = False
     try:
         for line in lines:
@@ -63,4 +88,3 @@ def test_the_rehearsal_in_the_user_guide_runs_as_printed(tmp_path, small_rig_con
         run("rig sim stop", folder, environment)
     assert interrupted
     assert SessionDirectory(folder / "s1").read().status == "complete"
-    assert (folder / "camera.yaml").exists() and (folder / "pair.yaml").exists()
