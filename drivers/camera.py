@@ -48,5 +48,23 @@ class LineTriggered(Protocol):
     def grab_fired(self, fire: Callable[[], None]) -> Frame: ...
 
 
+@runtime_checkable
+class Adjustable(Protocol):
+    """A camera whose settings can be changed while it is open (``rig camera live``'s controls):
+    ``settings()`` is what it has now and what it offers, ``change_settings`` sets what is
+    given within what it offers, or raises CameraError naming the refused value (then nothing
+    is changed)."""
+
+    def settings(self) -> dict[str, Any]: ...
+
+    def change_settings(
+        self,
+        exposure_us: float | None = None,
+        gain_db: float | None = None,
+        pixel_format: str | None = None,
+        region: tuple[int, int, int, int] | None = None,
+    ) -> dict[str, Any]: ...
+
+
 class CameraError(DeviceError):
     """A camera could not be opened or delivered no frame."""

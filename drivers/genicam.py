@@ -88,6 +88,57 @@ def list_cameras() -> list[FoundCamera]:
     ]
 
 
+@dataclass(frozen=True)
+class Feature:
+    """One node of a camera's GenICam feature tree: a category (``value`` None, ``kind``
+    "category") or a feature with its value as the camera reports it (None for a command, or
+    one that cannot be read now)."""
+
+    depth: int
+    name: str
+    kind: str
+    value: str | None
+
+
+def feature_tree(serial: str) -> list[Feature]:
+    """The feature tree of the camera with ``serial``, from its Root category down, as its
+    GenICam XML describes it (opened for reading only: nothing is set or started)."""
+    module = aravis()
+    found_cameras = list_cameras()
+    matching = [c.device_id for c in found_cameras if c.serial == serial]
+    if not matching:
+        raise CameraError(f"no GenICam camera with serial {serial}: {_describe(found_cameras)}")
+    device_id = matching[0]
+    try:
+        camera = module.Camera.new(device_id)
+    except Exception as error:
+        raise CameraError(f"cannot open GenICam camera {device_id}: {_error_text(error)}") from None
+    genicam = camera.get_device().get_genicam()
+    found: list[Feature] = []
+
+    def walk(name: str, depth: int) -> None:
+        node = genicam.get_node(name)
+        if node is None:
+            return
+        if isinstance(node, module.GcCategory):
+            found.append(Feature(depth, name, "category", None))
+            for child in node.get_features() or []:
+                walk(child, depth + 1)
+            return
+        kind = type(node).__name__.removeprefix("Gc")
+        value = None
+        if not isinstance(node, module.GcCommand):
+            try:
+                value = str(node.get_value_as_string())
+            except Exception:  # a node the camera will not read now (unavailable, write-only)
+                value = None
+        found.append(Feature(depth, name, kind, value))
+
+    walk("Root", 0)
+    del camera
+    return found
+
+
 def _describe(found: list[FoundCamera]) -> str:
     if not found:
         return "no GenICam camera is seen at all: check its power and cable, and for GigE that it is on this machine's subnet (docs/hardware.md)"
@@ -131,6 +182,7 @@ class GenicamCamera:
         self._clock_offset_ns: int | None = None
         self._latch_tried = False
         self._lost = False
+        self._buffer_count = buffers
         device_id = self._find(serial, user_id, address)
         try:
             self._camera = module.Camera.new(device_id)
@@ -142,22 +194,7 @@ class GenicamCamera:
         failure = None
         try:
             self._configure(pixel_format, exposure_us, gain_db, region, trigger, trigger_line, packet_size)
-            self._stream = self._camera.create_stream(None, None)
-            if self._camera.is_gv_device():
-                # A lost packet is asked for again instead of leaving a hole in the frame.
-                self._stream.set_property("packet-resend", module.GvStreamPacketResend.ALWAYS)
-            payload = self._camera.get_payload()
-            for _ in range(buffers):
-                self._stream.push_buffer(module.Buffer.new_allocate(payload))
-            # Read back once: what every frame is exposed with (a register read per frame
-            # would cost a GVCP round trip each).
-            self._exposed_with: dict[str, float | str] = {
-                "exposure_us": self.exposure_us,
-                "gain_db": self.gain_db,
-                "pixel_format": self.pixel_format,
-            }
-            self._camera.start_acquisition()
-            self._acquiring = True
+            self._start_streaming()
         except CameraError as error:
             failure = str(error)
         except Exception as error:
@@ -198,13 +235,7 @@ class GenicamCamera:
         packet_size: int | None,
     ) -> None:
         camera = self._camera
-        offered = list(camera.dup_available_pixel_formats_as_strings() or [])
-        if pixel_format not in offered:
-            raise CameraError(f"camera {self.camera_id}: PixelFormat {pixel_format} is not offered; it offers {', '.join(offered)}")
-        if pixel_format not in SUPPORTED_FORMATS:
-            raise CameraError(
-                f"camera {self.camera_id}: PixelFormat {pixel_format} is not read here; use one of {', '.join(f for f in offered if f in SUPPORTED_FORMATS)}"
-            )
+        self._check_pixel_format(pixel_format)
         camera.set_pixel_format_from_string(pixel_format)
         if region is not None:
             self._set_region(*region)
@@ -235,6 +266,108 @@ class GenicamCamera:
             else:
                 camera.gv_set_packet_size(packet_size)
 
+    def _start_streaming(self) -> None:
+        """A stream with buffers of the current payload (it follows the format and region), and
+        the acquisition started."""
+        module = aravis()
+        self._stream = self._camera.create_stream(None, None)
+        if self._camera.is_gv_device():
+            # A lost packet is asked for again instead of leaving a hole in the frame.
+            self._stream.set_property("packet-resend", module.GvStreamPacketResend.ALWAYS)
+        payload = self._camera.get_payload()
+        for _ in range(self._buffer_count):
+            self._stream.push_buffer(module.Buffer.new_allocate(payload))
+        # Read back once: what every frame is exposed with (a register read per frame
+        # would cost a GVCP round trip each).
+        self._exposed_with: dict[str, float | str] = {
+            "exposure_us": self.exposure_us,
+            "gain_db": self.gain_db,
+            "pixel_format": self.pixel_format,
+        }
+        self._camera.start_acquisition()
+        self._acquiring = True
+
+    def settings(self) -> dict[str, Any]:
+        """What the camera has now and what it offers: exposure (us) and gain (dB) with their
+        bounds (None where it has no such control), the pixel formats it offers that are read
+        here, and the region (x, y, width, height) with the width and height it takes."""
+        camera = self._camera
+        with self._answering():
+            exposure = camera.is_exposure_time_available()
+            gain = camera.is_gain_available()
+            offered = [f for f in (camera.dup_available_pixel_formats_as_strings() or []) if f in SUPPORTED_FORMATS]
+            width, height = camera.get_width_bounds(), camera.get_height_bounds()
+            return {
+                "camera": self.camera_id,
+                "model": self.model,
+                "serial": self.serial,
+                "exposure_us": self.exposure_us if exposure else None,
+                "exposure_bounds_us": list(camera.get_exposure_time_bounds()) if exposure else None,
+                "gain_db": self.gain_db if gain else None,
+                "gain_bounds_db": list(camera.get_gain_bounds()) if gain else None,
+                "pixel_format": self.pixel_format,
+                "pixel_formats": offered,
+                "region_px": list(self.region),
+                "width_bounds_px": [int(width[0]), int(width[1])],
+                "height_bounds_px": [int(height[0]), int(height[1])],
+                "trigger": self.trigger,
+            }
+
+    def change_settings(
+        self,
+        exposure_us: float | None = None,
+        gain_db: float | None = None,
+        pixel_format: str | None = None,
+        region: tuple[int, int, int, int] | None = None,
+    ) -> dict[str, Any]:
+        """Set what is given while the camera is open (``drivers.camera.Adjustable``): every
+        value is checked against what the camera offers before any is set, so a refused one
+        (CameraError, naming it and what is offered) changes nothing; a new format or region
+        restarts the stream, whose buffers follow the payload. Returns ``settings()``."""
+        camera = self._camera
+        with self._answering():
+            if exposure_us is not None:
+                self._set_bounded("exposure time", "us", exposure_us, camera.is_exposure_time_available, camera.get_exposure_time_bounds)
+            if gain_db is not None:
+                self._set_bounded("gain", "dB", gain_db, camera.is_gain_available, camera.get_gain_bounds)
+            if pixel_format is not None:
+                self._check_pixel_format(pixel_format)
+            if region is not None:
+                self._check_region(*region)
+            restream = (pixel_format is not None and pixel_format != self.pixel_format) or (
+                region is not None and tuple(region) != self.region
+            )
+            if restream:
+                camera.stop_acquisition()
+                self._acquiring = False
+                self._stream = None
+            if pixel_format is not None:
+                camera.set_pixel_format_from_string(pixel_format)
+            if region is not None:
+                self._set_region(*region)
+            if exposure_us is not None:
+                if camera.is_exposure_auto_available():
+                    camera.set_exposure_time_auto(aravis().Auto.OFF)
+                camera.set_exposure_time(exposure_us)
+            if gain_db is not None:
+                if camera.is_gain_auto_available():
+                    camera.set_gain_auto(aravis().Auto.OFF)
+                camera.set_gain(gain_db)
+            if restream:
+                self._start_streaming()
+            else:
+                self._exposed_with.update(exposure_us=self.exposure_us, gain_db=self.gain_db)
+        return self.settings()
+
+    def _check_pixel_format(self, pixel_format: str) -> None:
+        offered = list(self._camera.dup_available_pixel_formats_as_strings() or [])
+        if pixel_format not in offered:
+            raise CameraError(f"camera {self.camera_id}: PixelFormat {pixel_format} is not offered; it offers {', '.join(offered)}")
+        if pixel_format not in SUPPORTED_FORMATS:
+            raise CameraError(
+                f"camera {self.camera_id}: PixelFormat {pixel_format} is not read here; use one of {', '.join(f for f in offered if f in SUPPORTED_FORMATS)}"
+            )
+
     def _set_bounded(self, name: str, unit: str, value: float, available: Any, bounds: Any) -> None:
         if not available():
             raise CameraError(f"camera {self.camera_id}: it has no {name} control; leave it unset")
@@ -244,6 +377,18 @@ class GenicamCamera:
 
     def _set_region(self, x: int, y: int, width: int, height: int) -> None:
         camera = self._camera
+        self._check_region(x, y, width, height)
+        camera.set_region(x, y, width, height)
+        actual = tuple(camera.get_region())
+        if actual != (x, y, width, height):
+            raise CameraError(
+                f"camera {self.camera_id}: region {x},{y} {width}x{height} became {actual[0]},{actual[1]} {actual[2]}x{actual[3]}"
+            )
+
+    def _check_region(self, x: int, y: int, width: int, height: int) -> None:
+        camera = self._camera
+        if x < 0 or y < 0:
+            raise CameraError(f"camera {self.camera_id}: a region starts at x, y >= 0, not {x}, {y}")
         for name, value, bounds, increment in (
             ("Width", width, camera.get_width_bounds, camera.get_width_increment),
             ("Height", height, camera.get_height_bounds, camera.get_height_increment),
@@ -252,12 +397,9 @@ class GenicamCamera:
             step = max(1, increment())
             if not low <= value <= high or (value - low) % step:
                 raise CameraError(f"camera {self.camera_id}: {name} {value} is not offered; it takes {low} to {high} in steps of {step}")
-        camera.set_region(x, y, width, height)
-        actual = tuple(camera.get_region())
-        if actual != (x, y, width, height):
-            raise CameraError(
-                f"camera {self.camera_id}: region {x},{y} {width}x{height} became {actual[0]},{actual[1]} {actual[2]}x{actual[3]}"
-            )
+        sensor_width, sensor_height = camera.get_sensor_size()
+        if x + width > sensor_width or y + height > sensor_height:
+            raise CameraError(f"camera {self.camera_id}: region {x},{y} {width}x{height} leaves the {sensor_width}x{sensor_height} sensor")
 
     @property
     def exposure_us(self) -> float:

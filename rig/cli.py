@@ -548,10 +548,12 @@ def camera_live(
 
 
 @camera_app.command("list")
-def camera_list() -> None:
+def camera_list(
+    features: bool = typer.Option(False, "--features", help="Also print each GenICam camera's feature tree (names, values, kinds)."),
+) -> None:
     """The cameras this machine sees, as each camera kind finds them (GenICam cameras on GigE
     Vision and USB3 Vision, video devices OpenCV can open), with the keys that name one in [camera]."""
-    from rig.app.camera import discover_cameras
+    from rig.app.camera import discover_cameras, feature_lines
     from rig.printing import discovery_table
 
     for found in discover_cameras():
@@ -559,6 +561,11 @@ def camera_list() -> None:
             console.print(discovery_table(found))
         if found.note:
             _print(f'driver = "{found.kind}": {found.note}')
+        if features:
+            for heading, lines in feature_lines(found):
+                _print(heading)
+                for line in lines:
+                    _print(line)
 
 
 @camera_app.command("snap")

@@ -18,6 +18,24 @@ def discover_cameras() -> list[Discovery]:
     return [kind.discover() for kind in CAMERA_KINDS.values() if kind.discover is not None]
 
 
+def feature_lines(found: Discovery) -> list[tuple[str, list[str]]]:
+    """Each found device's feature tree, headed by which device it is (for a kind that has
+    one to show)."""
+    kind = CAMERA_KINDS[found.kind]
+    if kind.features is None:
+        return []
+    from drivers.camera import CameraError
+
+    trees = []
+    for device in found.devices:
+        name = ", ".join(f"{key} {value}" for key, value in device.items() if value)
+        try:
+            trees.append((f"{found.kind} camera ({name}): features", kind.features(device)))
+        except CameraError as error:
+            trees.append((f"{found.kind} camera ({name}): its features cannot be read: {error}", []))
+    return trees
+
+
 def snap(config: RigConfig, out: Path, dry_run: bool) -> Frame:
     from rig.hardware import open_camera
     from rig.storage import write_png_atomic

@@ -87,6 +87,20 @@ def describe_genicam(camera: GenicamCamera) -> str:
     return f"{camera.model or 'a GenICam camera'}, serial {camera.serial or 'unknown'}"
 
 
+def genicam_features(device: dict[str, str]) -> list[str]:
+    from drivers.genicam import feature_tree
+
+    lines = []
+    for feature in feature_tree(device["serial"]):
+        indent = "  " * feature.depth
+        if feature.kind == "category":
+            lines.append(f"{indent}{feature.name}/")
+        else:
+            shown = "(command)" if feature.kind == "Command" else feature.value if feature.value is not None else "(not readable now)"
+            lines.append(f"{indent}{feature.name} = {shown}  [{feature.kind}]")
+    return lines
+
+
 def discover_genicam() -> Discovery:
     from drivers.camera import CameraError
     from drivers.genicam import list_cameras
@@ -119,4 +133,5 @@ GENICAM = CameraKind(
     serve=serve_genicam,
     connect=connect_served_genicam,
     describe=describe_genicam,
+    features=genicam_features,
 )

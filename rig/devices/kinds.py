@@ -92,6 +92,9 @@ class CameraKind(Generic[ConfigT]):
     connect: Callable[[ConfigT], Camera] | None = None
     # What an opened camera of this kind says it is (vendor, model, serial), for a probe.
     describe: Callable[[Any], str] | None = None
+    # A found device's settings as lines of text (GenICam's feature tree), from the keys its
+    # discovery gave it, for `rig camera list --features`.
+    features: Callable[[dict[str, str]], list[str]] | None = None
 
     def line_triggered(self, config: ConfigT) -> bool:
         return self.waits_on_line is not None and self.waits_on_line(config)

@@ -38,9 +38,17 @@ def test_camera_list_shows_a_gige_camera_on_the_network(tmp_path, small_rig_conf
     world = World.load(small_rig_config.parent / "world.json")
     with GenicamSimulator(world, serial="LIST1"):
         result = run_rig("camera", "list", cwd=tmp_path)
+        features = run_rig("camera", "list", "--features", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     row = next(line for line in result.stdout.splitlines() if "LIST1" in line)
     assert row.split() == ["Aravis", "Fake", "LIST1", "127.0.0.1", "GigEVision"]
+    # The feature tree, as the camera's GenICam XML describes it, with the values it holds now.
+    assert features.returncode == 0, features.stderr
+    tree = features.stdout.splitlines()
+    assert "genicam camera (vendor Aravis, model Fake, serial LIST1, address 127.0.0.1, protocol GigEVision): features" in tree
+    assert "Root/" in tree and "  ImageFormatControl/" in tree
+    assert f"    Width = {world.camera.width_px}  [IntegerNode]" in tree and "    PixelFormat = Mono8  [Enumeration]" in tree
+    assert "    TriggerSoftware = (command)  [Command]" in tree
 
 
 def test_a_dry_run_calibrates_through_the_gige_vision_path(tmp_path, genicam_config):
