@@ -218,15 +218,26 @@ def distortion_field(camera: CameraModel, image_size: tuple[int, int]) -> bytes:
 
 
 def motion_plan(bases_mm: np.ndarray, moves_mm: Sequence[np.ndarray], axes_names: Sequence[str], observability: float | None) -> bytes:
-    figure = plt.figure(figsize=(6, 5))
-    axes: Any = figure.add_axes((0.02, 0.03, 0.9, 0.88), projection="3d")  # mplot3d ships no type information
-    axes.scatter(*np.asarray(bases_mm, float).T, color="black", s=8)
-    tails = np.concatenate([np.repeat(np.atleast_2d(base), len(moves), axis=0) for base, moves in zip(bases_mm, moves_mm, strict=True)])
-    colours = [f"C{number % 10}" for number, moves in enumerate(moves_mm, start=1) for _ in moves]
-    # A 3-D quiver draws the shafts, then every arrow's left head line, then every right one.
-    axes.quiver(*tails.T, *np.concatenate(moves_mm).T, colors=colours * 3, arrow_length_ratio=0.1)
-    for number, base in enumerate(bases_mm, start=1):
-        axes.text(*base, str(number), fontsize=7)
+    """Each group's base and its moves as arrows, a colour and a legend entry per group, the
+    axes wide enough for every arrow's tip."""
+    figure = plt.figure(figsize=(8.5, 7))
+    axes: Any = figure.add_axes((0.0, 0.02, 0.7, 0.9), projection="3d")  # mplot3d ships no type information
+    bases = np.asarray(bases_mm, float)
+    tips = np.concatenate([base + np.asarray(moves, float) for base, moves in zip(bases, moves_mm, strict=True)])
+    for number, (base, moves) in enumerate(zip(bases, moves_mm, strict=True), start=1):
+        colour = f"C{(number - 1) % 10}"
+        moves = np.asarray(moves, float)
+        tails = np.repeat(np.atleast_2d(base), len(moves), axis=0)
+        axes.quiver(*tails.T, *moves.T, color=colour, arrow_length_ratio=0.12, linewidth=1.6)
+        axes.scatter(*base, color=colour, s=28, depthshade=False, label=f"group {number}")
+        axes.text(*base, f" {number}", fontsize=8, color=colour)
+    everything = np.concatenate([bases, tips])
+    low, high = everything.min(axis=0), everything.max(axis=0)
+    margin = 0.06 * np.maximum(high - low, 1.0)
+    axes.set_xlim(low[0] - margin[0], high[0] + margin[0])
+    axes.set_ylim(low[1] - margin[1], high[1] + margin[1])
+    axes.set_zlim(low[2] - margin[2], high[2] + margin[2])
+    axes.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 0.95), title="base (dot), moves (arrows)", title_fontsize=8)
     labels = [*axes_names, "", ""][:3]
     axes.set_xlabel(f"{labels[0]} (mm)")
     axes.set_ylabel(f"{labels[1]} (mm)")

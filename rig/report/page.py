@@ -62,9 +62,10 @@ def correlation_table(names: Sequence[str], covariance: Covariance) -> str:
     return table(("pair", "correlation"), [(f"{a} / {b}", f"{r:+.3f}") for a, b, r in largest_correlations(names, covariance)])
 
 
-def document(title: str, verdict: str, body: str, pictures: dict[str, bytes]) -> str:
-    """The whole page: title, the verdict line, the body's sections, then every figure."""
-    figures_html = "".join(figure(name, png) for name, png in pictures.items())
+def document(title: str, verdict: str, body: str, pictures: dict[str, bytes], placed: frozenset[str] = frozenset()) -> str:
+    """The whole page: title, the verdict line, the body's sections, then every figure the body
+    has not ``placed`` beside its own table."""
+    figures_html = "".join(figure(name, png) for name, png in pictures.items() if name not in placed)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>{STYLE}</style></head>

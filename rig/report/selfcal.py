@@ -12,7 +12,7 @@ import numpy as np
 from calib import PARAMETER_NAMES
 from calib.compare import image_grid, projection_uncertainty
 from rig.records import SelfcalResult, SessionDirectory, SessionError, SessionRecord
-from rig.report import figures, page
+from rig.report import diagnostics, figures, page
 from rig.storage import write_bytes_atomic
 
 RESIDUALS_FILE = "residuals.npz"
@@ -89,7 +89,29 @@ def build_selfcal_report(session: SessionDirectory, record: SessionRecord) -> Pa
         bases = np.array([g.base_mm for g in record.plan.groups])
         moves = [np.array(g.moves_mm) for g in record.plan.groups]
         pictures["motion plan"] = figures.motion_plan(bases, moves, record.plan.axes, record.plan.observability)
+    if result.budget is not None:
+        pictures["error budget"] = diagnostics.budget_shares(result.budget)
+    pictures["frame residuals"] = diagnostics.frame_residuals(result.frame_rms_px, list(result.rejected))
+    images = {f"frame {record.index}": session.root / record.image for record in session.frames()}
+    first = _image(images, names[0]) if names else None
+    if first is not None:
+        pictures["tracked features"] = diagnostics.tracked_features(names[0], first, observed[frame_of == 0], size)
+    rejected = [
+        (name, reason or "rejected", image) for name, reason in result.rejected.items() if (image := _image(images, name)) is not None
+    ]
+    if rejected:
+        pictures["rejected frames"] = diagnostics.thumbnails(rejected)
     return page.write(session.root, _page(session.root, result, pictures, weak), pictures)
+
+
+def _image(images: dict[str, Path], name: str) -> np.ndarray | None:
+    """A recorded frame's image by the name the calibration gives it ("frame N"); None when it
+    is not there to show (a frame of another session, a file since removed)."""
+    import cv2
+
+    path = images.get(name)
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path is not None and path.exists() else None
+    return image if isinstance(image, np.ndarray) else None
 
 
 def budget_section(result: SelfcalResult) -> str:
@@ -123,6 +145,11 @@ def _page(root: Path, result: SelfcalResult, pictures: dict[str, bytes], weak: s
     rows = [(n, f"{getattr(result, n):.4f}", f"{total.get(n, nan):.4f}", f"{statistical.get(n, nan):.4f}") for n in PARAMETER_NAMES]
     rows += [(n, f"{v:.6g}", f"{total.get(n, nan):.2g}", f"{statistical.get(n, nan):.2g}") for n, v in (result.distortion or {}).items()]
     worst = sorted(result.frame_rms_px.items(), key=lambda item: -item[1])[:5]
+
+    def beside(name: str) -> str:
+        """A figure placed under the table it draws, where it reads faster than the numbers."""
+        return page.figure(name, pictures[name]) if name in pictures else ""
+
     zero_skew = (
         f"<p>Exports carry the refit with skew held at 0: RMS {result.zero_skew.rms_reprojection_px:.4f} px"
         f" ({result.zero_skew.rms_increase_px:+.4f} px).</p>"
@@ -138,13 +165,14 @@ def _page(root: Path, result: SelfcalResult, pictures: dict[str, bytes], weak: s
 {page.table(("parameter", "estimate", "1-sigma total", "1-sigma statistical"), rows)}
 <p>The total 1-sigma is the one to judge the calibration by: the statistical part (the noise of the
 measurements) and the stage's stated uncertainty together (the error budget below).</p>
-{budget_section(result)}
+{budget_section(result)}{beside("error budget")}
 <h2>Largest correlations</h2>
 {page.correlation_table(result.parameter_names, result.covariance)}
 <h2>Worst frames</h2>
-{page.table(("frame", "reprojection RMS (px)"), [(n, f"{v:.4f}") for n, v in worst])}
+{page.table(("frame", "reprojection RMS (px)"), [(n, f"{v:.4f}") for n, v in worst])}{beside("frame residuals")}
 <h2>Rejected frames</h2>
-{page.table(("frame", "reason"), [(n, r or "") for n, r in result.rejected.items()])}
+{page.table(("frame", "reason"), [(n, r or "") for n, r in result.rejected.items()])}{beside("rejected frames")}
 <ul>{messages}</ul>
 """
-    return page.document(f"Calibration of {root}", verdict(result, weak), body, pictures)
+    placed = frozenset({"error budget", "frame residuals", "rejected frames"})
+    return page.document(f"Calibration of {root}", verdict(result, weak), body, pictures, placed)

@@ -18,7 +18,8 @@ SIDES = ("left", "right")
 
 def bar_lengths(lengths_mm: np.ndarray, bar_length_mm: float) -> bytes:
     """The |AC| distance of every frame, triangulated freely, against the wand's length."""
-    figure, axes = plt.subplots(figsize=(6, 3))
+    figure, axes = plt.subplots(figsize=(6, 3.2))
+    figure.subplots_adjust(left=0.11, right=0.97, bottom=0.2, top=0.95)  # room for the x label
     axes.hist(lengths_mm, bins=40, color="tab:blue")
     axes.axvline(bar_length_mm, color="black", linestyle="--", label=f"wand {bar_length_mm:g} mm")
     axes.axvline(
