@@ -736,7 +736,7 @@ def wand_calibrate(
     chosen = _method(WandMethod, method)
     _check_output_folder(out)
     with _stages() as progress:
-        result, written, skew = calibrate_pair(session, chosen, out, export_format, progress)
+        result, refined, written, skew = calibrate_pair(session, chosen, out, export_format, progress)
     for file in written:
         errors.print(f"wrote {file}", markup=False, highlight=False)
     if as_json:
@@ -744,6 +744,10 @@ def wand_calibrate(
         return
     for line in _pair_lines(result):
         console.print(line)
+    if refined is not None:
+        _print("the bundle adjustment of the same frames gives (--method ba; not saved):")
+        for line in _pair_lines(refined):
+            _print(f"  {line}")
     if skew is not None:
         _print(skew)
 

@@ -10,6 +10,7 @@ import numpy as np
 from calib import WandMethod, calibrate_wand
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
+from calib.wand.calibration import WandCalibration
 from calib.wand.markers import detect_blobs, label_markers
 from rig.decoding import read_image
 from rig.records import (
@@ -40,6 +41,15 @@ def calibrate_wand_session(
     """Detect and label the markers in every camera's view of every frame, calibrate the
     cameras, write ``wand_calibration.json`` and the report; ``rig.export.export_pair`` writes
     it for other tools."""
+    return wand_session_calibrations(root, method, progress)[0]
+
+
+def wand_session_calibrations(
+    root: str | Path, method: WandMethod | str = WandMethod.BA, progress: ProgressCallback = no_progress
+) -> tuple[WandResult, WandResult | None]:
+    """``calibrate_wand_session``'s calibration, and for the paper's evolution strategy the
+    bundle adjustment of the same markers beside it (not saved: what --method ba would give,
+    for the user to see what the strategy's assumptions cost)."""
     method = parse_method(WandMethod, method)
     session = SessionDirectory(root)
     data = session.read_complete("wand")
@@ -70,9 +80,28 @@ def calibrate_wand_session(
     image_sizes = [seen.pop() if seen else (0, 0) for seen in sizes]
     observed = [np.array(frames).reshape(-1, 3, 2) for frames in views]
     result = calibrate_wand(observed, data.bar_length_mm, image_sizes, method=method, seed=data.seed or 0, progress=progress)
-    calibration = WandResult(
+    calibration = _record(result, method, data.bar_length_mm, image_sizes, len(records), dropped)
+    calibration.save(session.root / "wand_calibration.json")
+    save_wand_observations(session.root, observed, result.residuals_px, result.residual_camera, result.observed_px)
+    build_report(session.root)
+    refined = None
+    if method is WandMethod.ES:
+        adjusted = calibrate_wand(observed, data.bar_length_mm, image_sizes, method=WandMethod.BA, seed=data.seed or 0, progress=progress)
+        refined = _record(adjusted, WandMethod.BA, data.bar_length_mm, image_sizes, len(records), dropped)
+    return calibration, refined
+
+
+def _record(
+    result: WandCalibration,
+    method: WandMethod,
+    bar_length_mm: float,
+    image_sizes: list[tuple[int, int]],
+    frames: int,
+    dropped: dict[str, int],
+) -> WandResult:
+    return WandResult(
         method=method,
-        bar_length_mm=data.bar_length_mm,
+        bar_length_mm=bar_length_mm,
         cameras=[
             WandCamera(image_size=size, K=K.tolist(), distortion=distortion.tolist(), R=R.tolist(), T_mm=T.tolist())
             for size, K, distortion, R, T in zip(image_sizes, result.K, result.distortion, result.R, result.T, strict=True)
@@ -82,11 +111,7 @@ def calibrate_wand_session(
         covariance=result.covariance.tolist() if result.covariance is not None else None,
         wand_score=result.wand_score,
         rms_reprojection_px=float(np.sqrt(np.mean(result.residuals_px**2) * 2)) if len(result.residuals_px) else None,
-        frames=len(records),
+        frames=frames,
         frames_used=result.frames_used,
         markers_dropped=dropped,
     )
-    calibration.save(session.root / "wand_calibration.json")
-    save_wand_observations(session.root, observed, result.residuals_px, result.residual_camera, result.observed_px)
-    build_report(session.root)
-    return calibration

@@ -36,15 +36,16 @@ def acquire(
 
 def calibrate(
     session: Path, method: WandMethod, out: Path | None, export_format: str, progress: ProgressCallback
-) -> tuple[WandResult, list[Path], str | None]:
-    """Calibrate the pair (wand_calibration.json and the report); the files ``--out`` wrote and
-    the pair-skew summary."""
+) -> tuple[WandResult, WandResult | None, list[Path], str | None]:
+    """Calibrate the pair (wand_calibration.json and the report); for --method es the bundle
+    adjustment of the same frames beside it (not saved); the files ``--out`` wrote and the
+    pair-skew summary."""
     from rig.export import check_pair_format, export_pair
-    from rig.wand import calibrate_wand_session, pair_skew_summary
+    from rig.wand import pair_skew_summary, wand_session_calibrations
 
     if out is None and export_format != "opencv":
         raise Failure("--export says how to write --out; give --out FILE too")
     check_pair_format(export_format)
-    result = calibrate_wand_session(session, method, progress)
+    result, refined = wand_session_calibrations(session, method, progress)
     written = export_pair(result, export_format, out) if out is not None else []
-    return result, written, pair_skew_summary(SessionDirectory(session).wand_frames())
+    return result, refined, written, pair_skew_summary(SessionDirectory(session).wand_frames())

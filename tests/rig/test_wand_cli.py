@@ -58,7 +58,11 @@ def test_wand_acquire_dry_run_then_calibrate_with_json_and_opencv_yaml(tmp_path)
     assert re.search(r"right from left: T \[[^]]+\] mm, rotated \d+\.\d{3} deg", said), said
     assert re.search(r"RMS 0\.\d{3} px; wand score 0\.\d{4} % \(the reconstructed bar's length: 100 x its std / mean\)", said), said
     said = " ".join(runner.invoke(app, ["wand", "calibrate", str(out), "--method", "es"]).stdout.split())
-    assert "one focal length shared by the cameras (fu = fv = f in each" in said and "RMS" not in said, said
+    assert "one focal length shared by the cameras (fu = fv = f in each" in said, said
+    es, ba = said.split("the bundle adjustment of the same frames gives (--method ba; not saved):")
+    assert "RMS" not in es and "+-" not in es  # the strategy gives no 1-sigma
+    assert re.search(r"left: fu \d+\.\d{3} \+- \d\.\d{3}", ba) and "RMS 0." in ba, ba  # what BA gives, with its 1-sigma
+    assert json.loads((out / "wand_calibration.json").read_text())["method"] == "es"  # the one asked for is saved
     # compare holds one camera against another: a wand session is named as what it is, not sent to 'rig calibrate'.
     result = runner.invoke(app, ["compare", str(out), str(tmp_path / "again.yaml")])
     assert result.exit_code == 1 and f"{out} is a wand session, a calibration of several cameras together" in result.output
