@@ -22,7 +22,9 @@ narrow lens; fu and fv within 0.02 % of the truth (the fisheye 0.05 %) and |erro
 1-sigma <= 3 for every intrinsic; the adequacy check warns one model too small and is silent on
 the right one.
 
-Run: python benchmarks/lens_models.py [--seeds 6] [--workers 2]
+Run: python benchmarks/lens_models.py [--seeds 6] [--workers 2]; to look into one lens:
+[--lenses wide] [--first-seed 6] [--photometry ideal|vignetting|no-vignetting] (the lab
+camera's photometry without any of it, with its vignetting alone, with all of it but that).
 """
 
 from __future__ import annotations
@@ -37,10 +39,16 @@ import numpy as np
 
 from calib import PARAMETER_NAMES, CalibrationError, calibrate_sequence
 from fakes.sequences import random_translation_groups, render_sequence
-from fakes.world import WorldCamera, default_world, realistic_photometry
+from fakes.world import Photometry, WorldCamera, default_world, realistic_photometry
 
 GROUPS = 8
 PHOTOMETRY = realistic_photometry()  # fakes.world.REALISTIC_PHOTOMETRY: what a lab camera adds
+PHOTOMETRIES = {
+    "realistic": PHOTOMETRY,
+    "ideal": Photometry(),
+    "vignetting": Photometry(vignetting=PHOTOMETRY.vignetting, roll_off=PHOTOMETRY.roll_off),
+    "no-vignetting": realistic_photometry(vignetting=0.0, roll_off=0.0),
+}
 WIDE = (-0.28, 0.09, 0.0003, 0.0002, -0.015)
 LENSES = {
     "narrow": ((-0.05, 0.01, 0.0, 0.0), 4),
@@ -72,11 +80,11 @@ def adequacy_warns(frames: list, terms: int | str) -> bool | None:
         return None
 
 
-def one_run(task: tuple[str, int]) -> dict:
-    lens, seed = task
+def one_run(task: tuple[str, int, str]) -> dict:
+    lens, seed, photometry = task
     distortion, own = LENSES[lens]
     world = default_world(seed)
-    world.camera, world.photometry = camera(distortion, "fisheye" if own == "fisheye" else "opencv"), PHOTOMETRY
+    world.camera, world.photometry = camera(distortion, "fisheye" if own == "fisheye" else "opencv"), PHOTOMETRIES[photometry]
     frames = render_sequence(world, random_translation_groups(GROUPS, seed=np.random.default_rng(seed)))
     run: dict = {"lens": lens, "seed": seed, "chosen": None, "failure": None, "own_warns": None, "smaller_warns": None}
     try:
@@ -101,14 +109,18 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=6)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--lenses", nargs="+", choices=list(LENSES), default=list(LENSES))
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--photometry", choices=list(PHOTOMETRIES), default="realistic")
     arguments, docs = _common.start(parser, "Lens models chosen by the data: the family auto picks, and the error beside it.")
     print(f"versions: {_common.versions()}")
     print(
         f"the default world, {GROUPS} groups, 1024x1024, f = 1000 (the fisheye {FISHEYE_FOCAL_PX:.0f}), skew 0.2, 8-bit,"
-        " fakes.world.REALISTIC_PHOTOMETRY"
+        f" photometry {arguments.photometry}" + (" (fakes.world.REALISTIC_PHOTOMETRY)" if arguments.photometry == "realistic" else "")
     )
     started = time.perf_counter()
-    tasks = [(lens, seed) for lens in LENSES for seed in range(arguments.seeds)]
+    seeds = range(arguments.first_seed, arguments.first_seed + arguments.seeds)
+    tasks = [(lens, seed, arguments.photometry) for lens in arguments.lenses for seed in seeds]
     with multiprocessing.get_context("spawn").Pool(arguments.workers) as pool:
         runs = pool.map(one_run, tasks)
     header = [
@@ -125,7 +137,8 @@ def main() -> int:
     rows = []
     picked_own = larger_on_narrow = 0
     accurate = covered = warned = silent = True
-    for lens, (_, own) in LENSES.items():
+    for lens in arguments.lenses:
+        own = LENSES[lens][1]
         mine = [r for r in runs if r["lens"] == lens]
         done = [r for r in mine if r["chosen"] is not None]
         counts = [sum(r["chosen"] == n for r in mine) for n in MODELS] + [len(mine) - len(done)]
@@ -169,6 +182,15 @@ def main() -> int:
             " z " + " ".join(f"{v:+.1f}" for v in run["z"]) + f", RMS {run['rms']:.3f} px,"
             f" warns on its own model {run['own_warns']}, one smaller {run['smaller_warns']}"
         )
+    for lens in arguments.lenses:
+        z = np.array([r["z"] for r in runs if r["lens"] == lens and r["chosen"] is not None])
+        if len(z):
+            print(
+                f"  {lens:<9} z over {len(z)} runs, {' '.join(PARAMETER_NAMES)}: RMS "
+                + " ".join(f"{v:.2f}" for v in np.sqrt(np.mean(z**2, axis=0)))
+                + ", mean "
+                + " ".join(f"{v:+.2f}" for v in z.mean(axis=0))
+            )
     print(f"{time.perf_counter() - started:.0f} s on {arguments.workers} workers")
     docs.table(header, rows)
     total = len(runs)
