@@ -13,6 +13,8 @@ from drivers.stage import StageError
 from rig.config import RigConfig
 from rig.errors import SimError
 
+NAMING_KEYS = ("serial", "user_id", "address", "source")
+
 
 @dataclass(frozen=True)
 class ProbeLine:
@@ -46,11 +48,11 @@ def _probe_camera(config: RigConfig, dry_run: bool) -> ProbeLine:
     from rig.hardware import camera_config_for, open_camera
 
     kind = CAMERA_KINDS[camera_config_for(config, dry_run).driver]
-    name = (
-        config.camera.driver
-        if kind.name == config.camera.driver
-        else f"{config.camera.driver} (the {kind.name} camera stands in on a dry run)"
-    )
+    # Which camera the config names, so that a camera that does not answer is named too.
+    named = ", ".join(f"{key} {value}" for key in NAMING_KEYS if (value := getattr(config.camera, key, None)) is not None)
+    name = config.camera.driver + (f" ({named})" if named else "")
+    if kind.name != config.camera.driver:
+        name += f", the {kind.name} camera standing in on a dry run"
     try:
         with open_camera(config, dry_run=dry_run) as camera:
             frame = camera.grab()

@@ -64,5 +64,5 @@ def test_config_check_probe_says_what_answered_without_moving_it(grbl_with_a_cam
     said = " ".join(result.output.split())
     assert result.exit_code == 1, said  # the camera is not on any network
     assert f"stage: grbl on {simulator.port}: GRBL VER:1.1" in said and "Alarm, not homed at [-10.0, -10.0, -10.0] mm" in said, said
-    assert "camera: genicam: no answer:" in said and "23456789" in said, said
+    assert "camera: genicam (serial 23456789): no answer:" in said, said
     assert not [line for line in simulator.lines if line.startswith(("$H", "$X", "G"))]  # neither homed, unlocked nor moved
