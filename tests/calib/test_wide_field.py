@@ -12,6 +12,18 @@ from fakes.sequences import random_translation_groups, render_sequence
 from fakes.world import WorldCamera, default_world
 
 SIZE = (640, 512)
+# 150 degrees on the diagonal of 640x512 (Kannala-Brandt, f = 313).
+FISHEYE = WorldCamera(
+    width_px=640,
+    height_px=512,
+    fu=313.0,
+    fv=313.0,
+    skew=0.0,
+    u0=319.5,
+    v0=255.5,
+    distortion=(0.02, -0.005, 0.001, 0.0),
+    lens_model="fisheye",
+)
 
 
 def first_group(camera: WorldCamera):
@@ -30,17 +42,7 @@ def opencv_camera(distortion):
     [
         (
             "150-degree fisheye",
-            WorldCamera(
-                width_px=640,
-                height_px=512,
-                fu=313.0,
-                fv=313.0,
-                skew=0.0,
-                u0=319.5,
-                v0=255.5,
-                distortion=(0.02, -0.005, 0.001, 0.0),
-                lens_model="fisheye",
-            ),
+            FISHEYE,
             True,
         ),
         ("wide, k1 -0.28", opencv_camera((-0.28, 0.09, 0.0, 0.0, -0.015)), False),
@@ -84,17 +86,7 @@ def test_a_fisheye_held_to_opencvs_model_is_refused_by_name_with_the_fix():
     from calib import DegenerateMotionError
 
     world = default_world(3)
-    world.camera = WorldCamera(
-        width_px=640,
-        height_px=512,
-        fu=313.0,
-        fv=313.0,
-        skew=0.0,
-        u0=319.5,
-        v0=255.5,
-        distortion=(0.02, -0.005, 0.001, 0.0),
-        lens_model="fisheye",
-    )
+    world.camera = FISHEYE
     frames = render_sequence(world, random_translation_groups(6, seed=np.random.default_rng(3)))
     with pytest.raises(DegenerateMotionError, match=r'the lens looks like a fisheye .* lens_model = "fisheye" or "auto"'):
         calibrate_sequence(frames, with_distortion=5)
