@@ -108,6 +108,21 @@ def matched_brightness(warped: np.ndarray, base_gray: np.ndarray) -> np.ndarray:
     return np.clip(matched, 0, 255).astype(np.uint8)
 
 
+# The scale (px, 1-sigma) of the local mean a frame is divided by before tracking through the
+# model when the frames have a sensor field divided out: what the field's fit gets wrong is
+# smooth at this scale, and the warped frame and its base show the same patch of the scene.
+NORMALISING_SIGMA_PX = 8.0
+
+
+def locally_normalised(gray: np.ndarray) -> np.ndarray:
+    """The 8-bit frame divided by its own local mean (x 128): a brightness field smooth at
+    ``NORMALISING_SIGMA_PX``, such as a vignetting the flat-field fit left, is gone from it,
+    and a texture shifted by a fraction of a pixel stays shifted as much."""
+    image = gray.astype(np.float32)
+    local = cv2.GaussianBlur(image, (0, 0), NORMALISING_SIGMA_PX)
+    return np.clip(128.0 * image / np.maximum(local, 4.0) + 0.5, 0, 255).astype(np.uint8)
+
+
 PixelSource = Callable[[], np.ndarray]
 
 
@@ -319,6 +334,8 @@ def track_through_map(
     """
     base_gray = flattened(base.gray, field)
     warped = matched_brightness(warped, base_gray)
+    if field is not None:
+        base_gray, warped = locally_normalised(base_gray), locally_normalised(warped)
     chosen = np.arange(len(corners)) if checked is None else np.flatnonzero(checked)
     start = corners[chosen].astype(np.float32).reshape(-1, 1, 2)
     moved_points = np.full((len(corners), 2), np.nan)
