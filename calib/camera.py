@@ -79,6 +79,13 @@ def _coefficients(distortion: Sequence[float] | np.ndarray | None) -> tuple[floa
 OPENCV_COEFFICIENT_COUNTS = (4, 5, 8, 12)
 OPENCV_COEFFICIENT_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4")
 FISHEYE_COEFFICIENT_NAMES = ("k1", "k2", "k3", "k4")
+
+
+def coefficient_names(lens_model: str) -> tuple[str, ...]:
+    """The names of a lens model's coefficients, in its array's order."""
+    return FISHEYE_COEFFICIENT_NAMES if lens_model == "fisheye" else OPENCV_COEFFICIENT_NAMES
+
+
 LENS_MODELS = ("opencv", "fisheye")
 
 
@@ -313,9 +320,7 @@ class CameraModel:
     @property
     def coefficient_names(self) -> tuple[str, ...]:
         """The names of ``distortion``'s entries, in its order."""
-        if self.lens_model == "fisheye":
-            return FISHEYE_COEFFICIENT_NAMES[: len(self.distortion)]
-        return OPENCV_COEFFICIENT_NAMES[: len(self.distortion)]
+        return coefficient_names(self.lens_model)[: len(self.distortion)]
 
     @property
     def lens_coefficients(self) -> np.ndarray:

@@ -9,13 +9,12 @@ import numpy as np
 from pydantic import ValidationError
 
 from calib import PARAMETER_NAMES, CapturedFrame, Intrinsics, SelfcalMethod, SequenceCalibration, calibrate_sequence
+from calib.camera import coefficient_names
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.selfcal.budget import GEOMETRY_TERM, REPEATABILITY_TERM, ROTATION_TERM, error_budget
 from calib.selfcal.refine import (
     FISHEYE,
-    FISHEYE_COEFFICIENT_NAMES,
-    LENS_COEFFICIENT_NAMES,
     PRISM_INDICES,
     LensChoice,
     RefinedSolution,
@@ -359,8 +358,7 @@ def split_check(sequence: SequenceCalibration) -> SplitCheck:
 
 
 def _distortion(solution: RefinedSolution) -> dict[str, float]:
-    names = FISHEYE_COEFFICIENT_NAMES if solution.lens_model == FISHEYE else LENS_COEFFICIENT_NAMES
-    return dict(zip(names, map(float, solution.distortion), strict=False))
+    return dict(zip(coefficient_names(solution.lens_model), map(float, solution.distortion), strict=False))
 
 
 def _estimate(solution: Intrinsics) -> dict[str, Any]:

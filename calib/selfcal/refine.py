@@ -28,6 +28,7 @@ from calib.camera import (
     CameraModel,
     Intrinsics,
     camera_matrix,
+    coefficient_names,
     distort,
     distortion_jacobian,
     ideal_coordinates,
@@ -50,6 +51,7 @@ LENS_COEFFICIENT_NAMES = OPENCV_COEFFICIENT_NAMES
 DISTORTION_NAMES = LENS_COEFFICIENT_NAMES[:4]
 ESTIMATED_COEFFICIENT_COUNTS = (4, 5, 6, 8)
 PRISM_INDICES = (8, 9, 10, 11)
+DISTORTION_NAMES_INDICES = (0, 1, 2, 3)  # k1 k2 p1 p2, in OpenCV's array and the fisheye's k1..k4 alike
 
 
 # What a refinement is asked to estimate of the lens: False a pinhole, True k1 k2 p1 p2, a count
@@ -57,7 +59,6 @@ PRISM_INDICES = (8, 9, 10, 11)
 # estimates (a count's with the thin prism's), or FISHEYE: Kannala-Brandt's k1..k4.
 LensChoice = bool | int | str | tuple[int, ...]
 FISHEYE = "fisheye"
-FISHEYE_COEFFICIENT_NAMES = ("k1", "k2", "k3", "k4")
 
 
 def lens_family(with_distortion: LensChoice) -> str:
@@ -70,9 +71,9 @@ def estimated_indices(with_distortion: LensChoice) -> tuple[int, ...]:
     12, or the fisheye's 4): none for a pinhole (False), k1 k2 p1 p2 (True), the first n for a
     count n (4, 5, 6 or 8), the fisheye's four, or the indices given."""
     if isinstance(with_distortion, bool):
-        return (0, 1, 2, 3) if with_distortion else ()
+        return DISTORTION_NAMES_INDICES if with_distortion else ()
     if with_distortion == FISHEYE:
-        return (0, 1, 2, 3)
+        return DISTORTION_NAMES_INDICES
     if isinstance(with_distortion, str):
         raise ValueError(f"the refinement estimates OpenCV's lens coefficients or the {FISHEYE!r} model, not {with_distortion!r}")
     if isinstance(with_distortion, tuple):
@@ -83,9 +84,6 @@ def estimated_indices(with_distortion: LensChoice) -> tuple[int, ...]:
     if with_distortion not in (0, *ESTIMATED_COEFFICIENT_COUNTS):
         raise ValueError(f"the refinement estimates 4, 5, 6 or 8 lens coefficients (k1 k2 p1 p2 k3 k4 k5 k6), not {with_distortion}")
     return tuple(range(int(with_distortion)))
-
-
-DISTORTION_NAMES_INDICES = (0, 1, 2, 3)
 
 
 def with_prism(with_distortion: LensChoice) -> tuple[int, ...]:
@@ -106,7 +104,7 @@ def coefficient_count(with_distortion: LensChoice) -> int:
 
 
 def distortion_names(with_distortion: LensChoice) -> tuple[str, ...]:
-    names = FISHEYE_COEFFICIENT_NAMES if with_distortion == FISHEYE else LENS_COEFFICIENT_NAMES
+    names = coefficient_names(lens_family(with_distortion))
     return tuple(names[i] for i in estimated_indices(with_distortion))
 
 

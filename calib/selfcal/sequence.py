@@ -19,7 +19,7 @@ from typing import Literal
 
 import numpy as np
 
-from calib.camera import PARAMETER_NAMES
+from calib.camera import PARAMETER_NAMES, coefficient_names
 from calib.errors import CalibrationError, DegenerateMotionError, SequenceError
 from calib.geometry.homography import fit_homography, transfer
 from calib.geometry.normalization import normalizing_transform
@@ -34,8 +34,6 @@ from calib.selfcal.pipeline import TranslationCalibration
 from calib.selfcal.prediction import MovePredictor, ReferenceGroup
 from calib.selfcal.refine import (
     FISHEYE,
-    FISHEYE_COEFFICIENT_NAMES,
-    LENS_COEFFICIENT_NAMES,
     PRISM_INDICES,
     LensChoice,
     Observations,
@@ -902,8 +900,8 @@ def _shift_in_sigmas(previous: RefinedSolution, current: RefinedSolution) -> flo
     """The largest change of an estimated parameter between two refinements, in its 1-sigma."""
     before = np.concatenate([previous.parameters(), previous.distortion])
     after = np.concatenate([current.parameters(), current.distortion])
-    lens_names = FISHEYE_COEFFICIENT_NAMES if current.lens_model == FISHEYE else LENS_COEFFICIENT_NAMES
-    sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *lens_names[: len(current.distortion)])])
+    lens_names = coefficient_names(current.lens_model)[: len(current.distortion)]
+    sigma = np.array([current.std.get(name, 0.0) for name in (*PARAMETER_NAMES, *lens_names)])
     estimated = sigma > 0
     return float(np.max(np.abs(after - before)[estimated] / sigma[estimated])) if estimated.any() else 0.0
 
