@@ -240,15 +240,11 @@ class GenicamCamera:
         if region is not None:
             self._set_region(*region)
         if exposure_us is not None:
-            self._set_bounded("exposure time", "us", exposure_us, camera.is_exposure_time_available, camera.get_exposure_time_bounds)
-            if camera.is_exposure_auto_available():
-                camera.set_exposure_time_auto(aravis().Auto.OFF)
-            camera.set_exposure_time(exposure_us)
+            self._check_exposure(exposure_us)
+            self._set_exposure(exposure_us)
         if gain_db is not None:
-            self._set_bounded("gain", "dB", gain_db, camera.is_gain_available, camera.get_gain_bounds)
-            if camera.is_gain_auto_available():
-                camera.set_gain_auto(aravis().Auto.OFF)
-            camera.set_gain(gain_db)
+            self._check_gain(gain_db)
+            self._set_gain(gain_db)
         camera.set_acquisition_mode(aravis().AcquisitionMode.CONTINUOUS)
         if trigger == "free-running":
             camera.clear_triggers()
@@ -327,9 +323,9 @@ class GenicamCamera:
         camera = self._camera
         with self._answering():
             if exposure_us is not None:
-                self._set_bounded("exposure time", "us", exposure_us, camera.is_exposure_time_available, camera.get_exposure_time_bounds)
+                self._check_exposure(exposure_us)
             if gain_db is not None:
-                self._set_bounded("gain", "dB", gain_db, camera.is_gain_available, camera.get_gain_bounds)
+                self._check_gain(gain_db)
             if pixel_format is not None:
                 self._check_pixel_format(pixel_format)
             if region is not None:
@@ -346,18 +342,32 @@ class GenicamCamera:
             if region is not None:
                 self._set_region(*region)
             if exposure_us is not None:
-                if camera.is_exposure_auto_available():
-                    camera.set_exposure_time_auto(aravis().Auto.OFF)
-                camera.set_exposure_time(exposure_us)
+                self._set_exposure(exposure_us)
             if gain_db is not None:
-                if camera.is_gain_auto_available():
-                    camera.set_gain_auto(aravis().Auto.OFF)
-                camera.set_gain(gain_db)
+                self._set_gain(gain_db)
             if restream:
                 self._start_streaming()
             else:
                 self._exposed_with.update(exposure_us=self.exposure_us, gain_db=self.gain_db)
         return self.settings()
+
+    def _check_exposure(self, exposure_us: float) -> None:
+        camera = self._camera
+        self._check_bounded("exposure time", "us", exposure_us, camera.is_exposure_time_available, camera.get_exposure_time_bounds)
+
+    def _check_gain(self, gain_db: float) -> None:
+        self._check_bounded("gain", "dB", gain_db, self._camera.is_gain_available, self._camera.get_gain_bounds)
+
+    def _set_exposure(self, exposure_us: float) -> None:
+        """The exposure time, its auto mode off first (else the camera would change it again)."""
+        if self._camera.is_exposure_auto_available():
+            self._camera.set_exposure_time_auto(aravis().Auto.OFF)
+        self._camera.set_exposure_time(exposure_us)
+
+    def _set_gain(self, gain_db: float) -> None:
+        if self._camera.is_gain_auto_available():
+            self._camera.set_gain_auto(aravis().Auto.OFF)
+        self._camera.set_gain(gain_db)
 
     def _check_pixel_format(self, pixel_format: str) -> None:
         offered = list(self._camera.dup_available_pixel_formats_as_strings() or [])
@@ -368,7 +378,7 @@ class GenicamCamera:
                 f"camera {self.camera_id}: PixelFormat {pixel_format} is not read here; use one of {', '.join(f for f in offered if f in SUPPORTED_FORMATS)}"
             )
 
-    def _set_bounded(self, name: str, unit: str, value: float, available: Any, bounds: Any) -> None:
+    def _check_bounded(self, name: str, unit: str, value: float, available: Any, bounds: Any) -> None:
         if not available():
             raise CameraError(f"camera {self.camera_id}: it has no {name} control; leave it unset")
         low, high = bounds()
