@@ -82,27 +82,21 @@ def served_simulator(config: RigConfig) -> dict[str, Any] | None:
     return record if record is not None and record["driver"] == config.stage.driver else None
 
 
-def _served_camera(served: dict[str, Any], camera_config: Any) -> Camera | None:
-    """The camera of the served simulator, when it serves one of ``camera_config``'s kind: its
-    fake camera over a socket, or a camera simulator the real driver connects to (GenICam on
-    the loopback interface); None when it serves another kind."""
+def _served_camera(served: dict[str, Any], camera_config: Any) -> Camera:
+    """The camera of the served simulator: its fake camera over a socket, or the camera
+    simulator of ``camera_config``'s kind that the real driver connects to (GenICam on the
+    loopback interface); SimError when it serves another kind."""
     from rig.served import ServedCamera, served_camera_kind
 
     kind = CAMERA_KINDS[camera_config.driver]
     if kind.simulated:  # every served simulator serves the fake camera
         return ServedCamera(served)
     if kind.connect is None or served_camera_kind(served) != kind.name:
-        return None
+        raise SimError(
+            f"the simulator 'rig sim start' serves has a {served_camera_kind(served)} camera, and this config's is"
+            f" {camera_config.driver}: 'rig sim stop', then 'rig sim start --config' with this config"
+        )
     return kind.connect(camera_config)
-
-
-def _other_camera_served(served: dict[str, Any], camera_config: Any) -> SimError:
-    from rig.served import served_camera_kind
-
-    return SimError(
-        f"the simulator 'rig sim start' serves has a {served_camera_kind(served)} camera, and this config's is"
-        f" {camera_config.driver}: 'rig sim stop', then 'rig sim start --config' with this config"
-    )
 
 
 @contextlib.contextmanager
@@ -113,10 +107,9 @@ def open_camera(config: RigConfig, dry_run: bool = False, use_served: bool = Tru
     simulated_camera = _needs_world(camera_config, dry_run)
     served = served_simulator(config) if use_served and simulated_camera else None
     with contextlib.ExitStack() as stack:
-        camera = _served_camera(served, camera_config) if served is not None else None
-        if served is not None and camera is None:
-            raise _other_camera_served(served, camera_config)
-        if camera is None:
+        if served is not None:
+            camera = _served_camera(served, camera_config)
+        else:
             world = simulated_world(config) if simulated_camera else None
             camera, _ = _start_camera(camera_config, world, dry_run, stack)
         stack.callback(camera.close)
@@ -177,10 +170,7 @@ def open_rig(config: RigConfig, dry_run: bool = False, use_served: bool = True) 
         opened = _open_stage(config, dry_run, use_served, stack, world_needed=_needs_world(camera_config, dry_run))
         stage, simulator, camera_simulator = opened.stage, opened.simulator, None
         if opened.served is not None and _needs_world(camera_config, dry_run):
-            served_camera = _served_camera(opened.served, camera_config)
-            if served_camera is None:
-                raise _other_camera_served(opened.served, camera_config)
-            camera = served_camera
+            camera = _served_camera(opened.served, camera_config)
         else:
             camera, camera_simulator = _start_camera(camera_config, opened.world, dry_run, stack)
         stack.callback(camera.close)
