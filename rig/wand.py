@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from calib import WandMethod, calibrate_wand
+from calib.errors import CalibrationError
 from calib.methods import parse_method
 from calib.progress import ProgressCallback, no_progress
 from calib.wand.calibration import WandCalibration
@@ -54,6 +55,7 @@ def wand_session_calibrations(
     session = SessionDirectory(root)
     data = session.read_complete("wand")
     assert data.bar_length_mm is not None  # every wand session records it
+    bar_length_mm = data.bar_length_mm
     records = session.wand_frames()
     require_each_index_once(session, [r.index for r in records], "frames", "the session is damaged")
     cameras = {len(r.views) for r in records}
@@ -79,16 +81,29 @@ def wand_session_calibrations(
             raise SessionError(f"{session.root}: camera {camera}'s frames are not all one size ({sorted(seen)}); the session is damaged")
     image_sizes = [seen.pop() if seen else (0, 0) for seen in sizes]
     observed = [np.array(frames).reshape(-1, 3, 2) for frames in views]
-    result = calibrate_wand(observed, data.bar_length_mm, image_sizes, method=method, seed=data.seed or 0, progress=progress)
-    calibration = _record(result, method, data.bar_length_mm, image_sizes, len(records), dropped)
-    calibration.save(session.root / "wand_calibration.json")
-    save_wand_observations(session.root, observed, result.residuals_px, result.residual_camera, result.observed_px)
-    build_report(session.root)
-    refined = None
-    if method is WandMethod.ES:
-        adjusted = calibrate_wand(observed, data.bar_length_mm, image_sizes, method=WandMethod.BA, seed=data.seed or 0, progress=progress)
-        refined = _record(adjusted, WandMethod.BA, data.bar_length_mm, image_sizes, len(records), dropped)
-    return calibration, refined
+
+    def calibrated(result: WandCalibration, as_method: WandMethod) -> WandResult:
+        return _record(result, as_method, bar_length_mm, image_sizes, len(records), dropped)
+
+    def saved(result: WandCalibration) -> WandResult:
+        calibration = calibrated(result, method)
+        calibration.save(session.root / "wand_calibration.json")
+        save_wand_observations(session.root, observed, result.residuals_px, result.residual_camera, result.observed_px)
+        build_report(session.root)
+        return calibration
+
+    # The adjustment starts from the strategy's calibration, so one run gives both: for --method es
+    # the strategy's is kept and the adjustment's shown beside it.
+    try:
+        adjusted = calibrate_wand(observed, bar_length_mm, image_sizes, method=WandMethod.BA, seed=data.seed or 0, progress=progress)
+    except CalibrationError:
+        if method is WandMethod.ES:  # the strategy's calibration is kept even where the adjustment fails
+            saved(calibrate_wand(observed, bar_length_mm, image_sizes, method=method, seed=data.seed or 0, progress=progress))
+        raise
+    if method is WandMethod.BA:
+        return saved(adjusted), None
+    assert adjusted.evolved is not None
+    return saved(adjusted.evolved), calibrated(adjusted, WandMethod.BA)
 
 
 def _record(

@@ -44,6 +44,8 @@ class WandCalibration:
     # Per row of ``residuals_px``: the camera (its index) and the observed pixel.
     residual_camera: np.ndarray = field(default_factory=lambda: np.empty(0, int))
     observed_px: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+    # The bundle adjustment's start: the evolution strategy's own calibration (None for that one).
+    evolved: WandCalibration | None = None
 
 
 def pair_of(views: Sequence[np.ndarray], what: str = "views") -> tuple[np.ndarray, np.ndarray]:
@@ -118,21 +120,22 @@ def calibrate(
         left[complete], right[complete], bar_length_mm, image_size_left, image_size_right, EvolutionSettings(seed=seed), progress
     )
     identity = (np.eye(3), np.zeros(3))
+    solution = es.solution
+    K, R, T = [solution.K_left, solution.K_right], [identity[0], solution.R], [identity[1], solution.T]
+    evolved = WandCalibration(
+        K,
+        [np.zeros(2), np.zeros(2)],
+        R,
+        T,
+        {},
+        np.empty((0, 2)),
+        wand_score(K, R, T, [left, right]),
+        WandMethod.ES.value,
+        int(complete.sum()),
+        es.cost,
+    )
     if method is WandMethod.ES:
-        solution = es.solution
-        K, R, T = [solution.K_left, solution.K_right], [identity[0], solution.R], [identity[1], solution.T]
-        return WandCalibration(
-            K,
-            [np.zeros(2), np.zeros(2)],
-            R,
-            T,
-            {},
-            np.empty((0, 2)),
-            wand_score(K, R, T, [left, right]),
-            method.value,
-            int(complete.sum()),
-            es.cost,
-        )
+        return evolved
     progress("bundle adjustment", 0, 1)
     refined = adjust(left, right, bar_length_mm, es.solution, with_distortion=with_distortion)
     progress("bundle adjustment", 1, 1)
@@ -154,4 +157,5 @@ def calibrate(
         refined.covariance,
         refined.residual_camera,
         refined.observed_px,
+        evolved,
     )
