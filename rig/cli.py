@@ -372,15 +372,13 @@ def demo(
 ) -> None:
     """Plan, acquire on the built-in fake rig, calibrate, and compare with the truth."""
     from rig.app.demo import acquire_demo, calibrate_demo, demo_config, demo_plan
-    from rig.calibration import budget_note
+    from rig.calibration import budget_note, write_report
     from rig.printing import intrinsics_table
 
     config = demo_config(seed, camera_driver.value)
     plan = demo_plan(config, groups, seed)
     with _frames("frames") as frames:
         out = acquire_demo(config, plan, out, frames)
-    from rig.calibration import write_report
-
     with _stages() as progress:
         result, sequence, truth, K = calibrate_demo(config, out, progress)
     if not as_json:  # the numbers first, as rig calibrate prints them; the report follows
